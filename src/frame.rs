@@ -1,0 +1,370 @@
+//! The frame model: planar pictures, their pixel format and the metadata
+//! that travels with each one.
+//!
+//! Samples are held as `f32` in the input's own code range (0..=255 for
+//! 8-bit, 0..=1023 for 10-bit, ...), so every stage works on one type and the
+//! integer round trip is exact. Writers round and clamp back to the depth.
+
+use crate::error::{Error, Result};
+
+/// Chroma layout of a planar YUV frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Chroma {
+    /// 4:2:0: chroma halved in both directions (rounded up).
+    C420,
+    /// 4:2:2: chroma halved horizontally (rounded up).
+    C422,
+    /// 4:4:4: chroma at full size.
+    C444,
+    /// Luma only.
+    Mono,
+}
+
+impl Chroma {
+    /// Number of planes: 3, or 1 for mono.
+    pub fn plane_count(self) -> usize {
+        match self {
+            Chroma::Mono => 1,
+            _ => 3,
+        }
+    }
+
+    /// Horizontal and vertical subsampling factors of the chroma planes.
+    pub fn subsampling(self) -> (usize, usize) {
+        match self {
+            Chroma::C420 => (2, 2),
+            Chroma::C422 => (2, 1),
+            Chroma::C444 | Chroma::Mono => (1, 1),
+        }
+    }
+
+    /// Name used in messages: "4:2:0", "4:2:2", "4:4:4", "mono".
+    pub fn name(self) -> &'static str {
+        match self {
+            Chroma::C420 => "4:2:0",
+            Chroma::C422 => "4:2:2",
+            Chroma::C444 => "4:4:4",
+            Chroma::Mono => "mono",
+        }
+    }
+}
+
+/// Chroma layout plus bit depth (8..=16 bits per sample).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct PixelFormat {
+    pub chroma: Chroma,
+    pub depth: u8,
+}
+
+impl PixelFormat {
+    pub fn new(chroma: Chroma, depth: u8) -> Result<Self> {
+        if !(8..=16).contains(&depth) {
+            return Err(Error::Unsupported(format!(
+                "bit depth {depth} (8 to 16 bits per sample are supported)"
+            )));
+        }
+        Ok(PixelFormat { chroma, depth })
+    }
+
+    /// Largest sample value: 255 for 8-bit, 1023 for 10-bit.
+    pub fn max_value(self) -> f32 {
+        ((1u32 << self.depth) - 1) as f32
+    }
+
+    /// Bytes per stored sample: 1 for 8-bit, 2 (little-endian) above.
+    pub fn bytes_per_sample(self) -> usize {
+        if self.depth > 8 { 2 } else { 1 }
+    }
+
+    /// Sizes of each plane of a `width` x `height` frame; chroma rounds up.
+    pub fn plane_sizes(self, width: usize, height: usize) -> Vec<(usize, usize)> {
+        let (sx, sy) = self.chroma.subsampling();
+        let mut v = vec![(width, height)];
+        if self.chroma != Chroma::Mono {
+            let c = (width.div_ceil(sx), height.div_ceil(sy));
+            v.push(c);
+            v.push(c);
+        }
+        v
+    }
+
+    /// Stored bytes of one frame, with checked arithmetic.
+    pub fn frame_bytes(self, width: usize, height: usize) -> Option<usize> {
+        let mut total = 0usize;
+        for (w, h) in self.plane_sizes(width, height) {
+            total = total.checked_add(w.checked_mul(h)?)?;
+        }
+        total.checked_mul(self.bytes_per_sample())
+    }
+}
+
+/// Limits checked when a stream is opened, before any buffer is allocated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// Largest luma size of an input frame, in pixels.
+    pub max_input_pixels: u64,
+    /// Largest luma size of an output frame, in pixels.
+    pub max_output_pixels: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        // 8192x8192 in, 16384x16384 out: one f32 output luma plane is then 1 GiB.
+        Limits {
+            max_input_pixels: 1 << 26,
+            max_output_pixels: 1 << 28,
+        }
+    }
+}
+
+impl Limits {
+    /// Checks a `width` x `height` input frame against the limit.
+    pub fn check_input(&self, width: u64, height: u64) -> Result<()> {
+        check_pixels(width, height, self.max_input_pixels, "input")
+    }
+
+    /// Checks the output of upscaling a `width` x `height` frame by `scale`.
+    pub fn check_output(&self, width: u64, height: u64, scale: u64) -> Result<()> {
+        let w = width.checked_mul(scale).ok_or(Error::TooLarge {
+            what: "output",
+            width: u64::MAX,
+            height,
+            limit: self.max_output_pixels,
+        })?;
+        let h = height.checked_mul(scale).ok_or(Error::TooLarge {
+            what: "output",
+            width: w,
+            height: u64::MAX,
+            limit: self.max_output_pixels,
+        })?;
+        check_pixels(w, h, self.max_output_pixels, "output")
+    }
+}
+
+fn check_pixels(width: u64, height: u64, limit: u64, what: &'static str) -> Result<()> {
+    match width.checked_mul(height) {
+        Some(p) if p <= limit => Ok(()),
+        _ => Err(Error::TooLarge {
+            what,
+            width,
+            height,
+            limit,
+        }),
+    }
+}
+
+/// A 2-D array of samples, row-major with no padding.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plane<T = f32> {
+    width: usize,
+    height: usize,
+    data: Vec<T>,
+}
+
+impl<T: Copy + Default> Plane<T> {
+    /// A plane filled with `T::default()`.
+    pub fn new(width: usize, height: usize) -> Self {
+        Plane {
+            width,
+            height,
+            data: vec![T::default(); width * height],
+        }
+    }
+
+    /// A plane filled with `value`.
+    pub fn filled(width: usize, height: usize, value: T) -> Self {
+        Plane {
+            width,
+            height,
+            data: vec![value; width * height],
+        }
+    }
+
+    /// Wraps `data`; its length must be `width * height`.
+    pub fn from_vec(width: usize, height: usize, data: Vec<T>) -> Self {
+        assert_eq!(data.len(), width * height, "plane data length");
+        Plane {
+            width,
+            height,
+            data,
+        }
+    }
+
+    /// A plane whose sample (x, y) is `f(x, y)`.
+    pub fn from_fn(width: usize, height: usize, mut f: impl FnMut(usize, usize) -> T) -> Self {
+        let mut data = Vec::with_capacity(width * height);
+        for y in 0..height {
+            for x in 0..width {
+                data.push(f(x, y));
+            }
+        }
+        Plane {
+            width,
+            height,
+            data,
+        }
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    pub fn data(&self) -> &[T] {
+        &self.data
+    }
+
+    pub fn data_mut(&mut self) -> &mut [T] {
+        &mut self.data
+    }
+
+    pub fn into_vec(self) -> Vec<T> {
+        self.data
+    }
+
+    /// Sample at (x, y).
+    #[inline]
+    pub fn get(&self, x: usize, y: usize) -> T {
+        self.data[y * self.width + x]
+    }
+
+    /// Sample at (x, y) with coordinates clamped to the plane (edge extension).
+    #[inline]
+    pub fn get_clamped(&self, x: isize, y: isize) -> T {
+        let x = x.clamp(0, self.width as isize - 1) as usize;
+        let y = y.clamp(0, self.height as isize - 1) as usize;
+        self.data[y * self.width + x]
+    }
+
+    #[inline]
+    pub fn set(&mut self, x: usize, y: usize, v: T) {
+        self.data[y * self.width + x] = v;
+    }
+
+    /// Row `y`.
+    pub fn row(&self, y: usize) -> &[T] {
+        &self.data[y * self.width..(y + 1) * self.width]
+    }
+
+    pub fn row_mut(&mut self, y: usize) -> &mut [T] {
+        &mut self.data[y * self.width..(y + 1) * self.width]
+    }
+}
+
+/// Metadata that rides with a frame from reader to writer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FrameMeta {
+    /// Position in the input stream, from 0.
+    pub index: u64,
+    /// Presentation time in the source's time base, where the container has one.
+    pub pts: Option<i64>,
+}
+
+/// One planar picture: Y, then U and V unless mono.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub format: PixelFormat,
+    pub width: usize,
+    pub height: usize,
+    pub planes: Vec<Plane>,
+    pub meta: FrameMeta,
+}
+
+impl Frame {
+    /// A black-filled (zero) frame of the given format and size.
+    pub fn new(format: PixelFormat, width: usize, height: usize, meta: FrameMeta) -> Self {
+        let planes = format
+            .plane_sizes(width, height)
+            .into_iter()
+            .map(|(w, h)| Plane::new(w, h))
+            .collect();
+        Frame {
+            format,
+            width,
+            height,
+            planes,
+            meta,
+        }
+    }
+
+    /// Builds a frame from planes, checking that their sizes fit the format.
+    pub fn from_planes(
+        format: PixelFormat,
+        width: usize,
+        height: usize,
+        planes: Vec<Plane>,
+        meta: FrameMeta,
+    ) -> Result<Self> {
+        let want = format.plane_sizes(width, height);
+        let got: Vec<_> = planes.iter().map(|p| (p.width(), p.height())).collect();
+        if want != got {
+            return Err(Error::InvalidArgument(format!(
+                "plane sizes {got:?} do not fit a {width}x{height} {} frame (want {want:?})",
+                format.chroma.name()
+            )));
+        }
+        Ok(Frame {
+            format,
+            width,
+            height,
+            planes,
+            meta,
+        })
+    }
+
+    /// The luma plane.
+    pub fn luma(&self) -> &Plane {
+        &self.planes[0]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn odd_sizes_round_chroma_up() {
+        let f = PixelFormat::new(Chroma::C420, 8).unwrap();
+        assert_eq!(f.plane_sizes(175, 143), vec![(175, 143), (88, 72), (88, 72)]);
+        let f = PixelFormat::new(Chroma::C422, 10).unwrap();
+        assert_eq!(f.plane_sizes(5, 3), vec![(5, 3), (3, 3), (3, 3)]);
+        assert_eq!(f.frame_bytes(5, 3), Some((15 + 18) * 2));
+        let f = PixelFormat::new(Chroma::Mono, 8).unwrap();
+        assert_eq!(f.plane_sizes(7, 2), vec![(7, 2)]);
+    }
+
+    #[test]
+    fn frame_bytes_overflow_is_none() {
+        let f = PixelFormat::new(Chroma::C444, 16).unwrap();
+        assert_eq!(f.frame_bytes(usize::MAX / 2, 3), None);
+    }
+
+    #[test]
+    fn limits_refuse_huge_frames() {
+        let l = Limits::default();
+        assert!(l.check_input(4_294_967_296, 4_294_967_296).is_err());
+        assert!(l.check_input(1920, 1080).is_ok());
+        assert!(l.check_output(1920, 1080, 8).is_ok());
+        assert!(l.check_output(8192, 8192, 8).is_err());
+        assert!(l.check_output(u64::MAX, 2, 2).is_err());
+    }
+
+    #[test]
+    fn depth_is_validated() {
+        assert!(PixelFormat::new(Chroma::C420, 7).is_err());
+        assert!(PixelFormat::new(Chroma::C420, 17).is_err());
+        assert_eq!(PixelFormat::new(Chroma::C420, 10).unwrap().max_value(), 1023.0);
+    }
+
+    #[test]
+    fn from_planes_checks_sizes() {
+        let f = PixelFormat::new(Chroma::C420, 8).unwrap();
+        let ok = vec![Plane::new(3, 3), Plane::new(2, 2), Plane::new(2, 2)];
+        assert!(Frame::from_planes(f, 3, 3, ok, FrameMeta::default()).is_ok());
+        let bad = vec![Plane::new(3, 3), Plane::new(1, 1), Plane::new(2, 2)];
+        assert!(Frame::from_planes(f, 3, 3, bad, FrameMeta::default()).is_err());
+    }
+}

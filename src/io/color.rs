@@ -1,0 +1,1 @@
+//! RGB <-> YUV conversion for the image formats (to be written).

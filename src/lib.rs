@@ -1,0 +1,11 @@
+//! flowsr: streaming multi-frame video super-resolution.
+//!
+//! (module map below is kept true as modules land)
+
+pub mod error;
+pub mod frame;
+pub mod io;
+pub mod metrics;
+
+pub use error::{Error, Result};
+pub use frame::{Chroma, Frame, FrameMeta, Limits, PixelFormat, Plane};

@@ -1,0 +1,1 @@
+//! Quality metrics: PSNR and SSIM (to be written).
