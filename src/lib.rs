@@ -4,6 +4,7 @@
 
 pub mod error;
 pub mod frame;
+pub mod interp;
 pub mod io;
 pub mod metrics;
 

@@ -11,7 +11,9 @@ pub struct ImageSource {
 
 impl ImageSource {
     pub fn open(path: &str, _limits: Limits) -> Result<Self> {
-        Err(Error::Unsupported(format!("{path}: image input is not written yet")))
+        Err(Error::Unsupported(format!(
+            "{path}: image input is not written yet"
+        )))
     }
 }
 
@@ -29,7 +31,9 @@ pub struct ImageSink;
 
 impl ImageSink {
     pub fn create(path: &str, _info: &StreamInfo) -> Result<Self> {
-        Err(Error::Unsupported(format!("{path}: image output is not written yet")))
+        Err(Error::Unsupported(format!(
+            "{path}: image output is not written yet"
+        )))
     }
 }
 

@@ -1,16 +1,321 @@
-//! YUV4MPEG2 reading and writing (to be written).
+//! YUV4MPEG2 reading and writing, on files and on stdin/stdout (`-`).
+//!
+//! The reader validates the header before allocating anything: W and H must
+//! be positive integers, the frame size is computed with checked arithmetic
+//! and checked against [`Limits`], and the C tag must name a layout flowsr
+//! handles (`420jpeg`, `420mpeg2`, `420paldv`, `420`, `422`, `444`, `mono`,
+//! each with an optional `p9`..`p16` depth suffix; `mono9`..`mono16`).
+//! A stream that ends inside a frame, even inside its `FRAME` line, is an
+//! error naming the frame; only an end exactly between frames is the end.
+//!
+//! Header tokens flowsr does not change (F, A, I, X tags, C) are kept in
+//! [`StreamInfo::y4m_tokens`] and written back by [`Y4mWriter`] with W and H
+//! replaced. Frame parameters after `FRAME` are accepted and not passed on.
 
-use super::{Sink, Source, StreamInfo};
+use std::fs::File;
+use std::io::{self, BufRead, BufReader, BufWriter, Read, Write};
+
+use super::{ColorInfo, ColorRange, Sink, Source, StreamInfo};
 use crate::error::{Error, Result};
-use crate::frame::{Frame, Limits};
+use crate::frame::{Chroma, Frame, FrameMeta, Limits, PixelFormat, Plane};
 
+const MAGIC: &[u8] = b"YUV4MPEG2";
+/// Longest header or FRAME line accepted, so a stream with no newline
+/// cannot make the reader buffer without end.
+const MAX_LINE: usize = 64 * 1024;
+
+/// Parses a Y4M `C` tag value (without the `C`) into a pixel format.
+pub fn parse_colorspace(tag: &str) -> Result<PixelFormat> {
+    let (chroma, depth) = if let Some(rest) = tag.strip_prefix("mono") {
+        let depth = if rest.is_empty() {
+            8
+        } else {
+            parse_depth(tag, rest)?
+        };
+        (Chroma::Mono, depth)
+    } else {
+        let (layout, depth) = match tag.split_once('p') {
+            // "420paldv" has a 'p' that is no depth suffix.
+            Some((l, d)) if !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()) => {
+                (l, parse_depth(tag, d)?)
+            }
+            _ => (tag, 8),
+        };
+        let chroma = match layout {
+            "420" | "420jpeg" | "420mpeg2" | "420paldv" => Chroma::C420,
+            "422" => Chroma::C422,
+            "444" => Chroma::C444,
+            _ => {
+                return Err(Error::Y4mHeader(format!(
+                    "unsupported colour space C{tag} (flowsr reads 420, 422, 444 and mono, \
+                     8 to 16 bits)"
+                )));
+            }
+        };
+        (chroma, depth)
+    };
+    PixelFormat::new(chroma, depth)
+        .map_err(|_| Error::Y4mHeader(format!("unsupported bit depth in C{tag}")))
+}
+
+fn parse_depth(tag: &str, digits: &str) -> Result<u8> {
+    match digits.parse::<u8>() {
+        Ok(d) if (9..=16).contains(&d) => Ok(d),
+        _ => Err(Error::Y4mHeader(format!(
+            "unsupported bit depth in C{tag} (9 to 16 bits after 'p')"
+        ))),
+    }
+}
+
+/// The `C` tag value flowsr writes for a format it made itself.
+pub fn colorspace_tag(format: PixelFormat) -> String {
+    let base = match format.chroma {
+        Chroma::C420 => "420jpeg",
+        Chroma::C422 => "422",
+        Chroma::C444 => "444",
+        Chroma::Mono => "mono",
+    };
+    match (format.chroma, format.depth) {
+        (_, 8) => base.to_string(),
+        (Chroma::Mono, d) => format!("mono{d}"),
+        (Chroma::C420, d) => format!("420p{d}"),
+        (_, d) => format!("{base}p{d}"),
+    }
+}
+
+fn parse_dimension(name: char, value: &str) -> Result<u64> {
+    match value.parse::<u64>() {
+        Ok(v) if v > 0 => Ok(v),
+        _ => Err(Error::Y4mHeader(format!(
+            "{name}{value}: the {} must be a positive integer",
+            if name == 'W' { "width" } else { "height" }
+        ))),
+    }
+}
+
+fn parse_ratio(tag: &str, value: &str, allow_zero: bool) -> Result<(u32, u32)> {
+    let bad = || Error::Y4mHeader(format!("{tag}{value}: expected two integers as N:D"));
+    let (n, d) = value.split_once(':').ok_or_else(bad)?;
+    let n: u32 = n.parse().map_err(|_| bad())?;
+    let d: u32 = d.parse().map_err(|_| bad())?;
+    if !allow_zero && (n == 0 || d == 0) {
+        return Err(bad());
+    }
+    Ok((n, d))
+}
+
+/// Parses the header line (without its newline) into a stream description.
+pub fn parse_header(line: &[u8], limits: Limits) -> Result<StreamInfo> {
+    let rest = line.strip_prefix(MAGIC).ok_or_else(|| {
+        let shown = String::from_utf8_lossy(&line[..line.len().min(16)]).into_owned();
+        Error::Y4mHeader(format!(
+            "not a YUV4MPEG2 stream (starts with {shown:?}; expected \"YUV4MPEG2 \")"
+        ))
+    })?;
+    if !rest.is_empty() && rest[0] != b' ' {
+        return Err(Error::Y4mHeader(
+            "no space after the YUV4MPEG2 magic".into(),
+        ));
+    }
+    let text = std::str::from_utf8(rest)
+        .map_err(|_| Error::Y4mHeader("the header is not ASCII text".into()))?;
+    let (mut width, mut height, mut format, mut frame_rate, mut range) =
+        (None, None, None, None, None);
+    let mut tokens = Vec::new();
+    for tok in text.split(' ').filter(|t| !t.is_empty()) {
+        let (tag, value) = tok.split_at(1);
+        match tag {
+            "W" | "H" => {
+                let v = parse_dimension(tag.chars().next().unwrap_or('W'), value)?;
+                let slot = if tag == "W" { &mut width } else { &mut height };
+                if slot.replace(v).is_some() {
+                    return Err(Error::Y4mHeader(format!("{tag} is given twice")));
+                }
+            }
+            "C" => {
+                let f = parse_colorspace(value)?;
+                if format.replace(f).is_some() {
+                    return Err(Error::Y4mHeader("C (colour space) is given twice".into()));
+                }
+            }
+            "F" => frame_rate = Some(parse_ratio(tag, value, false)?),
+            "A" => {
+                parse_ratio(tag, value, true)?;
+            }
+            "I" => {
+                if !matches!(value, "p" | "t" | "b" | "m" | "?") {
+                    return Err(Error::Y4mHeader(format!(
+                        "I{value}: interlacing must be one of p, t, b, m, ?"
+                    )));
+                }
+            }
+            "X" => match value {
+                "COLORRANGE=FULL" => range = Some(ColorRange::Full),
+                "COLORRANGE=LIMITED" => range = Some(ColorRange::Limited),
+                _ => {}
+            },
+            _ => {
+                return Err(Error::Y4mHeader(format!(
+                    "unknown header tag {tok:?} (known: W H F I A C X)"
+                )));
+            }
+        }
+        tokens.push(tok.to_string());
+    }
+    let width = width.ok_or_else(|| Error::Y4mHeader("no width (W) given".into()))?;
+    let height = height.ok_or_else(|| Error::Y4mHeader("no height (H) given".into()))?;
+    limits.check_input(width, height)?;
+    // Within the limit both fit in usize on any 32/64-bit target.
+    let (width, height) = (width as usize, height as usize);
+    let format = format.unwrap_or(PixelFormat {
+        chroma: Chroma::C420,
+        depth: 8,
+    });
+    format.frame_bytes(width, height).ok_or(Error::TooLarge {
+        what: "input",
+        width: width as u64,
+        height: height as u64,
+        limit: limits.max_input_pixels,
+    })?;
+    Ok(StreamInfo {
+        width,
+        height,
+        format,
+        frame_rate,
+        frame_count: None,
+        color: ColorInfo::guess_for_video(height, range),
+        y4m_tokens: tokens,
+    })
+}
+
+/// Reads a Y4M stream frame by frame.
 pub struct Y4mReader {
+    input: BufReader<Box<dyn Read + Send>>,
     info: StreamInfo,
+    frame_bytes: usize,
+    buf: Vec<u8>,
+    next_index: u64,
+}
+
+impl std::fmt::Debug for Y4mReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Y4mReader")
+            .field("info", &self.info)
+            .field("next_index", &self.next_index)
+            .finish()
+    }
+}
+
+/// Reads one line (up to `\n`, not included) of at most `MAX_LINE` bytes.
+/// Returns the bytes read and whether a newline ended them.
+fn read_line(input: &mut impl BufRead, out: &mut Vec<u8>) -> io::Result<bool> {
+    out.clear();
+    let n = input
+        .by_ref()
+        .take(MAX_LINE as u64 + 1)
+        .read_until(b'\n', out)?;
+    if n > 0 && out.last() == Some(&b'\n') {
+        out.pop();
+        return Ok(true);
+    }
+    Ok(false)
+}
+
+/// Reads until `buf` is full or the input ends; returns the bytes read.
+fn read_full(input: &mut impl Read, buf: &mut [u8]) -> io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match input.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
 }
 
 impl Y4mReader {
-    pub fn open(path: &str, _limits: Limits) -> Result<Self> {
-        Err(Error::Unsupported(format!("{path}: not written yet")))
+    /// Opens a file, or stdin for `-`, and reads its header.
+    pub fn open(path: &str, limits: Limits) -> Result<Self> {
+        let input: Box<dyn Read + Send> = if path == "-" {
+            Box::new(io::stdin())
+        } else {
+            Box::new(File::open(path).map_err(|e| Error::io(format!("cannot open {path}"), e))?)
+        };
+        Self::new(input, limits).map_err(|e| match e {
+            Error::Y4mHeader(m) if path != "-" => Error::Y4mHeader(format!("{path}: {m}")),
+            e => e,
+        })
+    }
+
+    /// Reads the header of a stream from any reader.
+    pub fn new(input: Box<dyn Read + Send>, limits: Limits) -> Result<Self> {
+        let mut input = BufReader::with_capacity(1 << 16, input);
+        let mut line = Vec::new();
+        let ended = read_line(&mut input, &mut line)
+            .map_err(|e| Error::io("cannot read the Y4M header", e))?;
+        if line.is_empty() && !ended {
+            return Err(Error::Y4mHeader("the input is empty".into()));
+        }
+        if !ended && (line.starts_with(MAGIC) || MAGIC.starts_with(&line)) {
+            return Err(Error::Y4mHeader(if line.len() > MAX_LINE {
+                format!("no newline within the first {MAX_LINE} bytes")
+            } else {
+                "the header has no terminating newline".into()
+            }));
+        }
+        let info = parse_header(&line, limits)?;
+        let frame_bytes = info
+            .format
+            .frame_bytes(info.width, info.height)
+            .expect("checked by parse_header");
+        let mut buf = Vec::new();
+        buf.try_reserve_exact(frame_bytes).map_err(|_| {
+            Error::io(
+                format!("cannot allocate a {frame_bytes}-byte frame buffer"),
+                io::Error::from(io::ErrorKind::OutOfMemory),
+            )
+        })?;
+        buf.resize(frame_bytes, 0);
+        Ok(Y4mReader {
+            input,
+            info,
+            frame_bytes,
+            buf,
+            next_index: 0,
+        })
+    }
+
+    fn unpack(&self, meta: FrameMeta) -> Frame {
+        let info = &self.info;
+        let bps = info.format.bytes_per_sample();
+        let mut offset = 0;
+        let planes = info
+            .format
+            .plane_sizes(info.width, info.height)
+            .into_iter()
+            .map(|(w, h)| {
+                let bytes = &self.buf[offset..offset + w * h * bps];
+                offset += w * h * bps;
+                let data: Vec<f32> = if bps == 1 {
+                    bytes.iter().map(|&b| b as f32).collect()
+                } else {
+                    bytes
+                        .chunks_exact(2)
+                        .map(|c| u16::from_le_bytes([c[0], c[1]]) as f32)
+                        .collect()
+                };
+                Plane::from_vec(w, h, data)
+            })
+            .collect();
+        Frame {
+            format: info.format,
+            width: info.width,
+            height: info.height,
+            planes,
+            meta,
+        }
     }
 }
 
@@ -18,24 +323,356 @@ impl Source for Y4mReader {
     fn info(&self) -> &StreamInfo {
         &self.info
     }
+
     fn read_frame(&mut self) -> Result<Option<Frame>> {
-        Ok(None)
+        let index = self.next_index;
+        let mut line = Vec::new();
+        let ended = read_line(&mut self.input, &mut line)
+            .map_err(|e| Error::io(format!("cannot read frame {index}"), e))?;
+        if line.is_empty() && !ended {
+            return Ok(None);
+        }
+        if !line.starts_with(b"FRAME") || (line.len() > 5 && line[5] != b' ') {
+            if !ended && b"FRAME".starts_with(&line) {
+                return Err(Error::TruncatedFrame {
+                    index,
+                    expected: self.frame_bytes,
+                    got: 0,
+                });
+            }
+            let shown = String::from_utf8_lossy(&line[..line.len().min(16)]).into_owned();
+            return Err(Error::Y4mFrame {
+                index,
+                reason: format!("expected a FRAME marker, found {shown:?}"),
+            });
+        }
+        if !ended {
+            return Err(Error::TruncatedFrame {
+                index,
+                expected: self.frame_bytes,
+                got: 0,
+            });
+        }
+        let got = read_full(&mut self.input, &mut self.buf)
+            .map_err(|e| Error::io(format!("cannot read frame {index}"), e))?;
+        if got != self.frame_bytes {
+            return Err(Error::TruncatedFrame {
+                index,
+                expected: self.frame_bytes,
+                got,
+            });
+        }
+        self.next_index += 1;
+        Ok(Some(self.unpack(FrameMeta {
+            index,
+            pts: Some(index as i64),
+        })))
     }
 }
 
-pub struct Y4mWriter;
+/// Header tokens for `info`, with W and H set to its size; a C tag is added
+/// when the tokens have none and the format is not the Y4M default.
+fn header_tokens(info: &StreamInfo) -> Vec<String> {
+    let mut out = Vec::with_capacity(info.y4m_tokens.len() + 3);
+    out.push(format!("W{}", info.width));
+    out.push(format!("H{}", info.height));
+    let mut has_c = false;
+    for t in &info.y4m_tokens {
+        match t.as_bytes().first() {
+            Some(b'W' | b'H') => {}
+            Some(b'C') => {
+                has_c = true;
+                out.push(t.clone());
+            }
+            _ => out.push(t.clone()),
+        }
+    }
+    let default = PixelFormat {
+        chroma: Chroma::C420,
+        depth: 8,
+    };
+    if !has_c && info.format != default {
+        out.push(format!("C{}", colorspace_tag(info.format)));
+    }
+    if info.y4m_tokens.is_empty() {
+        if let Some((n, d)) = info.frame_rate {
+            out.insert(2, format!("F{n}:{d}"));
+        }
+        if info.color.range == ColorRange::Full {
+            out.push("XCOLORRANGE=FULL".into());
+        }
+    }
+    out
+}
+
+/// Writes a Y4M stream.
+pub struct Y4mWriter {
+    out: BufWriter<Box<dyn Write + Send>>,
+    info: StreamInfo,
+    buf: Vec<u8>,
+    what: String,
+}
 
 impl Y4mWriter {
-    pub fn create(path: &str, _info: &StreamInfo) -> Result<Self> {
-        Err(Error::Unsupported(format!("{path}: not written yet")))
+    /// Creates a file, or uses stdout for `-`, and writes the header.
+    pub fn create(path: &str, info: &StreamInfo) -> Result<Self> {
+        let out: Box<dyn Write + Send> = if path == "-" {
+            Box::new(io::stdout())
+        } else {
+            Box::new(File::create(path).map_err(|e| Error::io(format!("cannot create {path}"), e))?)
+        };
+        let what = if path == "-" {
+            "standard output".to_string()
+        } else {
+            path.to_string()
+        };
+        Self::new(out, info, what)
+    }
+
+    /// Writes to any writer; `what` names it in error messages.
+    pub fn new(out: Box<dyn Write + Send>, info: &StreamInfo, what: String) -> Result<Self> {
+        let mut out = BufWriter::with_capacity(1 << 16, out);
+        let mut header = String::from("YUV4MPEG2");
+        for t in header_tokens(info) {
+            header.push(' ');
+            header.push_str(&t);
+        }
+        header.push('\n');
+        out.write_all(header.as_bytes())
+            .map_err(|e| Error::io(format!("cannot write to {what}"), e))?;
+        Ok(Y4mWriter {
+            out,
+            info: info.clone(),
+            buf: Vec::new(),
+            what,
+        })
+    }
+}
+
+/// Rounds and clamps f32 samples into `out` as 8-bit or 16-bit LE codes.
+pub fn pack_plane(plane: &Plane, format: PixelFormat, out: &mut Vec<u8>) {
+    let max = format.max_value();
+    if format.bytes_per_sample() == 1 {
+        out.extend(
+            plane
+                .data()
+                .iter()
+                .map(|&v| v.round().clamp(0.0, max) as u8),
+        );
+    } else {
+        for &v in plane.data() {
+            out.extend_from_slice(&(v.round().clamp(0.0, max) as u16).to_le_bytes());
+        }
     }
 }
 
 impl Sink for Y4mWriter {
-    fn write_frame(&mut self, _frame: &Frame) -> Result<()> {
-        Ok(())
+    fn write_frame(&mut self, frame: &Frame) -> Result<()> {
+        if frame.width != self.info.width
+            || frame.height != self.info.height
+            || frame.format != self.info.format
+        {
+            return Err(Error::FrameChange {
+                index: frame.meta.index,
+                reason: format!(
+                    "{}x{} {} {}-bit does not match the stream's {}x{} {} {}-bit",
+                    frame.width,
+                    frame.height,
+                    frame.format.chroma.name(),
+                    frame.format.depth,
+                    self.info.width,
+                    self.info.height,
+                    self.info.format.chroma.name(),
+                    self.info.format.depth
+                ),
+            });
+        }
+        self.buf.clear();
+        for p in &frame.planes {
+            pack_plane(p, frame.format, &mut self.buf);
+        }
+        let what = &self.what;
+        self.out
+            .write_all(b"FRAME\n")
+            .and_then(|_| self.out.write_all(&self.buf))
+            .map_err(|e| Error::io(format!("cannot write to {what}"), e))
     }
+
     fn finish(&mut self) -> Result<()> {
-        Ok(())
+        let what = &self.what;
+        self.out
+            .flush()
+            .map_err(|e| Error::io(format!("cannot write to {what}"), e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reader(bytes: &[u8]) -> Result<Y4mReader> {
+        Y4mReader::new(Box::new(io::Cursor::new(bytes.to_vec())), Limits::default())
+    }
+
+    fn read_all(bytes: &[u8]) -> Result<Vec<Frame>> {
+        let mut r = reader(bytes)?;
+        let mut v = Vec::new();
+        while let Some(f) = r.read_frame()? {
+            v.push(f);
+        }
+        Ok(v)
+    }
+
+    #[test]
+    fn colorspace_tags() {
+        let f = |t| parse_colorspace(t).unwrap();
+        assert_eq!(f("420paldv"), PixelFormat::new(Chroma::C420, 8).unwrap());
+        assert_eq!(f("420p10"), PixelFormat::new(Chroma::C420, 10).unwrap());
+        assert_eq!(f("444p16"), PixelFormat::new(Chroma::C444, 16).unwrap());
+        assert_eq!(f("mono12"), PixelFormat::new(Chroma::Mono, 12).unwrap());
+        assert_eq!(f("422"), PixelFormat::new(Chroma::C422, 8).unwrap());
+        for bad in [
+            "411", "444alpha", "420p8", "420p17", "420p", "mono7", "", "xyz",
+        ] {
+            assert!(parse_colorspace(bad).is_err(), "{bad}");
+        }
+        for fmt in [f("420p10"), f("444"), f("mono16"), f("422p12"), f("420")] {
+            assert_eq!(parse_colorspace(&colorspace_tag(fmt)).unwrap(), fmt);
+        }
+    }
+
+    #[test]
+    fn reads_frames_and_values() {
+        let mut s = b"YUV4MPEG2 W2 H2 F30:1 C444\n".to_vec();
+        for k in 0..2u8 {
+            s.extend_from_slice(b"FRAME\n");
+            s.extend((0..12).map(|i| i * 10 + k));
+        }
+        let frames = read_all(&s).unwrap();
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[1].meta.index, 1);
+        assert_eq!(frames[1].planes[2].data(), &[81.0, 91.0, 101.0, 111.0]);
+    }
+
+    #[test]
+    fn ten_bit_is_little_endian() {
+        let mut s = b"YUV4MPEG2 W1 H1 Cmono10\nFRAME\n".to_vec();
+        s.extend_from_slice(&1000u16.to_le_bytes());
+        let frames = read_all(&s).unwrap();
+        assert_eq!(frames[0].planes[0].data(), &[1000.0]);
+    }
+
+    #[test]
+    fn header_errors_are_clear() {
+        let cases: &[(&[u8], &str)] = &[
+            (b"", "empty"),
+            (b"YUV4MPEG W2 H2\n", "not a YUV4MPEG2"),
+            (b"YUV4MPEG2W2 H2\n", "no space"),
+            (b"RIFF W2 H2\n", "not a YUV4MPEG2"),
+            (b"YUV4MPEG2 W2 H2", "newline"),
+            (b"YUV4MPEG2 W0 H2\n", "positive"),
+            (b"YUV4MPEG2 W-4 H2\n", "positive"),
+            (b"YUV4MPEG2 Wabc H2\n", "positive"),
+            (b"YUV4MPEG2 H2\n", "no width"),
+            (b"YUV4MPEG2 W2\n", "no height"),
+            (b"YUV4MPEG2 W2 H2 C411\n", "unsupported colour space"),
+            (b"YUV4MPEG2 W2 H2 C420 C444\n", "twice"),
+            (b"YUV4MPEG2 W2 H2 F30\n", "N:D"),
+            (b"YUV4MPEG2 W2 H2 Iz\n", "interlacing"),
+            (b"YUV4MPEG2 W2 H2 Q1\n", "unknown header tag"),
+            (
+                b"YUV4MPEG2 W4294967296 H4294967296 C444\n",
+                "exceeds the limit",
+            ),
+            (b"YUV4MPEG2 W18446744073709551615 H2\n", "exceeds the limit"),
+            (b"YUV4MPEG2 W99999999999999999999 H2\n", "positive"),
+        ];
+        for (input, want) in cases {
+            let err = reader(input).unwrap_err().to_string();
+            assert!(
+                err.contains(want),
+                "{:?}: {err:?} should mention {want:?}",
+                String::from_utf8_lossy(input)
+            );
+        }
+    }
+
+    #[test]
+    fn truncation_is_an_error_naming_the_frame() {
+        let mut s = b"YUV4MPEG2 W2 H2 C420\n".to_vec();
+        for _ in 0..2 {
+            s.extend_from_slice(b"FRAME\n");
+            s.extend_from_slice(&[0u8; 6]);
+        }
+        // Every strict prefix that ends inside frame 1 is an error about frame 1.
+        let frame1 = s.len() - 12;
+        for cut in frame1 + 1..s.len() {
+            let err = read_all(&s[..cut]).unwrap_err();
+            assert!(
+                matches!(err, Error::TruncatedFrame { index: 1, .. }),
+                "cut {cut}: {err}"
+            );
+        }
+        assert_eq!(read_all(&s[..frame1]).unwrap().len(), 1);
+        assert_eq!(read_all(&s).unwrap().len(), 2);
+    }
+
+    #[test]
+    fn bad_frame_marker() {
+        let s = b"YUV4MPEG2 W1 H1 Cmono\nFRAMEX\n\0";
+        assert!(matches!(
+            read_all(s).unwrap_err(),
+            Error::Y4mFrame { index: 0, .. }
+        ));
+        let s = b"YUV4MPEG2 W1 H1 Cmono\nFRAME Ixyz\n\x07";
+        assert_eq!(read_all(s).unwrap()[0].planes[0].data(), &[7.0]);
+    }
+
+    #[test]
+    fn writer_keeps_tags_and_replaces_size() {
+        let r = reader(b"YUV4MPEG2 W3 H2 F30000:1001 Ip A1:1 C420mpeg2 XYSCSS=420MPEG2\n").unwrap();
+        let info = r.info().with_size(6, 4);
+        let mut out = Vec::new();
+        let tokens = header_tokens(&info).join(" ");
+        assert_eq!(
+            tokens,
+            "W6 H4 F30000:1001 Ip A1:1 C420mpeg2 XYSCSS=420MPEG2"
+        );
+        let mut frame = Frame::new(info.format, 6, 4, FrameMeta::default());
+        frame.planes[0].data_mut()[0] = 300.0;
+        frame.planes[1].data_mut()[0] = -3.0;
+        frame.planes[2].data_mut()[0] = 7.6;
+        for p in &frame.planes {
+            pack_plane(p, frame.format, &mut out);
+        }
+        assert_eq!(out.len(), 24 + 6 + 6);
+        assert_eq!((out[0], out[24], out[30]), (255, 0, 8));
+    }
+
+    #[test]
+    fn round_trip_through_writer() {
+        let mut s = b"YUV4MPEG2 W3 H1 C422p10 XCOLORRANGE=FULL\nFRAME\n".to_vec();
+        for v in [1u16, 2, 1023, 4, 5, 6, 7] {
+            s.extend_from_slice(&v.to_le_bytes());
+        }
+        let mut r = reader(&s).unwrap();
+        assert_eq!(r.info().color.range, ColorRange::Full);
+        let f = r.read_frame().unwrap().unwrap();
+        let shared = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+        impl Write for Shared {
+            fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> io::Result<()> {
+                Ok(())
+            }
+        }
+        let mut w =
+            Y4mWriter::new(Box::new(Shared(shared.clone())), r.info(), "test".into()).unwrap();
+        w.write_frame(&f).unwrap();
+        w.finish().unwrap();
+        assert_eq!(*shared.lock().unwrap(), s);
     }
 }

@@ -1,0 +1,120 @@
+//! Interpolation kernels, as functions of the distance in input pixels.
+
+use std::f64::consts::PI;
+
+/// A single-frame interpolation method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// Pixel replication.
+    Nearest,
+    /// Linear in each direction (triangle kernel).
+    Bilinear,
+    /// Keys cubic convolution with a = -0.5 (Catmull-Rom).
+    Bicubic,
+    /// Windowed sinc with 3 lobes.
+    Lanczos3,
+}
+
+impl Method {
+    /// All methods, in order of cost.
+    pub const ALL: [Method; 4] = [
+        Method::Nearest,
+        Method::Bilinear,
+        Method::Bicubic,
+        Method::Lanczos3,
+    ];
+
+    /// Half-width of the kernel's support in input pixels.
+    pub fn radius(self) -> f64 {
+        match self {
+            Method::Nearest => 0.5,
+            Method::Bilinear => 1.0,
+            Method::Bicubic => 2.0,
+            Method::Lanczos3 => 3.0,
+        }
+    }
+
+    /// Kernel weight at distance `x` (input pixels).
+    pub fn weight(self, x: f64) -> f64 {
+        match self {
+            Method::Nearest => {
+                // Half-open so that exactly one input sample is chosen.
+                if (-0.5..0.5).contains(&x) { 1.0 } else { 0.0 }
+            }
+            Method::Bilinear => (1.0 - x.abs()).max(0.0),
+            Method::Bicubic => keys(x, -0.5),
+            Method::Lanczos3 => lanczos(x, 3.0),
+        }
+    }
+
+    /// Name as used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Nearest => "nearest",
+            Method::Bilinear => "bilinear",
+            Method::Bicubic => "bicubic",
+            Method::Lanczos3 => "lanczos",
+        }
+    }
+}
+
+/// Keys (1981) cubic convolution kernel with parameter `a`.
+pub fn keys(x: f64, a: f64) -> f64 {
+    let x = x.abs();
+    if x <= 1.0 {
+        (a + 2.0) * x * x * x - (a + 3.0) * x * x + 1.0
+    } else if x < 2.0 {
+        a * x * x * x - 5.0 * a * x * x + 8.0 * a * x - 4.0 * a
+    } else {
+        0.0
+    }
+}
+
+/// Lanczos kernel with `lobes` lobes.
+pub fn lanczos(x: f64, lobes: f64) -> f64 {
+    if x == 0.0 {
+        1.0
+    } else if x.abs() < lobes {
+        let px = PI * x;
+        lobes * px.sin() * (px / lobes).sin() / (px * px)
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kernels_interpolate() {
+        // An interpolating kernel is 1 at 0 and 0 at the other integers.
+        for m in Method::ALL {
+            assert_eq!(m.weight(0.0), 1.0, "{m:?}");
+            for k in 1..=4 {
+                assert!(m.weight(k as f64).abs() < 1e-12, "{m:?} at {k}");
+                assert!(m.weight(-(k as f64)).abs() < 1e-12, "{m:?} at -{k}");
+            }
+        }
+    }
+
+    #[test]
+    fn keys_known_values() {
+        // Catmull-Rom at 0.5: (1.5 * 0.125) - (2.5 * 0.25) + 1 = 0.5625
+        assert!((keys(0.5, -0.5) - 0.5625).abs() < 1e-12);
+        // and at 1.5: -0.0625
+        assert!((keys(1.5, -0.5) + 0.0625).abs() < 1e-12);
+    }
+
+    #[test]
+    fn partition_of_unity() {
+        // Shifted copies of bilinear and Keys sum to one (Lanczos nearly).
+        for m in Method::ALL {
+            for t in [0.1, 0.25, 0.5, 0.75] {
+                let s: f64 = (-4..=4).map(|k| m.weight(t + k as f64)).sum();
+                let tol = if m == Method::Lanczos3 { 0.02 } else { 1e-12 };
+                assert!((s - 1.0).abs() < tol, "{m:?} {t}: {s}");
+            }
+        }
+    }
+}

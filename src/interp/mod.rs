@@ -1,0 +1,95 @@
+//! Single-frame interpolation to the target size.
+//!
+//! Every method is a separable kernel on the sample-centred grid: output
+//! pixel `o` has its centre at `(o + 0.5) / s - 0.5` in input coordinates,
+//! the convention of ffmpeg's scaler and of the `bi` protocol. Samples
+//! outside the picture repeat the edge (clamp); weights are normalised to
+//! sum to one.
+//!
+//! - [`kernel`]: the kernels (nearest, bilinear, Keys bicubic, Lanczos-3);
+//! - [`separable`]: the fast path (weight tables, vertical then horizontal
+//!   pass per output row, rows in parallel on the current rayon pool);
+//! - [`reference`]: a naive per-pixel implementation the fast one is tested
+//!   against.
+
+pub mod kernel;
+pub mod reference;
+pub mod separable;
+
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::frame::{Frame, Plane};
+
+pub use kernel::Method;
+
+/// Scale factors flowsr accepts.
+pub const SCALES: std::ops::RangeInclusive<usize> = 2..=8;
+
+/// Checks that `scale` is one flowsr handles.
+pub fn check_scale(scale: usize) -> Result<()> {
+    if SCALES.contains(&scale) {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!(
+            "scale {scale} is not supported (use an integer from {} to {})",
+            SCALES.start(),
+            SCALES.end()
+        )))
+    }
+}
+
+/// Resamples `plane` by `scale` to `out_w` x `out_h` (normally `scale`
+/// times its size; chroma of odd-sized frames may be one sample off that).
+pub fn resize_plane(
+    plane: &Plane,
+    scale: usize,
+    out_w: usize,
+    out_h: usize,
+    method: Method,
+) -> Plane {
+    separable::resize(plane, scale as f64, out_w, out_h, method)
+}
+
+/// Upscales every plane of `frame` by `scale` with `method`.
+pub fn upscale_frame(frame: &Frame, scale: usize, method: Method) -> Frame {
+    let (w, h) = (frame.width * scale, frame.height * scale);
+    let sizes = frame.format.plane_sizes(w, h);
+    let planes = frame
+        .planes
+        .par_iter()
+        .zip(sizes)
+        .map(|(p, (pw, ph))| resize_plane(p, scale, pw, ph, method))
+        .collect();
+    Frame {
+        format: frame.format,
+        width: w,
+        height: h,
+        planes,
+        meta: frame.meta,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{Chroma, FrameMeta, PixelFormat};
+
+    #[test]
+    fn frame_sizes_follow_the_format() {
+        let fmt = PixelFormat::new(Chroma::C420, 10).unwrap();
+        let f = Frame::new(fmt, 175, 143, FrameMeta::default());
+        let up = upscale_frame(&f, 3, Method::Lanczos3);
+        assert_eq!((up.width, up.height), (525, 429));
+        let sizes: Vec<_> = up.planes.iter().map(|p| (p.width(), p.height())).collect();
+        assert_eq!(sizes, vec![(525, 429), (263, 215), (263, 215)]);
+        assert_eq!(up.format, fmt);
+    }
+
+    #[test]
+    fn scale_range() {
+        assert!(check_scale(1).is_err());
+        assert!(check_scale(9).is_err());
+        assert!(check_scale(2).is_ok() && check_scale(8).is_ok());
+    }
+}
