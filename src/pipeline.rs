@@ -1,0 +1,324 @@
+//! Threads and bounded channels around the engine.
+//!
+//! ```text
+//!  reader thread --bounded(k)--> sr thread (Engine, rayon pool) --bounded(k)--> writer (caller)
+//! ```
+//!
+//! Dropping a sender is the end of the stream. Memory is bounded by the
+//! channel capacities plus the engine's window, not by the video's length.
+//! When a stage fails the others stop; the first real error is returned,
+//! never the secondary "a stage stopped early" ones. If the input fails
+//! part way (a truncated frame), the frames read before it are still
+//! processed and written, and then the input's error is returned, so the
+//! caller can report it and exit non-zero.
+
+use std::sync::Arc;
+use std::thread;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender, bounded};
+
+use crate::engine::Engine;
+use crate::error::{Error, Result};
+use crate::frame::Frame;
+use crate::io::{Sink, Source};
+use crate::window::Pop;
+
+/// How to run the pipeline.
+pub struct Options {
+    /// Frames queued on each channel.
+    pub capacity: usize,
+    /// Rayon pool for the processing stage (the global pool if `None`).
+    pub pool: Option<Arc<rayon::ThreadPool>>,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            capacity: 2,
+            pool: None,
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stats {
+    pub frames_read: u64,
+    pub frames_written: u64,
+    pub elapsed: Duration,
+}
+
+/// The outcome of a run: what was done, and the error that stopped it, if
+/// any (after the frames before it were written and the sink finished).
+#[derive(Debug)]
+pub struct Outcome {
+    pub stats: Stats,
+    pub error: Option<Error>,
+}
+
+impl Outcome {
+    /// The stats, or the error.
+    pub fn into_result(self) -> Result<Stats> {
+        match self.error {
+            Some(e) => Err(e),
+            None => Ok(self.stats),
+        }
+    }
+}
+
+fn read_stage(mut source: Box<dyn Source>, tx: Sender<Frame>) -> (u64, Result<()>) {
+    let mut n = 0;
+    loop {
+        match source.read_frame() {
+            Ok(Some(f)) => {
+                if tx.send(f).is_err() {
+                    return (n, Err(Error::Aborted));
+                }
+                n += 1;
+            }
+            Ok(None) => return (n, Ok(())),
+            Err(e) => return (n, Err(e)),
+        }
+    }
+}
+
+fn process_stage(mut engine: Engine, rx: Receiver<Frame>, tx: Sender<Frame>) -> Result<()> {
+    let drain = |engine: &mut Engine| -> Result<bool> {
+        loop {
+            match engine.pop()? {
+                Pop::Ready(f) => tx.send(f).map_err(|_| Error::Aborted)?,
+                Pop::NotYet => return Ok(false),
+                Pop::Done => return Ok(true),
+            }
+        }
+    };
+    for frame in rx {
+        engine.push(frame)?;
+        drain(&mut engine)?;
+    }
+    engine.flush();
+    drain(&mut engine)?;
+    Ok(())
+}
+
+/// Runs `source -> engine -> sink`, calling `on_frame` after each frame is
+/// written. The sink is finished (flushed) whenever the writer itself did
+/// not fail, so the frames written form a valid stream.
+pub fn run(
+    source: Box<dyn Source>,
+    mut sink: Box<dyn Sink>,
+    engine: Engine,
+    opts: Options,
+    on_frame: &mut dyn FnMut(&Frame),
+) -> Outcome {
+    let start = Instant::now();
+    let cap = opts.capacity.max(1);
+    let (in_tx, in_rx) = bounded::<Frame>(cap);
+    let (out_tx, out_rx) = bounded::<Frame>(cap);
+
+    let reader = thread::Builder::new()
+        .name("flowsr-read".into())
+        .spawn(move || read_stage(source, in_tx));
+    let pool = opts.pool.clone();
+    let sr = thread::Builder::new()
+        .name("flowsr-sr".into())
+        .spawn(move || match pool {
+            Some(p) => p.install(|| process_stage(engine, in_rx, out_tx)),
+            None => process_stage(engine, in_rx, out_tx),
+        });
+
+    let mut written = 0;
+    let mut write_result = Ok(());
+    for frame in out_rx.iter() {
+        if let Err(e) = sink.write_frame(&frame) {
+            write_result = Err(e);
+            break;
+        }
+        written += 1;
+        on_frame(&frame);
+    }
+    // Unblocks the sr stage if the writer stopped early.
+    drop(out_rx);
+
+    let (frames_read, read_result) = match reader {
+        Ok(h) => h.join().unwrap_or_else(|_| (0, Err(panic_error("reader")))),
+        Err(e) => (0, Err(Error::io("cannot start the reader thread", e))),
+    };
+    let sr_result = match sr {
+        Ok(h) => h.join().unwrap_or_else(|_| Err(panic_error("processing"))),
+        Err(e) => Err(Error::io("cannot start the processing thread", e)),
+    };
+    if write_result.is_ok() {
+        write_result = sink.finish();
+    }
+    let error = first_real_error([read_result, sr_result, write_result]);
+    Outcome {
+        stats: Stats {
+            frames_read,
+            frames_written: written,
+            elapsed: start.elapsed(),
+        },
+        error,
+    }
+}
+
+fn panic_error(stage: &str) -> Error {
+    Error::Unsupported(format!(
+        "internal error: the {stage} stage panicked (please report this)"
+    ))
+}
+
+/// The first error that is not a consequence of another stage stopping.
+fn first_real_error<const N: usize>(results: [Result<()>; N]) -> Option<Error> {
+    let mut aborted = None;
+    for r in results {
+        match r {
+            Err(Error::Aborted) => aborted = Some(Error::Aborted),
+            Err(e) => return Some(e),
+            Ok(()) => {}
+        }
+    }
+    aborted
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::{Config, Preset};
+    use crate::frame::{Chroma, FrameMeta, PixelFormat};
+    use crate::io::{ColorInfo, StreamInfo};
+    use std::sync::Mutex;
+
+    fn info() -> StreamInfo {
+        StreamInfo {
+            width: 4,
+            height: 2,
+            format: PixelFormat::new(Chroma::Mono, 8).unwrap(),
+            frame_rate: None,
+            frame_count: None,
+            color: ColorInfo::guess_for_video(2, None),
+            y4m_tokens: vec![],
+        }
+    }
+
+    /// Yields `n` frames, then optionally fails.
+    struct VecSource {
+        info: StreamInfo,
+        next: u64,
+        n: u64,
+        fail_at_end: bool,
+    }
+
+    impl Source for VecSource {
+        fn info(&self) -> &StreamInfo {
+            &self.info
+        }
+        fn read_frame(&mut self) -> Result<Option<Frame>> {
+            if self.next == self.n {
+                return if self.fail_at_end {
+                    Err(Error::TruncatedFrame {
+                        index: self.n,
+                        expected: 8,
+                        got: 3,
+                    })
+                } else {
+                    Ok(None)
+                };
+            }
+            let meta = FrameMeta {
+                index: self.next,
+                pts: Some(self.next as i64),
+            };
+            self.next += 1;
+            Ok(Some(Frame::new(self.info.format, 4, 2, meta)))
+        }
+    }
+
+    struct VecSink {
+        got: Arc<Mutex<Vec<u64>>>,
+        fail_after: Option<usize>,
+        finished: Arc<Mutex<bool>>,
+    }
+
+    impl Sink for VecSink {
+        fn write_frame(&mut self, f: &Frame) -> Result<()> {
+            let mut g = self.got.lock().unwrap();
+            if Some(g.len()) == self.fail_after {
+                return Err(Error::io(
+                    "cannot write to test",
+                    std::io::Error::from(std::io::ErrorKind::BrokenPipe),
+                ));
+            }
+            g.push(f.meta.index);
+            Ok(())
+        }
+        fn finish(&mut self) -> Result<()> {
+            *self.finished.lock().unwrap() = true;
+            Ok(())
+        }
+    }
+
+    fn go(n: u64, fail_at_end: bool, fail_after: Option<usize>) -> (Outcome, Vec<u64>, bool) {
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let finished = Arc::new(Mutex::new(false));
+        let src = VecSource {
+            info: info(),
+            next: 0,
+            n,
+            fail_at_end,
+        };
+        let sink = VecSink {
+            got: got.clone(),
+            fail_after,
+            finished: finished.clone(),
+        };
+        let cfg = Config {
+            scale: 2,
+            preset: Preset::Fast,
+            interp: None,
+        };
+        let engine = Engine::new(cfg.strategy().unwrap());
+        let out = run(
+            Box::new(src),
+            Box::new(sink),
+            engine,
+            Options::default(),
+            &mut |_| {},
+        );
+        let g = got.lock().unwrap().clone();
+        let fin = *finished.lock().unwrap();
+        (out, g, fin)
+    }
+
+    #[test]
+    fn all_frames_in_order() {
+        for n in [0, 1, 2, 3, 30] {
+            let (out, got, fin) = go(n, false, None);
+            assert!(out.error.is_none());
+            assert_eq!(got, (0..n).collect::<Vec<_>>());
+            assert_eq!(out.stats.frames_written, n);
+            assert!(fin);
+        }
+    }
+
+    #[test]
+    fn input_error_after_frames_written() {
+        let (out, got, fin) = go(5, true, None);
+        assert!(matches!(
+            out.error,
+            Some(Error::TruncatedFrame { index: 5, .. })
+        ));
+        assert_eq!(got, vec![0, 1, 2, 3, 4]);
+        assert!(fin, "frames before the error form a finished stream");
+    }
+
+    #[test]
+    fn writer_error_wins_over_aborted_stages() {
+        let (out, got, fin) = go(50, false, Some(3));
+        let e = out.error.expect("an error");
+        assert!(e.is_broken_pipe(), "{e}");
+        assert_eq!(got, vec![0, 1, 2]);
+        assert!(!fin);
+    }
+}
