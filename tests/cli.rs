@@ -1,0 +1,227 @@
+//! The binary end to end: Y4M through stdin/stdout and files, formats,
+//! sizes, malformed input, pipes.
+
+mod common;
+
+use common::*;
+use std::io::Read;
+use std::process::Stdio;
+
+/// Nearest-neighbour x`s` output, decimated back, is exactly the input:
+/// so frame k of the output must come from frame k of the input.
+fn decimate(plane: &[u8], w: usize, h: usize, s: usize) -> Vec<u8> {
+    (0..h / s)
+        .flat_map(|y| (0..w / s).map(move |x| plane[y * s * w + x * s]))
+        .collect()
+}
+
+#[test]
+fn frame_count_and_order_preserved() {
+    for n in [1usize, 2, 3, 30] {
+        let input = sample(n);
+        let out = run(&["--interp", "nearest", "-q", "-", "-"], &input.to_bytes());
+        assert!(out.status.success(), "{}", stderr(&out));
+        let got = parse(&out.stdout, frame_bytes(352, 288, 176, 144, 1));
+        assert_eq!(got.frames.len(), n, "frame count for {n}");
+        for (k, (a, b)) in input.frames.iter().zip(&got.frames).enumerate() {
+            let (y_in, _, _) = sample_planes(a);
+            assert_eq!(decimate(&b[..352 * 288], 352, 288, 2), y_in, "frame {k} of {n}");
+        }
+    }
+}
+
+#[test]
+fn header_scaled_and_kept() {
+    let input = std::fs::read(root().join("tests/data/tiny.y4m")).unwrap();
+    let out = run(&["-s", "3", "-", "-"], &input);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let got = parse(&out.stdout, frame_bytes(144, 96, 72, 48, 1));
+    assert_eq!(
+        got.tokens.join(" "),
+        "W144 H96 F30000:1001 Ip A128:117 C420mpeg2 XYSCSS=420MPEG2"
+    );
+    assert_eq!(got.frames.len(), 3);
+    assert!(out.stdout.len() > 0 && !stderr(&out).contains("panicked"));
+}
+
+/// Builds a stream from the sample's real pictures in another layout.
+fn build(n: usize, w: usize, h: usize, tag: &str) -> (Vec<u8>, usize, usize, usize) {
+    let src = sample(n);
+    let (chroma_w, chroma_h, bps) = match tag {
+        "444" => (w, h, 1),
+        "420p10" => (w.div_ceil(2), h.div_ceil(2), 2),
+        "mono" => (0, 0, 1),
+        _ => (w.div_ceil(2), h.div_ceil(2), 1),
+    };
+    let frames = src
+        .frames
+        .iter()
+        .map(|f| {
+            let (y, u, v) = sample_planes(f);
+            let mut out = crop(y, 176, w, h);
+            if tag == "444" {
+                // Chroma from the real 4:2:0 planes, repeated to full size.
+                for p in [u, v] {
+                    for yy in 0..h {
+                        for xx in 0..w {
+                            out.push(p[(yy / 2) * 88 + xx / 2]);
+                        }
+                    }
+                }
+            } else if chroma_w > 0 {
+                out.extend(crop(u, 88, chroma_w, chroma_h));
+                out.extend(crop(v, 88, chroma_w, chroma_h));
+            }
+            if bps == 2 {
+                out.iter().flat_map(|&b| ((b as u16) << 2 | 3).to_le_bytes()).collect()
+            } else {
+                out
+            }
+        })
+        .collect();
+    let y = Y4m {
+        tokens: vec![
+            format!("W{w}"),
+            format!("H{h}"),
+            "F25:1".into(),
+            format!("C{tag}"),
+        ],
+        frames,
+    };
+    (y.to_bytes(), chroma_w, chroma_h, bps)
+}
+
+#[test]
+fn formats_and_odd_sizes() {
+    for (w, h, tag) in [
+        (176, 144, "420jpeg"),
+        (176, 144, "444"),
+        (176, 144, "420p10"),
+        (175, 143, "420jpeg"),
+        (175, 143, "420p10"),
+        (33, 17, "mono"),
+    ] {
+        let (bytes, cw, ch, bps) = build(2, w, h, tag);
+        let out = run(&["-q", "-", "-"], &bytes);
+        assert!(out.status.success(), "{tag} {w}x{h}: {}", stderr(&out));
+        let (ow, oh) = (2 * w, 2 * h);
+        let (ocw, och) = match tag {
+            "444" => (ow, oh),
+            "mono" => (0, 0),
+            _ => (ow.div_ceil(2), oh.div_ceil(2)),
+        };
+        assert!(cw == 0 || cw * 2 >= ocw);
+        let _ = ch;
+        let got = parse(&out.stdout, frame_bytes(ow, oh, ocw, och, bps));
+        assert_eq!(got.frames.len(), 2, "{tag} {w}x{h}");
+        assert_eq!((got.width(), got.height()), (ow, oh));
+        assert_eq!(got.tag('C'), Some(tag));
+        if bps == 2 {
+            // 10-bit stays 10-bit: every sample within 0..=1023, and the
+            // low bits carry information (not an 8-bit result shifted).
+            let vals: Vec<u16> = got.frames[0]
+                .chunks_exact(2)
+                .map(|c| u16::from_le_bytes([c[0], c[1]]))
+                .collect();
+            assert!(vals.iter().all(|&v| v <= 1023));
+            assert!(vals.iter().any(|&v| v & 3 != 3));
+            assert!(vals.iter().any(|&v| v > 255));
+        }
+    }
+}
+
+#[test]
+fn malformed_headers_fail_cleanly() {
+    let cases: &[(&[u8], &str)] = &[
+        (b"", "empty"),
+        (b"RIFF\x00\x00\x00\x00WAVEfmt ", "not a YUV4MPEG2"),
+        (b"YUV4MPEG2 W2 H2 C420", "newline"),
+        (b"YUV4MPEG2 W0 H2\nFRAME\n", "positive"),
+        (b"YUV4MPEG2 W-4 H2\nFRAME\n", "positive"),
+        (b"YUV4MPEG2 W4 H2 Cfoo\nFRAME\n", "unsupported colour space"),
+        (b"YUV4MPEG2 W4 H2 C420 C444\n", "twice"),
+        (b"YUV4MPEG2 W4294967296 H4294967296 C444\nFRAME\n", "exceeds the limit"),
+        (b"YUV4MPEG2 W4 H4 C420\nFRAMX\n", "FRAME marker"),
+    ];
+    for (input, want) in cases {
+        let out = run(&["-", "-"], input);
+        assert_clean_failure(&out, want);
+    }
+}
+
+#[test]
+fn truncated_last_frame_is_an_error() {
+    let mut bytes = sample(3).to_bytes();
+    bytes.truncate(bytes.len() - 1000);
+    let out = run(&["-q", "-", "-"], &bytes);
+    assert_clean_failure(&out, "frame 2 is truncated");
+    assert!(stderr(&out).contains("2 frames before it were written"));
+    // The two whole frames were still written, as a valid stream.
+    let got = parse(&out.stdout, frame_bytes(352, 288, 176, 144, 1));
+    assert_eq!(got.frames.len(), 2);
+}
+
+#[test]
+fn closed_output_pipe_ends_quietly() {
+    let mut child = bin()
+        .args([sample_path().to_str().unwrap(), "-"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut buf = [0u8; 1000];
+    child.stdout.as_mut().unwrap().read_exact(&mut buf).unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = stderr(&out);
+    assert!(buf.starts_with(b"YUV4MPEG2 W352 H288"));
+    assert!(out.status.success(), "exit {:?}: {err}", out.status);
+    assert!(!err.contains("panicked") && !err.contains("error"), "{err}");
+}
+
+#[test]
+fn files_in_and_out() {
+    let dir = temp_dir("files");
+    let out_path = dir.join("out.y4m");
+    let out = bin()
+        .args(["-q", "-s", "4"])
+        .arg(root().join("tests/data/tiny.y4m"))
+        .arg(&out_path)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(out.stdout.is_empty(), "nothing on stdout when writing a file");
+    let got = parse(
+        &std::fs::read(&out_path).unwrap(),
+        frame_bytes(192, 128, 96, 64, 1),
+    );
+    assert_eq!(got.frames.len(), 3);
+}
+
+#[test]
+fn usage_errors() {
+    let out = bin().output().unwrap();
+    assert!(!out.status.success());
+    let tiny = root().join("tests/data/tiny.y4m");
+    let tiny = tiny.to_str().unwrap();
+    for (args, want) in [
+        (vec!["-s", "1", tiny, "-"], "scale 1"),
+        (vec![tiny, "out.avi"], "unknown file type"),
+        (vec!["/nonexistent/in.y4m", "-"], "cannot open"),
+        (vec![tiny, "/nonexistent/dir/out.y4m"], "cannot create"),
+        (vec![tiny, tiny], "also the input"),
+    ] {
+        let o = bin().args(&args).output().unwrap();
+        assert_clean_failure(&o, want);
+    }
+    assert!(std::fs::metadata(tiny).unwrap().len() > 0, "input untouched");
+}
+
+#[test]
+fn thread_count_does_not_change_output() {
+    let input = sample(3).to_bytes();
+    let one = run(&["-q", "-t", "1", "-", "-"], &input);
+    let four = run(&["-q", "-t", "4", "-", "-"], &input);
+    assert!(one.status.success() && four.status.success());
+    assert_eq!(one.stdout, four.stdout);
+}
