@@ -328,7 +328,10 @@ mod tests {
     #[test]
     fn odd_sizes_round_chroma_up() {
         let f = PixelFormat::new(Chroma::C420, 8).unwrap();
-        assert_eq!(f.plane_sizes(175, 143), vec![(175, 143), (88, 72), (88, 72)]);
+        assert_eq!(
+            f.plane_sizes(175, 143),
+            vec![(175, 143), (88, 72), (88, 72)]
+        );
         let f = PixelFormat::new(Chroma::C422, 10).unwrap();
         assert_eq!(f.plane_sizes(5, 3), vec![(5, 3), (3, 3), (3, 3)]);
         assert_eq!(f.frame_bytes(5, 3), Some((15 + 18) * 2));
@@ -356,7 +359,10 @@ mod tests {
     fn depth_is_validated() {
         assert!(PixelFormat::new(Chroma::C420, 7).is_err());
         assert!(PixelFormat::new(Chroma::C420, 17).is_err());
-        assert_eq!(PixelFormat::new(Chroma::C420, 10).unwrap().max_value(), 1023.0);
+        assert_eq!(
+            PixelFormat::new(Chroma::C420, 10).unwrap().max_value(),
+            1023.0
+        );
     }
 
     #[test]

@@ -204,8 +204,14 @@ mod tests {
         assert_eq!(yuv8(LIM709, [255.0, 0.0, 0.0]), [63.0, 102.0, 240.0]);
         // 10-bit limited white and black scale by 4.
         let c = RgbToYuv::new(8, 10, LIM709);
-        assert_eq!(c.convert(255.0, 255.0, 255.0).map(|v| v.round()), [940.0, 512.0, 512.0]);
-        assert_eq!(c.convert(0.0, 0.0, 0.0).map(|v| v.round()), [64.0, 512.0, 512.0]);
+        assert_eq!(
+            c.convert(255.0, 255.0, 255.0).map(|v| v.round()),
+            [940.0, 512.0, 512.0]
+        );
+        assert_eq!(
+            c.convert(0.0, 0.0, 0.0).map(|v| v.round()),
+            [64.0, 512.0, 512.0]
+        );
     }
 
     #[test]
@@ -230,7 +236,9 @@ mod tests {
             for &g in &values {
                 for &b in &values {
                     let yuv = fwd.convert(r, g, b).map(|v| quantize(v, max));
-                    let rgb = inv.convert(yuv[0], yuv[1], yuv[2]).map(|v| quantize(v, max));
+                    let rgb = inv
+                        .convert(yuv[0], yuv[1], yuv[2])
+                        .map(|v| quantize(v, max));
                     for (a, b) in rgb.iter().zip([r, g, b]) {
                         worst = worst.max((a - b).abs());
                     }
