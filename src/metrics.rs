@@ -28,9 +28,13 @@
 //! per-plane means; sizes, formats and frame counts must agree
 //! ([`Error::Mismatch`] otherwise).
 
+use std::fmt;
+
 use rayon::prelude::*;
 
-use crate::frame::Plane;
+use crate::error::{Error, Result};
+use crate::frame::{Chroma, Frame, PixelFormat, Plane};
+use crate::io::Source;
 
 /// Side of the SSIM window.
 pub const SSIM_WINDOW: usize = 11;
@@ -177,6 +181,294 @@ pub fn ssim_xy(a: &Plane, b: &Plane, peak: f64, crop_x: usize, crop_y: usize) ->
     Some(band_sums.iter().sum::<f64>() / (ow * oh) as f64)
 }
 
+/// Names of the planes in frame order.
+pub const PLANE_NAMES: [&str; 3] = ["Y", "U", "V"];
+
+/// The crop of plane `index` (0 = luma) of a `chroma` frame for a luma crop
+/// of `crop`: chroma divides by the subsampling factor in each direction,
+/// rounding up. Returns `(crop_x, crop_y)`.
+pub fn plane_crop(chroma: Chroma, index: usize, crop: usize) -> (usize, usize) {
+    if index == 0 {
+        return (crop, crop);
+    }
+    let (sx, sy) = chroma.subsampling();
+    (crop.div_ceil(sx), crop.div_ceil(sy))
+}
+
+/// PSNR and SSIM of one plane.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneScore {
+    /// dB; infinite for identical planes.
+    pub psnr: f64,
+    /// `None` when the cropped plane is smaller than the 11x11 window.
+    pub ssim: Option<f64>,
+}
+
+/// Scores of one frame: Y, U, V (only Y for mono), in [`PLANE_NAMES`] order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameScore {
+    pub planes: Vec<PlaneScore>,
+}
+
+fn describe(f: &Frame) -> String {
+    format!(
+        "{}x{} {} {}-bit",
+        f.width,
+        f.height,
+        f.format.chroma.name(),
+        f.format.depth
+    )
+}
+
+/// Scores `test` against `reference` with a luma crop of `crop` (chroma crop
+/// per [`plane_crop`]) and the depth's peak ([`PixelFormat::max_value`]).
+///
+/// [`Error::Mismatch`] if the frames differ in size, format or plane sizes;
+/// [`Error::InvalidArgument`] if the crop leaves nothing of some plane.
+pub fn score_frame(reference: &Frame, test: &Frame, crop: usize) -> Result<FrameScore> {
+    let same_planes = reference.planes.len() == test.planes.len()
+        && reference
+            .planes
+            .iter()
+            .zip(&test.planes)
+            .all(|(a, b)| a.width() == b.width() && a.height() == b.height());
+    if reference.format != test.format
+        || reference.width != test.width
+        || reference.height != test.height
+        || !same_planes
+    {
+        return Err(Error::Mismatch(format!(
+            "reference is {}, test is {}",
+            describe(reference),
+            describe(test)
+        )));
+    }
+    let format: PixelFormat = reference.format;
+    let peak = format.max_value() as f64;
+    let mut planes = Vec::with_capacity(reference.planes.len());
+    for (i, (a, b)) in reference.planes.iter().zip(&test.planes).enumerate() {
+        let (cx, cy) = plane_crop(format.chroma, i, crop);
+        if a.width() <= 2 * cx || a.height() <= 2 * cy {
+            return Err(Error::InvalidArgument(format!(
+                "crop {crop} (crop {cx}x{cy} on this plane) leaves nothing of the {}x{} {} plane",
+                a.width(),
+                a.height(),
+                PLANE_NAMES.get(i).unwrap_or(&"?")
+            )));
+        }
+        planes.push(PlaneScore {
+            psnr: psnr_xy(a, b, peak, cx, cy),
+            ssim: ssim_xy(a, b, peak, cx, cy),
+        });
+    }
+    Ok(FrameScore { planes })
+}
+
+/// Sums frame scores into per-plane means.
+#[derive(Clone, Debug, Default)]
+pub struct Accumulator {
+    frames: u64,
+    psnr_sum: Vec<f64>,
+    ssim_sum: Vec<f64>,
+    ssim_frames: Vec<u64>,
+}
+
+impl Accumulator {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds one frame. [`Error::Mismatch`] if its plane count differs from
+    /// the first frame's.
+    pub fn push(&mut self, score: &FrameScore) -> Result<()> {
+        let n = score.planes.len();
+        if self.frames == 0 {
+            self.psnr_sum = vec![0.0; n];
+            self.ssim_sum = vec![0.0; n];
+            self.ssim_frames = vec![0; n];
+        } else if n != self.psnr_sum.len() {
+            return Err(Error::Mismatch(format!(
+                "frame {} has {n} planes, earlier frames {}",
+                self.frames,
+                self.psnr_sum.len()
+            )));
+        }
+        for (i, p) in score.planes.iter().enumerate() {
+            self.psnr_sum[i] += p.psnr;
+            if let Some(s) = p.ssim {
+                self.ssim_sum[i] += s;
+                self.ssim_frames[i] += 1;
+            }
+        }
+        self.frames += 1;
+        Ok(())
+    }
+
+    /// Frames added so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// Means so far. With no frames, the report has no planes.
+    pub fn report(&self) -> Report {
+        let n = self.frames as f64;
+        let planes = (0..self.psnr_sum.len())
+            .map(|i| PlaneMean {
+                name: PLANE_NAMES.get(i).copied().unwrap_or("?"),
+                psnr: self.psnr_sum[i] / n,
+                // A mean over every frame or none: never over a subset.
+                ssim: (self.ssim_frames[i] == self.frames).then(|| self.ssim_sum[i] / n),
+            })
+            .collect();
+        Report {
+            frames: self.frames,
+            planes,
+        }
+    }
+}
+
+/// Mean scores of one plane over a stream.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlaneMean {
+    /// "Y", "U" or "V".
+    pub name: &'static str,
+    /// Mean PSNR in dB over frames (infinite if any frame is identical).
+    pub psnr: f64,
+    /// Mean SSIM over frames; `None` if the plane is too small for SSIM.
+    pub ssim: Option<f64>,
+}
+
+/// Per-plane means over a stream, and the number of frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    pub frames: u64,
+    /// Y, U, V (only Y for mono); empty if there were no frames.
+    pub planes: Vec<PlaneMean>,
+}
+
+impl Report {
+    /// The luma means, if there were any frames.
+    pub fn luma(&self) -> Option<&PlaneMean> {
+        self.planes.first()
+    }
+
+    /// Human-readable lines: the frame count, then one line per plane
+    /// (PSNR to 3 decimals, SSIM to 4, `-` where there is no SSIM).
+    pub fn table(&self) -> String {
+        let mut s = format!("frames: {}\nplane  PSNR(dB)  SSIM\n", self.frames);
+        for p in &self.planes {
+            let ssim = p.ssim.map_or("-".to_string(), |v| format!("{v:.4}"));
+            s += &format!("{:<7}{:<10}{ssim}\n", p.name, format!("{:.3}", p.psnr));
+        }
+        s
+    }
+
+    /// One line in `compare.py`'s key format:
+    /// `psnr_y=31.123 ssim_y=0.9321 frames=30`. `ssim_y` is left out when
+    /// luma has no SSIM, and both are left out when there were no frames.
+    pub fn summary_line(&self) -> String {
+        let mut s = String::new();
+        if let Some(y) = self.luma() {
+            s += &format!("psnr_y={:.3} ", y.psnr);
+            if let Some(v) = y.ssim {
+                s += &format!("ssim_y={v:.4} ");
+            }
+        }
+        s + &format!("frames={}", self.frames)
+    }
+}
+
+impl fmt::Display for Report {
+    /// [`Report::table`] followed by [`Report::summary_line`].
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}{}", self.table(), self.summary_line())
+    }
+}
+
+/// Scores `test` against `reference`, pairing frames in order, with a luma
+/// crop of `crop` pixels per side (see the module doc). Reads one frame of
+/// each at a time.
+///
+/// Errors: read errors of either stream; [`Error::Mismatch`] naming the
+/// frame when a pair differs in size or format, or when one stream has more
+/// frames than the other (both counts stated; the longer stream is read to
+/// its end to count it); [`Error::InvalidArgument`] when the crop leaves
+/// nothing of a plane or both streams are empty.
+pub fn compare(reference: &mut dyn Source, test: &mut dyn Source, crop: usize) -> Result<Report> {
+    compare_frames(
+        std::iter::from_fn(|| reference.read_frame().transpose()),
+        std::iter::from_fn(|| test.read_frame().transpose()),
+        crop,
+    )
+}
+
+/// [`compare`] over two iterators of frames.
+pub fn compare_frames<R, T>(reference: R, test: T, crop: usize) -> Result<Report>
+where
+    R: IntoIterator<Item = Result<Frame>>,
+    T: IntoIterator<Item = Result<Frame>>,
+{
+    let mut reference = reference.into_iter();
+    let mut test = test.into_iter();
+    let mut acc = Accumulator::new();
+    loop {
+        let n = acc.frames();
+        match (reference.next().transpose()?, test.next().transpose()?) {
+            (None, None) => break,
+            (Some(r), Some(t)) => {
+                let score = score_frame(&r, &t, crop).map_err(|e| match e {
+                    Error::Mismatch(m) => Error::Mismatch(format!("frame {n}: {m}")),
+                    e => e,
+                })?;
+                acc.push(&score)?;
+            }
+            (Some(_), None) => {
+                return Err(count_mismatch(n, "reference", "test", reference));
+            }
+            (None, Some(_)) => {
+                return Err(count_mismatch(n, "test", "reference", test));
+            }
+        }
+    }
+    if acc.frames() == 0 {
+        return Err(Error::InvalidArgument(
+            "nothing to compare: both streams are empty".into(),
+        ));
+    }
+    Ok(acc.report())
+}
+
+/// The error for `longer` having more than `n` frames, where `shorter` has
+/// exactly `n`; `rest` is `longer` after its frame `n`.
+fn count_mismatch(
+    n: u64,
+    longer: &str,
+    shorter: &str,
+    rest: impl Iterator<Item = Result<Frame>>,
+) -> Error {
+    let mut count = n + 1;
+    for f in rest {
+        match f {
+            Ok(_) => count += 1,
+            Err(e) => {
+                return Error::Mismatch(format!(
+                    "frame count differs: {shorter} has {n} frames, {longer} has at least \
+                     {count} (frame {n} has no partner; reading the rest failed: {e})"
+                ));
+            }
+        }
+    }
+    let (r, t) = if longer == "reference" {
+        (count, n)
+    } else {
+        (n, count)
+    };
+    Error::Mismatch(format!(
+        "frame count differs: reference has {r} frames, test has {t} \
+         (frame {n} has no partner)"
+    ))
+}
+
 /// The normalised 11-tap Gaussian, sigma 1.5.
 fn gaussian_window() -> [f64; SSIM_WINDOW] {
     let c = (SSIM_WINDOW / 2) as f64;
@@ -278,6 +570,21 @@ mod tests {
             }
         }
         sum / (ow * oh) as f64
+    }
+
+    #[test]
+    fn window_is_the_normalised_sigma_1_5_gaussian() {
+        // Values from y4m.py's numpy expression.
+        let g = gaussian_window();
+        for (i, want) in [
+            (0, 0.00102838008447911),
+            (3, 0.10936068950970002),
+            (5, 0.26601172486179436),
+        ] {
+            assert!((g[i] - want).abs() < 1e-15, "g[{i}] = {}", g[i]);
+            assert_eq!(g[i], g[10 - i]);
+        }
+        assert!((g.iter().sum::<f64>() - 1.0).abs() < 1e-15);
     }
 
     #[test]
@@ -408,5 +715,300 @@ mod tests {
         assert_eq!(ssim(&a, &a, 255.0, 50), None);
         assert!(ssim_xy(&a, &a, 255.0, 4, 0).is_some());
         assert_eq!(ssim_xy(&a, &a, 255.0, 0, 5), None);
+    }
+    // ---- frames and streams ----
+
+    use crate::frame::FrameMeta;
+    use crate::io::{ColorInfo, ColorRange, Matrix, StreamInfo};
+
+    /// A frame whose plane `i` is `f(i, x, y)`.
+    fn frame(
+        chroma: Chroma,
+        depth: u8,
+        w: usize,
+        h: usize,
+        f: impl Fn(usize, usize, usize) -> f32,
+    ) -> Frame {
+        let format = PixelFormat::new(chroma, depth).unwrap();
+        let planes = format
+            .plane_sizes(w, h)
+            .into_iter()
+            .enumerate()
+            .map(|(i, (pw, ph))| Plane::from_fn(pw, ph, |x, y| f(i, x, y)))
+            .collect();
+        Frame::from_planes(format, w, h, planes, FrameMeta::default()).unwrap()
+    }
+
+    fn pattern(i: usize, x: usize, y: usize) -> f32 {
+        (((x * 7 + y * 13 + i * 31) * 2654435761usize) % 200) as f32 + 20.0
+    }
+
+    struct VecSource {
+        info: StreamInfo,
+        frames: std::vec::IntoIter<Frame>,
+    }
+
+    impl VecSource {
+        fn new(frames: Vec<Frame>) -> Self {
+            let f = &frames[0];
+            let info = StreamInfo {
+                width: f.width,
+                height: f.height,
+                format: f.format,
+                frame_rate: Some((25, 1)),
+                frame_count: Some(frames.len() as u64),
+                color: ColorInfo {
+                    matrix: Matrix::Bt601,
+                    range: ColorRange::Limited,
+                },
+                y4m_tokens: Vec::new(),
+            };
+            VecSource {
+                info,
+                frames: frames.into_iter(),
+            }
+        }
+    }
+
+    impl Source for VecSource {
+        fn info(&self) -> &StreamInfo {
+            &self.info
+        }
+        fn read_frame(&mut self) -> Result<Option<Frame>> {
+            Ok(self.frames.next())
+        }
+    }
+
+    #[test]
+    fn chroma_crop_is_divided_rounding_up() {
+        assert_eq!(plane_crop(Chroma::C420, 0, 3), (3, 3));
+        assert_eq!(plane_crop(Chroma::C420, 1, 3), (2, 2));
+        assert_eq!(plane_crop(Chroma::C420, 2, 8), (4, 4));
+        assert_eq!(plane_crop(Chroma::C422, 1, 3), (2, 3));
+        assert_eq!(plane_crop(Chroma::C444, 2, 3), (3, 3));
+        // The rule is applied: 4:2:0 chroma differing only in a 2-pixel
+        // border is identical under luma crop 3 (chroma crop 2, not 1).
+        let a = frame(Chroma::C420, 8, 30, 30, pattern);
+        let b = frame(Chroma::C420, 8, 30, 30, |i, x, y| {
+            let edge = i > 0 && (x < 2 || y < 2 || x >= 13 || y >= 13);
+            pattern(i, x, y) + if edge { 9.0 } else { 0.0 }
+        });
+        let s = score_frame(&a, &b, 3).unwrap();
+        assert_eq!(s.planes.len(), 3);
+        assert!(s.planes.iter().all(|p| p.psnr == f64::INFINITY));
+        assert!(score_frame(&a, &b, 2).unwrap().planes[1].psnr.is_finite());
+        assert_eq!(s.planes[0].ssim, Some(1.0));
+        // 15x15 chroma less 2x2 crop is 11x11: one SSIM window.
+        assert_eq!(s.planes[1].ssim, Some(1.0));
+        assert_eq!(score_frame(&a, &b, 5).unwrap().planes[1].ssim, None); // 9x9
+    }
+
+    #[test]
+    fn frame_scores_use_the_depth_peak() {
+        let a = frame(Chroma::Mono, 10, 20, 16, |_, x, y| (x * 40 + y) as f32);
+        let b = frame(Chroma::Mono, 10, 20, 16, |_, x, y| {
+            (x * 40 + y) as f32 + 2.0
+        });
+        let s = score_frame(&a, &b, 1).unwrap();
+        assert_eq!(s.planes.len(), 1);
+        let want = 10.0 * (1023.0f64 * 1023.0 / 4.0).log10();
+        assert!((s.planes[0].psnr - want).abs() < 1e-12);
+        let pk = 1023.0;
+        assert_eq!(s.planes[0].ssim, ssim(&a.planes[0], &b.planes[0], pk, 1));
+    }
+
+    #[test]
+    fn crop_that_leaves_nothing_is_an_error() {
+        let a = frame(Chroma::C420, 8, 16, 16, pattern);
+        // Luma 16 - 2*8 = 0.
+        let e = score_frame(&a, &a, 8).unwrap_err();
+        assert!(matches!(e, Error::InvalidArgument(_)), "{e}");
+        // Luma keeps 2x2 but chroma (8x8, crop 4) keeps nothing.
+        let e = score_frame(&a, &a, 7).unwrap_err();
+        assert!(e.to_string().contains("U plane"), "{e}");
+    }
+
+    #[test]
+    fn compare_means_over_frames() {
+        let offsets = [1.0f32, 2.0, 4.0];
+        let refs: Vec<Frame> = (0..3)
+            .map(|_| frame(Chroma::C420, 8, 32, 24, pattern))
+            .collect();
+        let tests: Vec<Frame> = offsets
+            .iter()
+            .map(|&d| frame(Chroma::C420, 8, 32, 24, |i, x, y| pattern(i, x, y) + d))
+            .collect();
+        let report = compare(
+            &mut VecSource::new(refs.clone()),
+            &mut VecSource::new(tests.clone()),
+            2,
+        )
+        .unwrap();
+        assert_eq!(report.frames, 3);
+        assert_eq!(report.planes.len(), 3);
+        let want: f64 = offsets
+            .iter()
+            .map(|&d| 10.0 * (255.0f64 * 255.0 / (d as f64 * d as f64)).log10())
+            .sum::<f64>()
+            / 3.0;
+        for p in &report.planes {
+            assert!((p.psnr - want).abs() < 1e-9, "{} {}", p.name, p.psnr);
+        }
+        let want_ssim: f64 = refs
+            .iter()
+            .zip(&tests)
+            .map(|(r, t)| ssim(&r.planes[0], &t.planes[0], 255.0, 2).unwrap())
+            .sum::<f64>()
+            / 3.0;
+        assert!((report.planes[0].ssim.unwrap() - want_ssim).abs() < 1e-12);
+        // Chroma is 16x12, less 1 each side: 14x10, too small for SSIM.
+        assert_eq!(report.planes[1].ssim, None);
+        assert_eq!(report.planes[2].name, "V");
+    }
+
+    #[test]
+    fn frame_count_mismatch_names_both_counts() {
+        let f = frame(Chroma::C420, 8, 24, 24, pattern);
+        let e = compare(
+            &mut VecSource::new(vec![f.clone(); 3]),
+            &mut VecSource::new(vec![f.clone(); 5]),
+            0,
+        )
+        .unwrap_err();
+        let m = match &e {
+            Error::Mismatch(m) => m.clone(),
+            e => panic!("not a mismatch: {e}"),
+        };
+        assert!(m.contains("reference has 3 frames, test has 5"), "{m}");
+        assert!(m.contains("frame 3"), "{m}");
+        let e = compare(
+            &mut VecSource::new(vec![f.clone(); 4]),
+            &mut VecSource::new(vec![f.clone(); 1]),
+            0,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("reference has 4 frames, test has 1"),
+            "{e}"
+        );
+        // An empty test stream.
+        let e = compare_frames(vec![Ok(f.clone())], Vec::new(), 0).unwrap_err();
+        assert!(
+            e.to_string().contains("reference has 1 frames, test has 0"),
+            "{e}"
+        );
+        assert!(matches!(
+            compare_frames(Vec::new(), Vec::new(), 0),
+            Err(Error::InvalidArgument(_))
+        ));
+    }
+
+    #[test]
+    fn size_and_format_mismatch_name_the_frame() {
+        let a = frame(Chroma::C420, 8, 24, 24, pattern);
+        let small = frame(Chroma::C420, 8, 24, 22, pattern);
+        let e = compare(
+            &mut VecSource::new(vec![a.clone(), a.clone()]),
+            &mut VecSource::new(vec![a.clone(), small]),
+            0,
+        )
+        .unwrap_err();
+        assert!(matches!(e, Error::Mismatch(_)), "{e}");
+        let m = e.to_string();
+        assert!(m.starts_with("frame 1:"), "{m}");
+        assert!(m.contains("24x24") && m.contains("24x22"), "{m}");
+        let ten = frame(Chroma::C420, 10, 24, 24, pattern);
+        let e = compare_frames(vec![Ok(a.clone())], vec![Ok(ten)], 0).unwrap_err();
+        assert!(matches!(e, Error::Mismatch(_)), "{e}");
+        assert!(e.to_string().contains("10-bit"), "{e}");
+        let c444 = frame(Chroma::C444, 8, 24, 24, pattern);
+        assert!(matches!(score_frame(&a, &c444, 0), Err(Error::Mismatch(_))));
+    }
+
+    #[test]
+    fn read_errors_pass_through() {
+        let a = frame(Chroma::Mono, 8, 24, 24, pattern);
+        let bad = || {
+            Err(Error::Y4mFrame {
+                index: 1,
+                reason: "boom".into(),
+            })
+        };
+        let e =
+            compare_frames(vec![Ok(a.clone()), bad()], vec![Ok(a.clone()), Ok(a)], 0).unwrap_err();
+        assert!(matches!(e, Error::Y4mFrame { .. }), "{e}");
+    }
+
+    #[test]
+    fn report_table_and_summary_line() {
+        let r = Report {
+            frames: 30,
+            planes: vec![
+                PlaneMean {
+                    name: "Y",
+                    psnr: 31.12345,
+                    ssim: Some(0.93214),
+                },
+                PlaneMean {
+                    name: "U",
+                    psnr: 38.4561,
+                    ssim: Some(0.97119),
+                },
+                PlaneMean {
+                    name: "V",
+                    psnr: f64::INFINITY,
+                    ssim: None,
+                },
+            ],
+        };
+        assert_eq!(
+            r.table(),
+            "frames: 30\n\
+             plane  PSNR(dB)  SSIM\n\
+             Y      31.123    0.9321\n\
+             U      38.456    0.9712\n\
+             V      inf       -\n"
+        );
+        assert_eq!(r.summary_line(), "psnr_y=31.123 ssim_y=0.9321 frames=30");
+        assert_eq!(r.to_string(), r.table() + &r.summary_line());
+        let empty = Accumulator::new().report();
+        assert_eq!(empty.summary_line(), "frames=0");
+        let no_ssim = Report {
+            frames: 2,
+            planes: vec![PlaneMean {
+                name: "Y",
+                psnr: 40.0,
+                ssim: None,
+            }],
+        };
+        assert_eq!(no_ssim.summary_line(), "psnr_y=40.000 frames=2");
+    }
+
+    #[test]
+    fn accumulator_refuses_a_change_of_plane_count() {
+        let mut acc = Accumulator::new();
+        let p = PlaneScore {
+            psnr: 30.0,
+            ssim: Some(0.9),
+        };
+        acc.push(&FrameScore { planes: vec![p; 3] }).unwrap();
+        assert!(matches!(
+            acc.push(&FrameScore { planes: vec![p] }),
+            Err(Error::Mismatch(_))
+        ));
+        // SSIM mean only when every frame had one.
+        let q = PlaneScore {
+            psnr: 20.0,
+            ssim: None,
+        };
+        acc.push(&FrameScore {
+            planes: vec![p, q, p],
+        })
+        .unwrap();
+        let r = acc.report();
+        assert_eq!(r.frames, 2);
+        assert_eq!(r.planes[0].ssim, Some(0.9));
+        assert_eq!(r.planes[1].ssim, None);
+        assert_eq!(r.planes[1].psnr, 25.0);
     }
 }
