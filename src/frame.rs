@@ -153,6 +153,17 @@ fn check_pixels(width: u64, height: u64, limit: u64, what: &'static str) -> Resu
     }
 }
 
+/// Rounds a sample to the nearest code in `0..=max` (halves up; NaN is 0).
+/// Written as clamp-then-truncate so that it vectorises.
+#[inline]
+pub fn quantize(v: f32, max: f32) -> u16 {
+    // Comparisons rather than `clamp` (which keeps NaN) so this maps to
+    // packed max/min and a packed truncating convert.
+    let v = if v > 0.0 { v } else { 0.0 };
+    let v = if v < max { v } else { max };
+    (v + 0.5) as i32 as u16
+}
+
 /// A 2-D array of samples, row-major with no padding.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plane<T = f32> {
@@ -353,6 +364,16 @@ mod tests {
         assert!(l.check_output(1920, 1080, 8).is_ok());
         assert!(l.check_output(8192, 8192, 8).is_err());
         assert!(l.check_output(u64::MAX, 2, 2).is_err());
+    }
+
+    #[test]
+    fn quantize_rounds_and_clamps() {
+        assert_eq!(quantize(1.49, 255.0), 1);
+        assert_eq!(quantize(1.5, 255.0), 2);
+        assert_eq!(quantize(-3.0, 255.0), 0);
+        assert_eq!(quantize(300.0, 255.0), 255);
+        assert_eq!(quantize(f32::NAN, 1023.0), 0);
+        assert_eq!(quantize(1022.6, 1023.0), 1023);
     }
 
     #[test]

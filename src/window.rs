@@ -105,7 +105,7 @@ mod tests {
     fn run(n: u64) -> Vec<(Option<u64>, u64, Option<u64>)> {
         let mut w = Window::new();
         let mut out = Vec::new();
-        let mut drain = |w: &mut Window, out: &mut Vec<_>| {
+        let drain = |w: &mut Window, out: &mut Vec<_>| {
             loop {
                 match w.pop() {
                     Pop::Ready(t) => out.push((

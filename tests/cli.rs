@@ -25,7 +25,11 @@ fn frame_count_and_order_preserved() {
         assert_eq!(got.frames.len(), n, "frame count for {n}");
         for (k, (a, b)) in input.frames.iter().zip(&got.frames).enumerate() {
             let (y_in, _, _) = sample_planes(a);
-            assert_eq!(decimate(&b[..352 * 288], 352, 288, 2), y_in, "frame {k} of {n}");
+            assert_eq!(
+                decimate(&b[..352 * 288], 352, 288, 2),
+                y_in,
+                "frame {k} of {n}"
+            );
         }
     }
 }
@@ -41,7 +45,7 @@ fn header_scaled_and_kept() {
         "W144 H96 F30000:1001 Ip A128:117 C420mpeg2 XYSCSS=420MPEG2"
     );
     assert_eq!(got.frames.len(), 3);
-    assert!(out.stdout.len() > 0 && !stderr(&out).contains("panicked"));
+    assert!(!out.stdout.is_empty() && !stderr(&out).contains("panicked"));
 }
 
 /// Builds a stream from the sample's real pictures in another layout.
@@ -73,7 +77,9 @@ fn build(n: usize, w: usize, h: usize, tag: &str) -> (Vec<u8>, usize, usize, usi
                 out.extend(crop(v, 88, chroma_w, chroma_h));
             }
             if bps == 2 {
-                out.iter().flat_map(|&b| ((b as u16) << 2 | 3).to_le_bytes()).collect()
+                out.iter()
+                    .flat_map(|&b| ((b as u16) << 2 | 3).to_le_bytes())
+                    .collect()
             } else {
                 out
             }
@@ -140,7 +146,10 @@ fn malformed_headers_fail_cleanly() {
         (b"YUV4MPEG2 W-4 H2\nFRAME\n", "positive"),
         (b"YUV4MPEG2 W4 H2 Cfoo\nFRAME\n", "unsupported colour space"),
         (b"YUV4MPEG2 W4 H2 C420 C444\n", "twice"),
-        (b"YUV4MPEG2 W4294967296 H4294967296 C444\nFRAME\n", "exceeds the limit"),
+        (
+            b"YUV4MPEG2 W4294967296 H4294967296 C444\nFRAME\n",
+            "exceeds the limit",
+        ),
         (b"YUV4MPEG2 W4 H4 C420\nFRAMX\n", "FRAME marker"),
     ];
     for (input, want) in cases {
@@ -190,7 +199,10 @@ fn files_in_and_out() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(out.stdout.is_empty(), "nothing on stdout when writing a file");
+    assert!(
+        out.stdout.is_empty(),
+        "nothing on stdout when writing a file"
+    );
     let got = parse(
         &std::fs::read(&out_path).unwrap(),
         frame_bytes(192, 128, 96, 64, 1),
@@ -214,7 +226,10 @@ fn usage_errors() {
         let o = bin().args(&args).output().unwrap();
         assert_clean_failure(&o, want);
     }
-    assert!(std::fs::metadata(tiny).unwrap().len() > 0, "input untouched");
+    assert!(
+        std::fs::metadata(tiny).unwrap().len() > 0,
+        "input untouched"
+    );
 }
 
 #[test]

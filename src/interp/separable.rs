@@ -54,7 +54,43 @@ impl WeightTable {
     }
 }
 
-/// Resamples `src` to `out_w` x `out_h` by the factor `scale`.
+/// One phase of an integer-factor horizontal upscale: output `s*i + p`
+/// reads input samples `i + offset ..= i + offset + taps - 1`.
+struct Phase {
+    offset: isize,
+    weight: Vec<f32>,
+}
+
+/// Polyphase form of a horizontal table: with an integer factor every
+/// output of phase `p` has the same weights, so each phase is a short
+/// convolution over contiguous input that the compiler vectorises.
+/// `None` when the factor is not an integer.
+fn phases(table: &WeightTable, scale: f64, method: Method) -> Option<(usize, Vec<Phase>)> {
+    let s = scale as usize;
+    if s as f64 != scale || s == 0 {
+        return None;
+    }
+    let n_out = table.index.len() / table.taps;
+    let phases = (0..s)
+        .map(|p| {
+            // Output s*i + p is centred at i + c in input coordinates, and
+            // its first tap is i + offset, as in `WeightTable::new`.
+            let c = (p as f64 + 0.5) / scale - 0.5;
+            let offset = (c - method.radius()).floor() as isize + 1;
+            // The weights of an interior output of this phase: exactly the
+            // table's (same arithmetic, same normalisation).
+            let o = ((n_out / s / 2) * s + p).min(n_out.saturating_sub(1));
+            Phase {
+                offset,
+                weight: table.at(o).1.to_vec(),
+            }
+        })
+        .collect();
+    Some((s, phases))
+}
+
+/// Resamples `src` to `out_w` x `out_h` by the factor `scale`:
+/// horizontal pass on the input rows, then vertical pass.
 pub fn resize(src: &Plane, scale: f64, out_w: usize, out_h: usize, method: Method) -> Plane {
     let (in_w, in_h) = (src.width(), src.height());
     let mut out = Plane::new(out_w, out_h);
@@ -63,40 +99,68 @@ pub fn resize(src: &Plane, scale: f64, out_w: usize, out_h: usize, method: Metho
     }
     let tx = WeightTable::new(in_w, out_w, scale, method);
     let ty = WeightTable::new(in_h, out_h, scale, method);
-    // Bands of rows share one scratch row; a band is small enough to keep
-    // both cores busy on small planes.
+
+    let mut mid = Plane::new(out_w, in_h);
+    let band = (in_h / 32).clamp(1, 16);
+    match phases(&tx, scale, method) {
+        Some((s, ph)) => {
+            let pad = tx.taps + 1;
+            mid.data_mut()
+                .par_chunks_mut(out_w * band)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    let mut padded = vec![0f32; in_w + 2 * pad + s];
+                    let mut acc = vec![0f32; out_w.div_ceil(s)];
+                    for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                        horizontal_polyphase(
+                            src.row(b * band + i),
+                            s,
+                            &ph,
+                            pad,
+                            &mut padded,
+                            &mut acc,
+                            row,
+                        );
+                    }
+                });
+        }
+        None => {
+            mid.data_mut()
+                .par_chunks_mut(out_w * band)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                        horizontal(src.row(b * band + i), &tx, row);
+                    }
+                });
+        }
+    }
+
     let band = (out_h / 32).clamp(1, 16);
     out.data_mut()
         .par_chunks_mut(out_w * band)
         .enumerate()
         .for_each(|(b, rows)| {
-            let mut tmp = vec![0f32; in_w];
             for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                let y = b * band + i;
-                vertical(src, &ty, y, &mut tmp);
-                horizontal(&tmp, &tx, row);
+                vertical(&mid, &ty, b * band + i, row);
             }
         });
     out
 }
 
-/// `tmp[x] = sum_k w_k * src[idx_k][x]` for output row `y`.
-fn vertical(src: &Plane, ty: &WeightTable, y: usize, tmp: &mut [f32]) {
+/// `row[x] = sum_k w_k * src[idx_k][x]` for output row `y`.
+fn vertical(src: &Plane, ty: &WeightTable, y: usize, row: &mut [f32]) {
     let (idx, w) = ty.at(y);
-    tmp.copy_from_slice(src.row(idx[0] as usize));
-    tmp.iter_mut().for_each(|v| *v *= w[0]);
-    for (&i, &wk) in idx.iter().zip(w).skip(1) {
-        if wk == 0.0 {
-            continue;
-        }
-        for (t, &s) in tmp.iter_mut().zip(src.row(i as usize)) {
+    row.fill(0.0);
+    for (&i, &wk) in idx.iter().zip(w) {
+        for (t, &s) in row.iter_mut().zip(src.row(i as usize)) {
             *t += wk * s;
         }
     }
 }
 
-/// `row[o] = sum_k w_k * tmp[idx_k]` for every output column.
-fn horizontal(tmp: &[f32], tx: &WeightTable, row: &mut [f32]) {
+/// `row[o] = sum_k w_k * line[idx_k]` for every output column.
+fn horizontal(line: &[f32], tx: &WeightTable, row: &mut [f32]) {
     let taps = tx.taps;
     for ((o, idx), w) in row
         .iter_mut()
@@ -105,9 +169,43 @@ fn horizontal(tmp: &[f32], tx: &WeightTable, row: &mut [f32]) {
     {
         let mut acc = 0f32;
         for (&i, &wk) in idx.iter().zip(w) {
-            acc += wk * tmp[i as usize];
+            acc += wk * line[i as usize];
         }
         *o = acc;
+    }
+}
+
+/// The same sums as [`horizontal`], phase by phase over an edge-padded copy
+/// of the line (padding by repetition is the table's index clamping).
+fn horizontal_polyphase(
+    line: &[f32],
+    s: usize,
+    phases: &[Phase],
+    pad: usize,
+    padded: &mut [f32],
+    acc: &mut [f32],
+    row: &mut [f32],
+) {
+    let n = line.len();
+    let (first, last) = (line[0], line[n - 1]);
+    padded[..pad].fill(first);
+    padded[pad..pad + n].copy_from_slice(line);
+    padded[pad + n..].fill(last);
+    let count = row.len().div_ceil(s);
+    for (p, ph) in phases.iter().enumerate() {
+        let outs = (row.len() - p).div_ceil(s).min(count);
+        let acc = &mut acc[..outs];
+        acc.fill(0.0);
+        let base = (pad as isize + ph.offset) as usize;
+        for (k, &wk) in ph.weight.iter().enumerate() {
+            let src = &padded[base + k..base + k + outs];
+            for (a, &v) in acc.iter_mut().zip(src) {
+                *a += wk * v;
+            }
+        }
+        for (i, &a) in acc.iter().enumerate() {
+            row[i * s + p] = a;
+        }
     }
 }
 

@@ -131,7 +131,7 @@ impl YuvToRgb {
 /// Rounds to the nearest code and clamps to 0..=max.
 #[inline]
 pub fn quantize(v: f32, max: f32) -> f32 {
-    v.round().clamp(0.0, max)
+    crate::frame::quantize(v, max) as f32
 }
 
 /// Upsamples a chroma plane of a `chroma`-subsampled frame to the luma size

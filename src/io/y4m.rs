@@ -17,7 +17,7 @@ use std::io::{self, BufRead, BufReader, BufWriter, Read, Write};
 
 use super::{ColorInfo, ColorRange, Sink, Source, StreamInfo};
 use crate::error::{Error, Result};
-use crate::frame::{Chroma, Frame, FrameMeta, Limits, PixelFormat, Plane};
+use crate::frame::{Chroma, Frame, FrameMeta, Limits, PixelFormat, Plane, quantize};
 
 const MAGIC: &[u8] = b"YUV4MPEG2";
 /// Longest header or FRAME line accepted, so a stream with no newline
@@ -452,16 +452,18 @@ impl Y4mWriter {
 /// Rounds and clamps f32 samples into `out` as 8-bit or 16-bit LE codes.
 pub fn pack_plane(plane: &Plane, format: PixelFormat, out: &mut Vec<u8>) {
     let max = format.max_value();
+    let start = out.len();
+    let data = plane.data();
+    // Sized first and filled by index, so the loop vectorises.
     if format.bytes_per_sample() == 1 {
-        out.extend(
-            plane
-                .data()
-                .iter()
-                .map(|&v| v.round().clamp(0.0, max) as u8),
-        );
+        out.resize(start + data.len(), 0);
+        for (o, &v) in out[start..].iter_mut().zip(data) {
+            *o = quantize(v, max) as u8;
+        }
     } else {
-        for &v in plane.data() {
-            out.extend_from_slice(&(v.round().clamp(0.0, max) as u16).to_le_bytes());
+        out.resize(start + 2 * data.len(), 0);
+        for (o, &v) in out[start..].chunks_exact_mut(2).zip(data) {
+            o.copy_from_slice(&quantize(v, max).to_le_bytes());
         }
     }
 }

@@ -70,7 +70,10 @@ pub struct Y4m {
 
 impl Y4m {
     pub fn tag(&self, c: char) -> Option<&str> {
-        self.tokens.iter().find(|t| t.starts_with(c)).map(|t| &t[1..])
+        self.tokens
+            .iter()
+            .find(|t| t.starts_with(c))
+            .map(|t| &t[1..])
     }
 
     pub fn width(&self) -> usize {
@@ -93,7 +96,10 @@ impl Y4m {
 
 /// Splits a stream whose frames are `frame_bytes` long.
 pub fn parse(bytes: &[u8], frame_bytes: usize) -> Y4m {
-    let nl = bytes.iter().position(|&b| b == b'\n').expect("header newline");
+    let nl = bytes
+        .iter()
+        .position(|&b| b == b'\n')
+        .expect("header newline");
     let header = std::str::from_utf8(&bytes[..nl]).unwrap();
     let mut tokens: Vec<String> = header.split(' ').map(String::from).collect();
     assert_eq!(tokens.remove(0), "YUV4MPEG2");
@@ -132,5 +138,7 @@ pub fn sample_planes(frame: &[u8]) -> (&[u8], &[u8], &[u8]) {
 
 /// Crops a plane stored `w` wide to `cw` x `ch` at the top left.
 pub fn crop(p: &[u8], w: usize, cw: usize, ch: usize) -> Vec<u8> {
-    (0..ch).flat_map(|y| p[y * w..y * w + cw].to_vec()).collect()
+    (0..ch)
+        .flat_map(|y| p[y * w..y * w + cw].to_vec())
+        .collect()
 }
