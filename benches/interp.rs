@@ -1,1 +1,34 @@
-fn main() {}
+//! Each interpolator at 640x360 -> 2x on a seeded pseudo-random plane, plus
+//! the naive reference on a small plane for scale.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use flowsr::Plane;
+use flowsr::interp::{Method, reference, resize_plane};
+use std::hint::black_box;
+
+fn seeded(w: usize, h: usize, mut s: u64) -> Plane {
+    Plane::from_fn(w, h, |_, _| {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s % 256) as f32
+    })
+}
+
+fn interpolators(c: &mut Criterion) {
+    let src = seeded(640, 360, 0x5eed);
+    let mut g = c.benchmark_group("interp_640x360_x2");
+    for m in Method::ALL {
+        g.bench_function(m.name(), |b| {
+            b.iter(|| resize_plane(black_box(&src), 2, 1280, 720, m))
+        });
+    }
+    g.finish();
+    let small = seeded(64, 36, 7);
+    c.bench_function("reference_lanczos_64x36_x2", |b| {
+        b.iter(|| reference::resize(black_box(&small), 2.0, 128, 72, Method::Lanczos3))
+    });
+}
+
+criterion_group!(benches, interpolators);
+criterion_main!(benches);

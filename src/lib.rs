@@ -1,6 +1,46 @@
 //! flowsr: streaming multi-frame video super-resolution.
 //!
-//! (module map below is kept true as modules land)
+//! Frames flow from a [`io::Source`] through the [`engine::Engine`] (a
+//! push/pop/flush state machine over a three-frame [`window::Window`]) to an
+//! [`io::Sink`]; [`pipeline`] runs the three on threads joined by bounded
+//! channels. The engine knows nothing of threads or files, so it can be used
+//! and tested as a library.
+//!
+//! # Module map
+//!
+//! | module | owns |
+//! | --- | --- |
+//! | [`frame`] | `Plane<T>`, `Frame`, `PixelFormat`, `FrameMeta`, size limits |
+//! | [`error`] | the typed error every module returns |
+//! | [`io`] | `Source`/`Sink` traits and picking one by path |
+//! | [`io::y4m`] | YUV4MPEG2 parsing and writing (files, stdin/stdout) |
+//! | [`io::image`] | still images and `%05d` image sequences (PNG/JPEG in, PNG out) |
+//! | [`io::color`] | RGB <-> YUV (BT.601/709, full/limited) for the image formats |
+//! | [`interp`] | single-frame interpolators: nearest, bilinear, bicubic, Lanczos-3 |
+//! | [`window`] | the previous/current/next window state machine |
+//! | [`engine`] | window + reconstruction strategy, presets |
+//! | [`pipeline`] | reader / processing / writer threads, bounded channels, errors |
+//! | [`metrics`] | PSNR and SSIM per plane, mean over frames |
+//!
+//! The binary's own files are `main.rs` (exit codes, error printing) and
+//! `cli.rs` (arguments, progress, commands).
+//!
+//! # Example
+//!
+//! ```
+//! use flowsr::engine::{Config, Engine, Preset};
+//! use flowsr::window::Pop;
+//! use flowsr::{Chroma, Frame, FrameMeta, PixelFormat};
+//!
+//! let cfg = Config { scale: 2, preset: Preset::Balanced, interp: None };
+//! let mut engine = Engine::new(cfg.strategy()?);
+//! let fmt = PixelFormat::new(Chroma::C420, 8)?;
+//! engine.push(Frame::new(fmt, 16, 16, FrameMeta::default()))?;
+//! engine.flush();
+//! let Pop::Ready(hr) = engine.pop()? else { panic!() };
+//! assert_eq!((hr.width, hr.height), (32, 32));
+//! # Ok::<(), flowsr::Error>(())
+//! ```
 
 pub mod engine;
 pub mod error;

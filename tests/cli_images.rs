@@ -1,0 +1,93 @@
+//! The binary with images and with `flowsr metrics`.
+
+mod common;
+
+use common::*;
+
+#[test]
+fn still_image_in_and_out() {
+    let dir = temp_dir("still");
+    let src = dir.join("photo.png");
+    // A real picture: the sample's first luma frame as RGB.
+    let y4m = sample(1);
+    let (y, _, _) = sample_planes(&y4m.frames[0]);
+    let img = image::RgbImage::from_fn(176, 144, |x, yy| {
+        let v = y[(yy * 176 + x) as usize];
+        image::Rgb([v, v / 2 + 60, 255 - v])
+    });
+    img.save(&src).unwrap();
+    let out_path = dir.join("photo_x2.png");
+    let out = bin().arg("-q").arg(&src).arg(&out_path).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let got = image::open(&out_path).unwrap().to_rgb8();
+    assert_eq!(got.dimensions(), (352, 288));
+    // Smooth regions keep their colour: compare a downsampled pixel.
+    let a = img.get_pixel(88, 72);
+    let b = got.get_pixel(177, 145);
+    for c in 0..3 {
+        assert!((a[c] as i32 - b[c] as i32).abs() <= 40, "{a:?} vs {b:?}");
+    }
+}
+
+#[test]
+fn y4m_to_sequence_and_back() {
+    let dir = temp_dir("seq");
+    let tiny = root().join("tests/data/tiny.y4m");
+    let pattern = dir.join("f_%03d.png");
+    let out = bin()
+        .arg("-q")
+        .arg(&tiny)
+        .arg(&pattern)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    for k in 1..=3 {
+        let p = dir.join(format!("f_{k:03}.png"));
+        assert_eq!(image::image_dimensions(&p).unwrap(), (96, 64), "{p:?}");
+    }
+    assert!(!dir.join("f_004.png").exists());
+    // And the sequence back to Y4M: 3 frames at 2x again, 4:4:4.
+    let back = bin()
+        .arg("-q")
+        .arg(&pattern)
+        .arg("-")
+        .output()
+        .unwrap();
+    assert!(back.status.success(), "{}", stderr(&back));
+    let got = parse(&back.stdout, frame_bytes(192, 128, 192, 128, 1));
+    assert_eq!(got.frames.len(), 3);
+    assert_eq!(got.tag('C'), Some("444"));
+}
+
+#[test]
+fn metrics_command() {
+    let dir = temp_dir("metrics");
+    let a = dir.join("a.y4m");
+    let b = dir.join("b.y4m");
+    let c = dir.join("c.y4m");
+    std::fs::write(&a, sample(3).to_bytes()).unwrap();
+    // b: the same frames with luma brightened by one code.
+    let mut s = sample(3);
+    for f in &mut s.frames {
+        for v in &mut f[..176 * 144] {
+            *v = v.saturating_add(1);
+        }
+    }
+    std::fs::write(&b, s.to_bytes()).unwrap();
+    std::fs::write(&c, sample(2).to_bytes()).unwrap();
+    let out = bin().arg("metrics").arg(&a).arg(&b).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    // Every cropped luma sample differs by exactly 1 unless it was 255.
+    let psnr: f64 = text
+        .split("psnr_y=")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no psnr_y in {text}"));
+    assert!((psnr - 48.13).abs() < 0.2, "{text}");
+    assert!(text.contains("frames=3"), "{text}");
+    assert!(text.contains("U      inf"), "{text}");
+    let mism = bin().arg("metrics").arg(&a).arg(&c).output().unwrap();
+    assert_clean_failure(&mism, "frame count differs");
+}
