@@ -3,7 +3,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use flowsr::Plane;
-use flowsr::interp::{Method, reference, resize_plane};
+use flowsr::interp::{Grid, Method, reference, resize_plane};
 use std::hint::black_box;
 
 fn seeded(w: usize, h: usize, mut s: u64) -> Plane {
@@ -20,13 +20,22 @@ fn interpolators(c: &mut Criterion) {
     let mut g = c.benchmark_group("interp_640x360_x2");
     for m in Method::ALL {
         g.bench_function(m.name(), |b| {
-            b.iter(|| resize_plane(black_box(&src), 2, 1280, 720, m))
+            b.iter(|| resize_plane(black_box(&src), 2, 1280, 720, m, Grid::Centred))
         });
     }
     g.finish();
     let small = seeded(64, 36, 7);
     c.bench_function("reference_lanczos_64x36_x2", |b| {
-        b.iter(|| reference::resize(black_box(&small), 2.0, 128, 72, Method::Lanczos3))
+        b.iter(|| {
+            reference::resize(
+                black_box(&small),
+                2.0,
+                128,
+                72,
+                Method::Lanczos3,
+                Grid::Centred,
+            )
+        })
     });
 }
 

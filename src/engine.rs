@@ -8,7 +8,7 @@
 
 use crate::error::Result;
 use crate::frame::Frame;
-use crate::interp::{self, Method};
+use crate::interp::{self, Grid, Method};
 use crate::window::{Pop, Triple, Window};
 
 /// How the current HR frame is made from its window.
@@ -26,7 +26,12 @@ pub struct SingleFrame {
 
 impl Reconstruct for SingleFrame {
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
-        Ok(interp::upscale_frame(&w.cur, self.scale, self.method))
+        Ok(interp::upscale_frame(
+            &w.cur,
+            self.scale,
+            self.method,
+            Grid::Centred,
+        ))
     }
 }
 

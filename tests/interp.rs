@@ -2,7 +2,7 @@
 //! on sizes from 1x1 to odd ones, and parallel against serial.
 
 use flowsr::Plane;
-use flowsr::interp::{Method, reference, resize_plane};
+use flowsr::interp::{Grid, Method, reference, resize_plane};
 use proptest::prelude::*;
 
 /// A deterministic plane with real structure (edges, texture) and extremes.
@@ -24,9 +24,15 @@ fn pattern(w: usize, h: usize, seed: u64) -> Plane {
 }
 
 fn assert_matches_reference(src: &Plane, scale: usize, method: Method) {
+    for grid in [Grid::Centred, Grid::Dec] {
+        assert_matches_reference_on(src, scale, method, grid);
+    }
+}
+
+fn assert_matches_reference_on(src: &Plane, scale: usize, method: Method, grid: Grid) {
     let (ow, oh) = (src.width() * scale, src.height() * scale);
-    let fast = resize_plane(src, scale, ow, oh, method);
-    let slow = reference::resize(src, scale as f64, ow, oh, method);
+    let fast = resize_plane(src, scale, ow, oh, method, grid);
+    let slow = reference::resize(src, scale as f64, ow, oh, method, grid);
     assert_eq!((fast.width(), fast.height()), (ow, oh));
     let worst = fast
         .data()
@@ -37,7 +43,7 @@ fn assert_matches_reference(src: &Plane, scale: usize, method: Method) {
     // f32 accumulation of up to 36 products of values <= 255.
     assert!(
         worst < 2e-3,
-        "{method:?} x{scale} on {}x{}: max diff {worst}",
+        "{method:?} {grid:?} x{scale} on {}x{}: max diff {worst}",
         src.width(),
         src.height()
     );
@@ -58,7 +64,7 @@ fn fixed_sizes_match_reference() {
 #[test]
 fn nearest_is_exact_replication() {
     let p = pattern(7, 5, 3);
-    let o = resize_plane(&p, 3, 21, 15, Method::Nearest);
+    let o = resize_plane(&p, 3, 21, 15, Method::Nearest, Grid::Centred);
     for y in 0..15 {
         for x in 0..21 {
             assert_eq!(o.get(x, y), p.get(x / 3, y / 3));
@@ -70,8 +76,8 @@ fn nearest_is_exact_replication() {
 fn odd_chroma_target_size() {
     // 4:2:0 chroma of a 175-wide frame at x3: 88 samples -> ceil(525/2) = 263.
     let p = pattern(88, 72, 9);
-    let fast = resize_plane(&p, 3, 263, 215, Method::Lanczos3);
-    let slow = reference::resize(&p, 3.0, 263, 215, Method::Lanczos3);
+    let fast = resize_plane(&p, 3, 263, 215, Method::Lanczos3, Grid::Centred);
+    let slow = reference::resize(&p, 3.0, 263, 215, Method::Lanczos3, Grid::Centred);
     let worst = fast
         .data()
         .iter()
@@ -92,7 +98,7 @@ fn parallel_equals_serial() {
         pool.install(|| {
             Method::ALL
                 .iter()
-                .map(|&m| resize_plane(&p, 2, 194, 122, m))
+                .map(|&m| resize_plane(&p, 2, 194, 122, m, Grid::Centred))
                 .collect::<Vec<_>>()
         })
     };

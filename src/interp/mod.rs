@@ -1,8 +1,9 @@
 //! Single-frame interpolation to the target size.
 //!
-//! Every method is a separable kernel on the sample-centred grid: output
-//! pixel `o` has its centre at `(o + 0.5) / s - 0.5` in input coordinates,
-//! the convention of ffmpeg's scaler and of the `bi` protocol. Samples
+//! Every method is a separable kernel. On the sample-centred grid
+//! ([`Grid::Centred`], the convention of ffmpeg's scaler and of the `bi`
+//! protocol) output pixel `o` has its centre at `(o + 0.5) / s - 0.5` in
+//! input coordinates; on the decimation grid ([`Grid::Dec`]) at `o / s`. Samples
 //! outside the picture repeat the edge (clamp); weights are normalised to
 //! sum to one.
 //!
@@ -22,6 +23,29 @@ use crate::error::{Error, Result};
 use crate::frame::{Frame, Plane};
 
 pub use kernel::Method;
+
+/// Where the input samples sit on the output grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Grid {
+    /// Input pixel `i` covers output pixels `s*i .. s*i + s`; its centre is
+    /// at output `(i + 0.5) * s - 0.5` (ffmpeg, MATLAB `imresize`, the
+    /// `bi`/`bd` protocols).
+    Centred,
+    /// Input pixel `i` is output pixel `s*i` (plain decimation, the `dec`
+    /// protocol and the seed report's model).
+    Dec,
+}
+
+impl Grid {
+    /// Input coordinate of the centre of output sample `o`.
+    #[inline]
+    pub fn centre(self, o: usize, scale: f64) -> f64 {
+        match self {
+            Grid::Centred => (o as f64 + 0.5) / scale - 0.5,
+            Grid::Dec => o as f64 / scale,
+        }
+    }
+}
 
 /// Scale factors flowsr accepts.
 pub const SCALES: std::ops::RangeInclusive<usize> = 2..=8;
@@ -47,19 +71,20 @@ pub fn resize_plane(
     out_w: usize,
     out_h: usize,
     method: Method,
+    grid: Grid,
 ) -> Plane {
-    separable::resize(plane, scale as f64, out_w, out_h, method)
+    separable::resize(plane, scale as f64, out_w, out_h, method, grid)
 }
 
 /// Upscales every plane of `frame` by `scale` with `method`.
-pub fn upscale_frame(frame: &Frame, scale: usize, method: Method) -> Frame {
+pub fn upscale_frame(frame: &Frame, scale: usize, method: Method, grid: Grid) -> Frame {
     let (w, h) = (frame.width * scale, frame.height * scale);
     let sizes = frame.format.plane_sizes(w, h);
     let planes = frame
         .planes
         .par_iter()
         .zip(sizes)
-        .map(|(p, (pw, ph))| resize_plane(p, scale, pw, ph, method))
+        .map(|(p, (pw, ph))| resize_plane(p, scale, pw, ph, method, grid))
         .collect();
     Frame {
         format: frame.format,
@@ -79,7 +104,7 @@ mod tests {
     fn frame_sizes_follow_the_format() {
         let fmt = PixelFormat::new(Chroma::C420, 10).unwrap();
         let f = Frame::new(fmt, 175, 143, FrameMeta::default());
-        let up = upscale_frame(&f, 3, Method::Lanczos3);
+        let up = upscale_frame(&f, 3, Method::Lanczos3, Grid::Centred);
         assert_eq!((up.width, up.height), (525, 429));
         let sizes: Vec<_> = up.planes.iter().map(|p| (p.width(), p.height())).collect();
         assert_eq!(sizes, vec![(525, 429), (263, 215), (263, 215)]);

@@ -4,13 +4,13 @@
 //! distance is inside the support, in f64, edge-clamped, normalised. Slow
 //! and obviously right; used by tests and benches only.
 
-use super::Method;
+use super::{Grid, Method};
 use crate::frame::Plane;
 
 /// The value of output pixel (ox, oy) when resampling `src` by `scale`.
-pub fn sample(src: &Plane, scale: f64, ox: usize, oy: usize, method: Method) -> f64 {
-    let cx = (ox as f64 + 0.5) / scale - 0.5;
-    let cy = (oy as f64 + 0.5) / scale - 0.5;
+pub fn sample(src: &Plane, scale: f64, ox: usize, oy: usize, method: Method, grid: Grid) -> f64 {
+    let cx = grid.centre(ox, scale);
+    let cy = grid.centre(oy, scale);
     let r = method.radius().ceil() as i64 + 1;
     let (mut acc, mut norm) = (0.0, 0.0);
     for j in cy.floor() as i64 - r..=cy.floor() as i64 + r {
@@ -27,6 +27,15 @@ pub fn sample(src: &Plane, scale: f64, ox: usize, oy: usize, method: Method) -> 
 }
 
 /// Resamples the whole plane with [`sample`].
-pub fn resize(src: &Plane, scale: f64, out_w: usize, out_h: usize, method: Method) -> Plane {
-    Plane::from_fn(out_w, out_h, |x, y| sample(src, scale, x, y, method) as f32)
+pub fn resize(
+    src: &Plane,
+    scale: f64,
+    out_w: usize,
+    out_h: usize,
+    method: Method,
+    grid: Grid,
+) -> Plane {
+    Plane::from_fn(out_w, out_h, |x, y| {
+        sample(src, scale, x, y, method, grid) as f32
+    })
 }
