@@ -9,6 +9,7 @@
 use crate::error::Result;
 use crate::frame::Frame;
 use crate::interp::{self, Grid, Method};
+use crate::observe::Blur;
 use crate::window::{Pop, Triple, Window};
 
 /// How the current HR frame is made from its window.
@@ -22,6 +23,7 @@ pub trait Reconstruct: Send {
 pub struct SingleFrame {
     pub scale: usize,
     pub method: Method,
+    pub grid: Grid,
 }
 
 impl Reconstruct for SingleFrame {
@@ -30,7 +32,7 @@ impl Reconstruct for SingleFrame {
             &w.cur,
             self.scale,
             self.method,
-            Grid::Centred,
+            self.grid,
         ))
     }
 }
@@ -50,6 +52,20 @@ pub struct Config {
     pub preset: Preset,
     /// Forces single-frame interpolation with this method.
     pub interp: Option<Method>,
+    /// The observation model the input was made with.
+    pub blur: Blur,
+}
+
+impl Config {
+    /// Defaults for `scale`: balanced preset, bicubic observation model.
+    pub fn new(scale: usize) -> Self {
+        Config {
+            scale,
+            preset: Preset::Balanced,
+            interp: None,
+            blur: Blur::Bicubic,
+        }
+    }
 }
 
 impl Config {
@@ -63,6 +79,7 @@ impl Config {
         Ok(Box::new(SingleFrame {
             scale: self.scale,
             method,
+            grid: self.blur.grid(),
         }))
     }
 }
@@ -108,11 +125,7 @@ mod tests {
 
     #[test]
     fn engine_upscales_every_frame_in_order() {
-        let cfg = Config {
-            scale: 2,
-            preset: Preset::Balanced,
-            interp: None,
-        };
+        let cfg = Config::new(2);
         let mut e = Engine::new(cfg.strategy().unwrap());
         let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
         let mut out = Vec::new();
@@ -152,9 +165,8 @@ mod tests {
     #[test]
     fn bad_scale_is_refused() {
         let cfg = Config {
-            scale: 1,
             preset: Preset::Fast,
-            interp: None,
+            ..Config::new(1)
         };
         assert!(cfg.strategy().is_err());
     }

@@ -32,7 +32,7 @@
 //! use flowsr::window::Pop;
 //! use flowsr::{Chroma, Frame, FrameMeta, PixelFormat};
 //!
-//! let cfg = Config { scale: 2, preset: Preset::Balanced, interp: None };
+//! let cfg = Config { preset: Preset::Balanced, ..Config::new(2) };
 //! let mut engine = Engine::new(cfg.strategy()?);
 //! let fmt = PixelFormat::new(Chroma::C420, 8)?;
 //! engine.push(Frame::new(fmt, 16, 16, FrameMeta::default()))?;
@@ -44,10 +44,12 @@
 
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod frame;
 pub mod interp;
 pub mod io;
 pub mod metrics;
+pub mod observe;
 pub mod pipeline;
 pub mod window;
 

@@ -274,9 +274,8 @@ mod tests {
             finished: finished.clone(),
         };
         let cfg = Config {
-            scale: 2,
             preset: Preset::Fast,
-            interp: None,
+            ..Config::new(2)
         };
         let engine = Engine::new(cfg.strategy().unwrap());
         let out = run(

@@ -1,0 +1,295 @@
+//! The quality protocol of `shared/EVAL.md`, end to end: degrade a real HR
+//! clip to LR with a stated observation model, upscale it back with each
+//! method, and score every output frame against the truth (Y-PSNR and
+//! Y-SSIM, 8-pixel crop) beside its speed.
+//!
+//! Protocols: `bi` (bicubic antialiased downscaling, centred grid), `bd`
+//! (Gaussian blur of sigma `0.4 * s` HR pixels, i.e. 1.6 at x4 and 0.8 at
+//! x2, sampled at the block centres) and `dec` (one pixel of every s x s
+//! block, the top-left one). LR samples are rounded to the clip's depth,
+//! like the reference tools. Every frame is upscaled and scored.
+
+use std::time::Instant;
+
+use crate::engine::{Config, Engine, Preset};
+use crate::error::{Error, Result};
+use crate::frame::{Frame, Plane, quantize};
+use crate::interp::Method;
+use crate::metrics::{self, FrameScore};
+use crate::observe::{Blur, Observation};
+use crate::window::Pop;
+
+/// A degradation protocol.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Protocol {
+    Bi,
+    Bd,
+    Dec,
+}
+
+impl Protocol {
+    /// The observation model of this protocol at `scale`.
+    pub fn blur(self, scale: usize) -> Blur {
+        match self {
+            Protocol::Bi => Blur::Bicubic,
+            Protocol::Bd => Blur::Gaussian(0.4 * scale as f64),
+            Protocol::Dec => Blur::None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Bi => "bi",
+            Protocol::Bd => "bd",
+            Protocol::Dec => "dec",
+        }
+    }
+}
+
+/// Crops `frame` to the largest size whose luma and chroma divide by `scale`.
+pub fn crop_to_multiple(frame: &Frame, scale: usize) -> Frame {
+    let (sx, sy) = frame.format.chroma.subsampling();
+    let w = frame.width / (scale * sx) * scale * sx;
+    let h = frame.height / (scale * sy) * scale * sy;
+    let planes = frame
+        .planes
+        .iter()
+        .zip(frame.format.plane_sizes(w, h))
+        .map(|(p, (pw, ph))| Plane::from_fn(pw, ph, |x, y| p.get(x, y)))
+        .collect();
+    Frame {
+        width: w,
+        height: h,
+        planes,
+        ..frame.clone()
+    }
+}
+
+/// Degrades an HR frame (sizes must divide by `scale`) to LR with `blur`,
+/// rounding samples to the frame's depth.
+pub fn degrade(frame: &Frame, scale: usize, blur: Blur) -> Frame {
+    let (lw, lh) = (frame.width / scale, frame.height / scale);
+    let max = frame.format.max_value();
+    let planes = frame
+        .planes
+        .iter()
+        .zip(frame.format.plane_sizes(lw, lh))
+        .map(|(p, (pw, ph))| {
+            let obs = Observation::with_lr_size(p.width(), p.height(), pw, ph, scale, blur);
+            let mut lr = obs.degrade(p);
+            lr.data_mut()
+                .iter_mut()
+                .for_each(|v| *v = quantize(*v, max) as f32);
+            lr
+        })
+        .collect();
+    Frame {
+        width: lw,
+        height: lh,
+        planes,
+        ..frame.clone()
+    }
+}
+
+/// One method under test.
+#[derive(Clone, Debug)]
+pub struct Entry {
+    pub name: String,
+    pub config: Config,
+}
+
+/// The methods `flowsr eval` compares by default: the four interpolators
+/// on the centred grid (what ffmpeg does), bicubic on the protocol's own
+/// grid under `dec`, and each preset with the protocol's model.
+pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
+    let blur = protocol.blur(scale);
+    let mut v: Vec<Entry> = Method::ALL
+        .iter()
+        .map(|&m| Entry {
+            name: m.name().to_string(),
+            config: Config {
+                interp: Some(m),
+                blur: Blur::Bicubic,
+                ..Config::new(scale)
+            },
+        })
+        .collect();
+    if protocol == Protocol::Dec {
+        v.push(Entry {
+            name: "bicubic (dec grid)".into(),
+            config: Config {
+                interp: Some(Method::Bicubic),
+                blur,
+                ..Config::new(scale)
+            },
+        });
+    }
+    for (name, p) in [
+        ("fast", Preset::Fast),
+        ("balanced", Preset::Balanced),
+        ("quality", Preset::Quality),
+    ] {
+        v.push(Entry {
+            name: name.into(),
+            config: Config {
+                preset: p,
+                blur,
+                ..Config::new(scale)
+            },
+        });
+    }
+    v
+}
+
+/// Scores of one method.
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub name: String,
+    pub psnr_y: f64,
+    pub ssim_y: f64,
+    pub fps: f64,
+    pub frames: usize,
+}
+
+/// Runs `config` over the LR frames, returning the HR outputs in order.
+pub fn upscale_all(config: &Config, lr: &[Frame]) -> Result<Vec<Frame>> {
+    let mut engine = Engine::new(config.strategy()?);
+    let mut out = Vec::with_capacity(lr.len());
+    for f in lr {
+        engine.push(f.clone())?;
+        while let Pop::Ready(hr) = engine.pop()? {
+            out.push(hr);
+        }
+    }
+    engine.flush();
+    loop {
+        match engine.pop()? {
+            Pop::Ready(hr) => out.push(hr),
+            Pop::Done => break,
+            Pop::NotYet => {
+                return Err(Error::InvalidArgument(
+                    "engine did not drain after flush".into(),
+                ));
+            }
+        }
+    }
+    if out.len() != lr.len() {
+        return Err(Error::Mismatch(format!(
+            "{} frames in, {} out",
+            lr.len(),
+            out.len()
+        )));
+    }
+    Ok(out)
+}
+
+/// Mean Y-PSNR and Y-SSIM of `test` against `truth`, 8-pixel crop.
+pub fn score(truth: &[Frame], test: &[Frame]) -> Result<(f64, f64)> {
+    let mut acc = metrics::Accumulator::new();
+    for (t, x) in truth.iter().zip(test) {
+        let s: FrameScore = metrics::score_frame(t, x, 8)?;
+        acc.push(&s)?;
+    }
+    let report = acc.report();
+    let y = report
+        .luma()
+        .ok_or_else(|| Error::Mismatch("no luma scores".into()))?;
+    Ok((y.psnr, y.ssim.unwrap_or(f64::NAN)))
+}
+
+/// Runs one entry: upscale, time, score.
+pub fn run_entry(entry: &Entry, truth: &[Frame], lr: &[Frame]) -> Result<(Row, Vec<Frame>)> {
+    let start = Instant::now();
+    let out = upscale_all(&entry.config, lr)?;
+    let secs = start.elapsed().as_secs_f64();
+    let (psnr_y, ssim_y) = score(truth, &out)?;
+    Ok((
+        Row {
+            name: entry.name.clone(),
+            psnr_y,
+            ssim_y,
+            fps: lr.len() as f64 / secs.max(1e-9),
+            frames: lr.len(),
+        },
+        out,
+    ))
+}
+
+/// The result table, one method a line.
+pub fn table(rows: &[Row]) -> String {
+    let mut s = format!(
+        "{:<20} {:>9} {:>7} {:>8}\n",
+        "method", "Y-PSNR", "Y-SSIM", "fps"
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "{:<20} {:>9.3} {:>7.4} {:>8.2}\n",
+            r.name, r.psnr_y, r.ssim_y, r.fps
+        ));
+    }
+    s
+}
+
+/// A side-by-side grey crop (one panel per frame given) of a region of
+/// the luma planes, for looking at the difference.
+pub fn side_by_side(frames: &[&Frame], x0: usize, y0: usize, w: usize, h: usize) -> Plane {
+    let gap = 4;
+    let mut out = Plane::filled(frames.len() * (w + gap) - gap, h, 0.0);
+    for (k, f) in frames.iter().enumerate() {
+        let p = f.luma();
+        let scale = 255.0 / f.format.max_value();
+        for y in 0..h {
+            for x in 0..w {
+                let v = p.get_clamped((x0 + x) as isize, (y0 + y) as isize) * scale;
+                out.set(k * (w + gap) + x, y, v);
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{Chroma, FrameMeta, PixelFormat};
+
+    fn frame(w: usize, h: usize) -> Frame {
+        let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
+        let mut f = Frame::new(fmt, w, h, FrameMeta::default());
+        for (k, p) in f.planes.iter_mut().enumerate() {
+            let pw = p.width();
+            p.data_mut()
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, v)| *v = ((i % pw) * 3 + i / pw + k * 40) as f32 % 256.0);
+        }
+        f
+    }
+
+    #[test]
+    fn crop_and_degrade_sizes() {
+        let f = crop_to_multiple(&frame(175, 143), 2);
+        assert_eq!((f.width, f.height), (172, 140));
+        let lr = degrade(&f, 2, Blur::Bicubic);
+        assert_eq!((lr.width, lr.height), (86, 70));
+        assert_eq!(lr.planes[1].width(), 43);
+        assert!(lr.planes[0].data().iter().all(|v| v.fract() == 0.0));
+    }
+
+    #[test]
+    fn dec_then_nearest_on_dec_grid_is_exact_on_kept_pixels() {
+        let f = frame(32, 16);
+        let lr = degrade(&f, 2, Blur::None);
+        let cfg = Config {
+            interp: Some(Method::Bicubic),
+            blur: Blur::None,
+            ..Config::new(2)
+        };
+        let out = upscale_all(&cfg, std::slice::from_ref(&lr)).unwrap();
+        for y in (0..16).step_by(2) {
+            for x in (0..32).step_by(2) {
+                assert!((out[0].luma().get(x, y) - f.luma().get(x, y)).abs() < 1e-3);
+            }
+        }
+    }
+}

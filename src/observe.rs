@@ -1,0 +1,287 @@
+//! The observation model: how a low-resolution frame arises from the
+//! high-resolution one, `y = D B x` (blur, then keep one sample per s x s
+//! block), and its adjoint.
+//!
+//! - `bicubic`: MATLAB `imresize`-style antialiased bicubic downscaling
+//!   (Keys a = -0.5, kernel stretched by s, LR pixel `i` centred at HR
+//!   `(i + 0.5) * s - 0.5`): the `bi` protocol of video-SR papers.
+//! - `gaussian:SIGMA`: a Gaussian of standard deviation SIGMA HR pixels
+//!   (truncated at 3 sigma), sampled at the same centres (the `bd`
+//!   protocol with SIGMA = 1.6 at x4).
+//! - `box`: the mean of each s x s block (an ideal sensor's area sampling).
+//! - `none`: plain decimation, LR pixel (i, j) = HR pixel (s*i, s*j), the
+//!   seed report's model and the `dec` protocol.
+//!
+//! Both directions are separable weight tables ([`WeightTable`]), so
+//! `degrade` and `adjoint` are exact transposes of each other; borders
+//! repeat the edge sample.
+
+use std::fmt;
+use std::str::FromStr;
+
+use crate::error::Error;
+use crate::frame::Plane;
+use crate::interp::Grid;
+use crate::interp::kernel::keys;
+use crate::interp::separable::{WeightTable, apply};
+
+/// The blur of the observation model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Blur {
+    Bicubic,
+    Gaussian(f64),
+    Box,
+    None,
+}
+
+impl Blur {
+    /// Where the LR samples sit on the HR grid.
+    pub fn grid(self) -> Grid {
+        match self {
+            Blur::None => Grid::Dec,
+            _ => Grid::Centred,
+        }
+    }
+}
+
+impl fmt::Display for Blur {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Blur::Bicubic => write!(f, "bicubic"),
+            Blur::Gaussian(s) => write!(f, "gaussian:{s}"),
+            Blur::Box => write!(f, "box"),
+            Blur::None => write!(f, "none"),
+        }
+    }
+}
+
+impl FromStr for Blur {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self, Error> {
+        match s {
+            "bicubic" => Ok(Blur::Bicubic),
+            "box" => Ok(Blur::Box),
+            "none" => Ok(Blur::None),
+            _ => match s.strip_prefix("gaussian:").map(str::parse::<f64>) {
+                Some(Ok(sigma)) if sigma > 0.0 && sigma <= 16.0 => Ok(Blur::Gaussian(sigma)),
+                _ => Err(Error::InvalidArgument(format!(
+                    "blur {s:?}: expected bicubic, gaussian:SIGMA (0 < SIGMA <= 16), box or none"
+                ))),
+            },
+        }
+    }
+}
+
+/// The table taking `n_hr` HR samples to `n_lr` LR samples along one axis.
+pub fn table(n_hr: usize, n_lr: usize, scale: usize, blur: Blur) -> WeightTable {
+    let s = scale as f64;
+    let centred = |o: usize| (o as f64 + 0.5) * s - 0.5;
+    match blur {
+        Blur::Bicubic => {
+            let r = 2.0 * s;
+            WeightTable::build(n_hr, n_lr, (2.0 * r) as usize + 1, r, centred, |d| {
+                keys(d / s, -0.5)
+            })
+        }
+        Blur::Gaussian(sigma) => {
+            let r = (3.0 * sigma).max(0.5);
+            let taps = (2.0 * r).floor() as usize + 1;
+            WeightTable::build(n_hr, n_lr, taps, r, centred, |d| {
+                (-d * d / (2.0 * sigma * sigma)).exp()
+            })
+        }
+        Blur::Box => {
+            let r = s / 2.0;
+            WeightTable::build(n_hr, n_lr, scale + 1, r, centred, |d| {
+                if d.abs() < r { 1.0 } else { 0.0 }
+            })
+        }
+        Blur::None => WeightTable::build(
+            n_hr,
+            n_lr,
+            1,
+            0.5,
+            |o| (o * scale) as f64,
+            |d| if d.abs() < 0.5 { 1.0 } else { 0.0 },
+        ),
+    }
+}
+
+/// The observation operator for one plane size: `degrade` is `D B`,
+/// `adjoint` its transpose.
+#[derive(Clone, Debug)]
+pub struct Observation {
+    pub scale: usize,
+    pub blur: Blur,
+    hr: (usize, usize),
+    lr: (usize, usize),
+    tx: WeightTable,
+    ty: WeightTable,
+    tx_t: WeightTable,
+    ty_t: WeightTable,
+}
+
+impl Observation {
+    /// The model for an HR plane of `hr_w` x `hr_h`; the LR plane is
+    /// `hr / scale` (rounded down).
+    pub fn new(hr_w: usize, hr_h: usize, scale: usize, blur: Blur) -> Self {
+        Self::with_lr_size(hr_w, hr_h, hr_w / scale, hr_h / scale, scale, blur)
+    }
+
+    /// The model with an explicit LR size (chroma of odd-sized frames).
+    pub fn with_lr_size(
+        hr_w: usize,
+        hr_h: usize,
+        lr_w: usize,
+        lr_h: usize,
+        scale: usize,
+        blur: Blur,
+    ) -> Self {
+        let tx = table(hr_w, lr_w, scale, blur);
+        let ty = table(hr_h, lr_h, scale, blur);
+        let tx_t = tx.transpose(hr_w);
+        let ty_t = ty.transpose(hr_h);
+        Observation {
+            scale,
+            blur,
+            hr: (hr_w, hr_h),
+            lr: (lr_w, lr_h),
+            tx,
+            ty,
+            tx_t,
+            ty_t,
+        }
+    }
+
+    pub fn hr_size(&self) -> (usize, usize) {
+        self.hr
+    }
+
+    pub fn lr_size(&self) -> (usize, usize) {
+        self.lr
+    }
+
+    /// `D B x`: the LR frame the model predicts from HR `x`.
+    pub fn degrade(&self, x: &Plane) -> Plane {
+        debug_assert_eq!((x.width(), x.height()), self.hr);
+        apply(x, &self.tx, &self.ty)
+    }
+
+    /// `(D B)^T r`: spreads an LR plane back onto the HR grid.
+    pub fn adjoint(&self, r: &Plane) -> Plane {
+        debug_assert_eq!((r.width(), r.height()), self.lr);
+        apply(r, &self.tx_t, &self.ty_t)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pattern(w: usize, h: usize) -> Plane {
+        Plane::from_fn(w, h, |x, y| {
+            ((x * 37 + y * 91) % 101) as f32 + if (x / 3 + y / 5) % 2 == 0 { 60.0 } else { 0.0 }
+        })
+    }
+
+    fn dot(a: &Plane, b: &Plane) -> f64 {
+        a.data()
+            .iter()
+            .zip(b.data())
+            .map(|(&x, &y)| x as f64 * y as f64)
+            .sum()
+    }
+
+    #[test]
+    fn adjoint_identity_holds() {
+        for blur in [Blur::Bicubic, Blur::Gaussian(1.6), Blur::Box, Blur::None] {
+            for s in [2, 3, 4] {
+                let obs = Observation::new(24, 18, s, blur);
+                let x = pattern(24, 18);
+                let y = Plane::from_fn(24 / s, 18 / s, |i, j| (i * 3 + j * 7 % 5) as f32 - 4.0);
+                let lhs = dot(&obs.degrade(&x), &y);
+                let rhs = dot(&x, &obs.adjoint(&y));
+                assert!(
+                    (lhs - rhs).abs() < 1e-3 * lhs.abs().max(1.0),
+                    "{blur} x{s}: {lhs} vs {rhs}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn decimation_keeps_top_left_samples() {
+        let x = pattern(10, 6);
+        let y = Observation::new(10, 6, 2, Blur::None).degrade(&x);
+        assert_eq!((y.width(), y.height()), (5, 3));
+        for j in 0..3 {
+            for i in 0..5 {
+                assert_eq!(y.get(i, j), x.get(2 * i, 2 * j));
+            }
+        }
+    }
+
+    #[test]
+    fn box_is_the_block_mean() {
+        let x = pattern(9, 6);
+        let y = Observation::new(9, 6, 3, Blur::Box).degrade(&x);
+        let want: f32 = (0..3)
+            .flat_map(|j| (3..6).map(move |i| (i, j)))
+            .map(|(i, j)| x.get(i, j))
+            .sum::<f32>()
+            / 9.0;
+        assert!((y.get(1, 0) - want).abs() < 1e-3);
+    }
+
+    /// MATLAB-style bicubic downscaling, per LR pixel, as ../shared/tools/degrade.py.
+    fn naive_bicubic(x: &Plane, s: usize) -> Plane {
+        let sf = s as f64;
+        let w = |n_in: usize, o: usize| -> Vec<(usize, f64)> {
+            let c = (o as f64 + 0.5) * sf - 0.5;
+            let left = (c - 2.0 * sf).floor() as i64;
+            let taps = (4.0 * sf).ceil() as i64 + 2;
+            let mut v: Vec<(usize, f64)> = (0..taps)
+                .map(|k| {
+                    let i = left + k;
+                    let wt = keys((c - i as f64) / sf, -0.5) / sf;
+                    (i.clamp(0, n_in as i64 - 1) as usize, wt)
+                })
+                .collect();
+            let sum: f64 = v.iter().map(|e| e.1).sum();
+            v.iter_mut().for_each(|e| e.1 /= sum);
+            v
+        };
+        Plane::from_fn(x.width() / s, x.height() / s, |i, j| {
+            let mut acc = 0.0;
+            for (yy, wy) in w(x.height(), j) {
+                for &(xx, wx) in &w(x.width(), i) {
+                    acc += wy * wx * x.get(xx, yy) as f64;
+                }
+            }
+            acc as f32
+        })
+    }
+
+    #[test]
+    fn bicubic_matches_matlab_style_reference() {
+        let x = pattern(32, 20);
+        for s in [2, 4] {
+            let fast = Observation::new(32, 20, s, Blur::Bicubic).degrade(&x);
+            let slow = naive_bicubic(&x, s);
+            for (a, b) in fast.data().iter().zip(slow.data()) {
+                assert!((a - b).abs() < 1e-3, "x{s}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn parse_blur() {
+        assert_eq!("bicubic".parse::<Blur>().unwrap(), Blur::Bicubic);
+        assert_eq!("gaussian:1.6".parse::<Blur>().unwrap(), Blur::Gaussian(1.6));
+        assert_eq!("none".parse::<Blur>().unwrap(), Blur::None);
+        for bad in ["gaussian", "gaussian:-1", "gaussian:x", "sinc", ""] {
+            assert!(bad.parse::<Blur>().is_err(), "{bad}");
+        }
+    }
+}
