@@ -331,7 +331,13 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
     println!("{}", eval::table(&[]).trim_end());
     for entry in &entries {
         let (row, out) = pool.install(|| eval::run_entry(entry, &truth, &lr))?;
-        println!("{}", eval::table(std::slice::from_ref(&row)).lines().nth(1).unwrap_or(""));
+        println!(
+            "{}",
+            eval::table(std::slice::from_ref(&row))
+                .lines()
+                .nth(1)
+                .unwrap_or("")
+        );
         let _ = std::io::stdout().flush();
         if args.png.is_some() && (entry.name == "lanczos" || entry.config.interp.is_none()) {
             panels.push((entry.name.clone(), out));
@@ -353,13 +359,10 @@ fn write_panels(
 ) -> Result<()> {
     let k = truth.len() / 2;
     let lanczos = panels.iter().find(|p| p.0 == "lanczos");
-    let best = panels
-        .iter()
-        .filter(|p| p.0 != "lanczos")
-        .max_by(|a, b| {
-            let score = |n: &str| rows.iter().find(|r| r.name == n).map_or(0.0, |r| r.psnr_y);
-            score(&a.0).total_cmp(&score(&b.0))
-        });
+    let best = panels.iter().filter(|p| p.0 != "lanczos").max_by(|a, b| {
+        let score = |n: &str| rows.iter().find(|r| r.name == n).map_or(0.0, |r| r.psnr_y);
+        score(&a.0).total_cmp(&score(&b.0))
+    });
     let mut frames = vec![&truth[k]];
     frames.extend(lanczos.map(|p| &p.1[k]));
     frames.extend(best.map(|p| &p.1[k]));

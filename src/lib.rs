@@ -45,6 +45,7 @@
 pub mod engine;
 pub mod error;
 pub mod eval;
+pub mod flow;
 pub mod frame;
 pub mod interp;
 pub mod io;

@@ -1,0 +1,127 @@
+//! Dense optical flow between two frames of the same size.
+//!
+//! Convention: the flow `w` from frame A to frame B says where each pixel
+//! of A is found in B: `A(x) ~ B(x + w(x))`. Backward-warping B by `w`
+//! (see [`crate::warp`]) therefore lays B over A.
+//!
+//! - [`pyramid`]: Gaussian image pyramids and the sampling/derivative
+//!   helpers the solvers share;
+//! - [`variational`]: coarse-to-fine variational flow after Brox et al.
+//!   (2004) and Ce Liu's implementation: Charbonnier data term on intensity
+//!   and gradients, Charbonnier smoothness, warping with fixed-point outer
+//!   iterations, IRLS with SOR inner solves;
+//! - [`dis`]: Dense Inverse Search (Kroeger et al. 2016): patch-wise inverse
+//!   compositional search on a pyramid, densified by patch averaging, with
+//!   a short variational refinement;
+//! - [`consistency`]: forward-backward confidence;
+//! - [`synth`]: views of a real scene with exactly known flow (tests, tuning).
+//!
+//! Solvers work on luma in the unit range (`[0, 1]`), so their parameters
+//! do not depend on the bit depth.
+
+pub mod consistency;
+pub mod dis;
+pub mod pyramid;
+pub mod synth;
+pub mod variational;
+
+use crate::frame::Plane;
+
+/// A dense flow field: horizontal and vertical displacement in pixels.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Flow {
+    pub u: Plane,
+    pub v: Plane,
+}
+
+impl Flow {
+    /// Zero flow of the given size.
+    pub fn zero(width: usize, height: usize) -> Self {
+        Flow {
+            u: Plane::new(width, height),
+            v: Plane::new(width, height),
+        }
+    }
+
+    /// Constant flow.
+    pub fn constant(width: usize, height: usize, u: f32, v: f32) -> Self {
+        Flow {
+            u: Plane::filled(width, height, u),
+            v: Plane::filled(width, height, v),
+        }
+    }
+
+    pub fn width(&self) -> usize {
+        self.u.width()
+    }
+
+    pub fn height(&self) -> usize {
+        self.u.height()
+    }
+
+    /// Resamples the field to `width` x `height` (bilinear, centred grid)
+    /// and scales the vectors by the size ratio, so it is a flow of the
+    /// resized frames.
+    pub fn resized(&self, width: usize, height: usize) -> Flow {
+        let sx = width as f32 / self.width() as f32;
+        let sy = height as f32 / self.height() as f32;
+        let mut u = pyramid::resize_bilinear(&self.u, width, height);
+        let mut v = pyramid::resize_bilinear(&self.v, width, height);
+        u.data_mut().iter_mut().for_each(|x| *x *= sx);
+        v.data_mut().iter_mut().for_each(|x| *x *= sy);
+        Flow { u, v }
+    }
+
+    /// Mean end-point error against `truth` over the pixels at least
+    /// `border` away from every edge.
+    pub fn mean_epe(&self, truth: &Flow, border: usize) -> f64 {
+        let (w, h) = (self.width(), self.height());
+        let mut sum = 0.0;
+        let mut n = 0usize;
+        for y in border..h.saturating_sub(border) {
+            for x in border..w.saturating_sub(border) {
+                let du = (self.u.get(x, y) - truth.u.get(x, y)) as f64;
+                let dv = (self.v.get(x, y) - truth.v.get(x, y)) as f64;
+                sum += (du * du + dv * dv).sqrt();
+                n += 1;
+            }
+        }
+        if n == 0 { 0.0 } else { sum / n as f64 }
+    }
+
+    /// True if every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.u
+            .data()
+            .iter()
+            .chain(self.v.data())
+            .all(|v| v.is_finite())
+    }
+}
+
+/// Which flow solver to use.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Solver {
+    Variational(variational::Params),
+    Dis(dis::Params),
+}
+
+impl Solver {
+    /// Flow from `a` to `b` (unit-range luma), optionally starting from `init`.
+    pub fn estimate(&self, a: &Plane, b: &Plane, init: Option<&Flow>) -> Flow {
+        match self {
+            Solver::Variational(p) => variational::flow(a, b, p, init),
+            Solver::Dis(p) => dis::flow(a, b, p, init),
+        }
+    }
+}
+
+/// Scales a plane of codes to the unit range.
+pub fn unit(p: &Plane, max: f32) -> Plane {
+    let k = 1.0 / max;
+    Plane::from_vec(
+        p.width(),
+        p.height(),
+        p.data().iter().map(|&v| v * k).collect(),
+    )
+}

@@ -1,0 +1,291 @@
+//! Coarse-to-fine variational optical flow after Brox, Bruhn, Papenberg and
+//! Weickert (ECCV 2004), in the form of Ce Liu's implementation:
+//!
+//! `E(w) = sum Psi(|I2(x+w) - I1(x)|^2) + gamma Psi(|grad I2(x+w) - grad I1(x)|^2)
+//!        + alpha Psi(|grad u|^2 + |grad v|^2)`, with `Psi(s2) = sqrt(s2 + eps^2)`
+//! (Charbonnier). On each level of a pyramid (ratio ~0.75) the second image
+//! is warped by the current flow, the data term is linearised around it
+//! (fixed-point outer iterations), the Charbonnier weights are frozen (IRLS,
+//! inner iterations) and the linear system for the increment is solved by
+//! successive over-relaxation. A 5x5 median filter after each warp removes
+//! outliers (Sun, Roth and Black 2010).
+
+use super::Flow;
+use super::pyramid::{self, gradient, warp_bicubic};
+use crate::frame::Plane;
+
+/// Solver parameters; intensities are in `[0, 1]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    /// Smoothness weight.
+    pub alpha: f32,
+    /// Weight of the gradient-constancy term.
+    pub gamma: f32,
+    /// Pyramid downsampling ratio.
+    pub ratio: f32,
+    /// Smallest pyramid side.
+    pub min_size: usize,
+    /// Warps (outer fixed-point iterations) per level.
+    pub outer: usize,
+    /// IRLS iterations per warp.
+    pub inner: usize,
+    /// SOR sweeps per IRLS iteration.
+    pub sor: usize,
+    /// SOR relaxation factor.
+    pub omega: f32,
+    /// 5x5 median filtering of the flow after each warp.
+    pub median: bool,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        // Tuned on views of real frames with known flow (flow::synth): on
+        // castel at 320x240 these give 0.02 px mean end-point error for a
+        // global sub-pixel shift; a larger gamma or more warps did not help.
+        Params {
+            alpha: 0.03,
+            gamma: 0.1,
+            ratio: 0.75,
+            min_size: 16,
+            outer: 5,
+            inner: 1,
+            sor: 20,
+            omega: 1.8,
+            median: true,
+        }
+    }
+}
+
+const EPS2: f32 = 1e-6;
+
+/// Flow from `a` to `b` (unit-range planes of one size).
+pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
+    let levels = 64;
+    let pa = pyramid::build(a, p.ratio, p.min_size, levels);
+    let pb = pyramid::build(b, p.ratio, p.min_size, levels);
+    let coarsest = pa.last().expect("a pyramid has a level");
+    let mut w = match init {
+        Some(f) => f.resized(coarsest.width(), coarsest.height()),
+        None => Flow::zero(coarsest.width(), coarsest.height()),
+    };
+    for (la, lb) in pa.iter().zip(&pb).rev() {
+        if (w.width(), w.height()) != (la.width(), la.height()) {
+            w = w.resized(la.width(), la.height());
+        }
+        refine(la, lb, &mut w, p);
+    }
+    w
+}
+
+/// The per-pixel coefficients of the linearised data term.
+struct Data {
+    ix: Vec<f32>,
+    iy: Vec<f32>,
+    it: Vec<f32>,
+    ixx: Vec<f32>,
+    ixy: Vec<f32>,
+    iyy: Vec<f32>,
+    ixt: Vec<f32>,
+    iyt: Vec<f32>,
+}
+
+fn data_terms(a: &Plane, b_warped: &Plane, ax: &Plane, ay: &Plane) -> Data {
+    let (bx, by) = gradient(b_warped);
+    let (bxx, bxy) = gradient(&bx);
+    let (_, byy) = gradient(&by);
+    let (axx, axy) = gradient(ax);
+    let (_, ayy) = gradient(ay);
+    let avg = |p: &Plane, q: &Plane| -> Vec<f32> {
+        p.data()
+            .iter()
+            .zip(q.data())
+            .map(|(x, y)| 0.5 * (x + y))
+            .collect()
+    };
+    let diff = |p: &Plane, q: &Plane| -> Vec<f32> {
+        p.data().iter().zip(q.data()).map(|(x, y)| x - y).collect()
+    };
+    Data {
+        ix: avg(&bx, ax),
+        iy: avg(&by, ay),
+        it: diff(b_warped, a),
+        ixx: avg(&bxx, &axx),
+        ixy: avg(&bxy, &axy),
+        iyy: avg(&byy, &ayy),
+        ixt: diff(&bx, ax),
+        iyt: diff(&by, ay),
+    }
+}
+
+/// Refines `w` on one level.
+pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
+    let (width, height) = (a.width(), a.height());
+    let n = width * height;
+    let (ax, ay) = gradient(a);
+    let mut du = vec![0f32; n];
+    let mut dv = vec![0f32; n];
+    let mut a11 = vec![0f32; n];
+    let mut a12 = vec![0f32; n];
+    let mut a22 = vec![0f32; n];
+    let mut b1 = vec![0f32; n];
+    let mut b2 = vec![0f32; n];
+    let mut phi_s = vec![0f32; n];
+    for _ in 0..p.outer {
+        let warped = warp_bicubic(b, &w.u, &w.v);
+        let d = data_terms(a, &warped, &ax, &ay);
+        du.fill(0.0);
+        dv.fill(0.0);
+        for _ in 0..p.inner {
+            // Frozen Charbonnier weights of the data terms.
+            for i in 0..n {
+                let r = d.it[i] + d.ix[i] * du[i] + d.iy[i] * dv[i];
+                let phi_d = 0.5 / (r * r + EPS2).sqrt();
+                let rx = d.ixt[i] + d.ixx[i] * du[i] + d.ixy[i] * dv[i];
+                let ry = d.iyt[i] + d.ixy[i] * du[i] + d.iyy[i] * dv[i];
+                let phi_g = p.gamma * 0.5 / (rx * rx + ry * ry + EPS2).sqrt();
+                a11[i] =
+                    phi_d * d.ix[i] * d.ix[i] + phi_g * (d.ixx[i] * d.ixx[i] + d.ixy[i] * d.ixy[i]);
+                a12[i] =
+                    phi_d * d.ix[i] * d.iy[i] + phi_g * (d.ixx[i] * d.ixy[i] + d.ixy[i] * d.iyy[i]);
+                a22[i] =
+                    phi_d * d.iy[i] * d.iy[i] + phi_g * (d.ixy[i] * d.ixy[i] + d.iyy[i] * d.iyy[i]);
+                b1[i] =
+                    phi_d * d.ix[i] * d.it[i] + phi_g * (d.ixx[i] * d.ixt[i] + d.ixy[i] * d.iyt[i]);
+                b2[i] =
+                    phi_d * d.iy[i] * d.it[i] + phi_g * (d.ixy[i] * d.ixt[i] + d.iyy[i] * d.iyt[i]);
+            }
+            // Smoothness weight per pixel from forward differences of w + dw;
+            // it weighs the edges to the right and below the pixel.
+            let (u, v) = (w.u.data(), w.v.data());
+            for y in 0..height {
+                for x in 0..width {
+                    let i = y * width + x;
+                    let (mut ux, mut uy, mut vx, mut vy) = (0.0, 0.0, 0.0, 0.0);
+                    if x + 1 < width {
+                        ux = u[i + 1] + du[i + 1] - u[i] - du[i];
+                        vx = v[i + 1] + dv[i + 1] - v[i] - dv[i];
+                    }
+                    if y + 1 < height {
+                        uy = u[i + width] + du[i + width] - u[i] - du[i];
+                        vy = v[i + width] + dv[i + width] - v[i] - dv[i];
+                    }
+                    phi_s[i] =
+                        p.alpha * 0.5 / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
+                }
+            }
+            for _ in 0..p.sor {
+                sor_sweep(
+                    width, height, u, v, &mut du, &mut dv, &a11, &a12, &a22, &b1, &b2, &phi_s,
+                    p.omega,
+                );
+            }
+        }
+        for (x, d) in w.u.data_mut().iter_mut().zip(&du) {
+            *x += d;
+        }
+        for (x, d) in w.v.data_mut().iter_mut().zip(&dv) {
+            *x += d;
+        }
+        if p.median {
+            w.u = median5(&w.u);
+            w.v = median5(&w.v);
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn sor_sweep(
+    width: usize,
+    height: usize,
+    u: &[f32],
+    v: &[f32],
+    du: &mut [f32],
+    dv: &mut [f32],
+    a11: &[f32],
+    a12: &[f32],
+    a22: &[f32],
+    b1: &[f32],
+    b2: &[f32],
+    phi_s: &[f32],
+    omega: f32,
+) {
+    for y in 0..height {
+        for x in 0..width {
+            let i = y * width + x;
+            let (mut sw, mut su, mut sv) = (0.0f32, 0.0f32, 0.0f32);
+            let mut edge = |j: usize, wgt: f32| {
+                sw += wgt;
+                su += wgt * (u[j] + du[j] - u[i]);
+                sv += wgt * (v[j] + dv[j] - v[i]);
+            };
+            if x > 0 {
+                edge(i - 1, phi_s[i - 1]);
+            }
+            if x + 1 < width {
+                edge(i + 1, phi_s[i]);
+            }
+            if y > 0 {
+                edge(i - width, phi_s[i - width]);
+            }
+            if y + 1 < height {
+                edge(i + width, phi_s[i]);
+            }
+            let du_new = (su - b1[i] - a12[i] * dv[i]) / (a11[i] + sw + 1e-12);
+            du[i] += omega * (du_new - du[i]);
+            let dv_new = (sv - b2[i] - a12[i] * du[i]) / (a22[i] + sw + 1e-12);
+            dv[i] += omega * (dv_new - dv[i]);
+        }
+    }
+}
+
+/// 5x5 median filter, edges clamped.
+pub fn median5(p: &Plane) -> Plane {
+    let mut buf = [0f32; 25];
+    Plane::from_fn(p.width(), p.height(), |x, y| {
+        let mut k = 0;
+        for dy in -2..=2isize {
+            for dx in -2..=2isize {
+                buf[k] = p.get_clamped(x as isize + dx, y as isize + dy);
+                k += 1;
+            }
+        }
+        let (_, m, _) = buf.select_nth_unstable_by(12, |a, b| a.total_cmp(b));
+        *m
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn blobs(dx: f32, dy: f32) -> Plane {
+        Plane::from_fn(64, 48, |x, y| {
+            let (x, y) = (x as f32 - dx, y as f32 - dy);
+            let g = |cx: f32, cy: f32, s: f32| {
+                (-((x - cx).powi(2) + (y - cy).powi(2)) / (2.0 * s * s)).exp()
+            };
+            0.2 + 0.5 * g(20.0, 20.0, 5.0) + 0.3 * g(40.0, 28.0, 7.0) - 0.2 * g(30.0, 10.0, 4.0)
+        })
+    }
+
+    #[test]
+    fn smooth_shift_is_recovered() {
+        let a = blobs(0.0, 0.0);
+        let b = blobs(0.3, -0.2);
+        for median in [false, true] {
+            for inner in [1, 3] {
+                let p = Params {
+                    median,
+                    inner,
+                    gamma: 0.0,
+                    ..Params::default()
+                };
+                let f = flow(&a, &b, &p, None);
+                let t = Flow::constant(64, 48, 0.3, -0.2);
+                let e = f.mean_epe(&t, 10);
+                eprintln!("median {median} inner {inner}: {e}");
+                assert!(e < 0.02, "median {median} inner {inner}: {e}");
+            }
+        }
+    }
+}
