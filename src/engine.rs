@@ -7,9 +7,11 @@
 //! between frames (the previous HR output, for dynamic SR).
 
 use crate::error::Result;
+use crate::flow::{Solver, dis, variational};
 use crate::frame::Frame;
 use crate::interp::{self, Grid, Method};
 use crate::observe::Blur;
+use crate::reconstruct::{ChromaMode, Fusion, MultiFrame, Params, Settings};
 use crate::window::{Pop, Triple, Window};
 
 /// How the current HR frame is made from its window.
@@ -45,6 +47,31 @@ pub enum Preset {
     Quality,
 }
 
+/// Which flow solver a preset or the user picks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FlowChoice {
+    Variational,
+    Dis,
+}
+
+/// Overrides of single knobs of a preset; `None` keeps the preset's value.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Tuning {
+    pub flow: Option<FlowChoice>,
+    /// `Some(None)` disables fusion (start from the interpolated frame).
+    pub fusion: Option<Option<Fusion>>,
+    pub outer: Option<usize>,
+    pub cg: Option<usize>,
+    pub tv: Option<f32>,
+    pub robust: Option<f32>,
+    pub dynamic: Option<f32>,
+    pub neighbours: Option<bool>,
+    pub chroma: Option<ChromaMode>,
+    /// `Some(None)` turns deblurring off.
+    pub deblur: Option<Option<f32>>,
+    pub denoise: Option<Option<usize>>,
+}
+
 /// What to build an engine from.
 #[derive(Clone, Copy, Debug)]
 pub struct Config {
@@ -54,6 +81,7 @@ pub struct Config {
     pub interp: Option<Method>,
     /// The observation model the input was made with.
     pub blur: Blur,
+    pub tuning: Tuning,
 }
 
 impl Config {
@@ -64,23 +92,59 @@ impl Config {
             preset: Preset::Balanced,
             interp: None,
             blur: Blur::Bicubic,
+            tuning: Tuning::default(),
+        }
+    }
+
+    /// The multi-frame parameters of the preset, with the overrides applied.
+    pub fn params(&self) -> Params {
+        let variational = variational::Params::default();
+        let (flow, outer, cg) = match self.preset {
+            Preset::Fast => (FlowChoice::Dis, 2, 4),
+            Preset::Balanced => (FlowChoice::Variational, 3, 5),
+            Preset::Quality => (FlowChoice::Variational, 4, 8),
+        };
+        let t = &self.tuning;
+        let flow = match t.flow.unwrap_or(flow) {
+            FlowChoice::Variational => Solver::Variational(variational),
+            FlowChoice::Dis => Solver::Dis(dis::Params::default()),
+        };
+        Params {
+            scale: self.scale,
+            blur: self.blur,
+            flow,
+            fusion: t.fusion.unwrap_or(Some(Fusion::Robust)),
+            solver: Settings {
+                outer: t.outer.unwrap_or(outer),
+                cg: t.cg.unwrap_or(cg),
+                tv: t.tv.unwrap_or(0.5),
+                tv_eps: 1.0,
+                robust: t.robust.unwrap_or(6.0),
+            },
+            neighbours: t.neighbours.unwrap_or(true),
+            dynamic: t.dynamic.unwrap_or(0.2),
+            fb_sigma: 0.5,
+            cut: 0.2,
+            chroma: t.chroma.unwrap_or(ChromaMode::Lanczos),
+            deblur: t.deblur.unwrap_or(None),
+            denoise: t.denoise.unwrap_or(None),
         }
     }
 }
 
 impl Config {
-    /// The reconstruction strategy this configuration names. Until the
-    /// multi-frame core lands, every preset interpolates with Lanczos-3.
+    /// The reconstruction strategy this configuration names: single-frame
+    /// interpolation when a method is forced, else multi-frame SR.
     pub fn strategy(&self) -> Result<Box<dyn Reconstruct>> {
         interp::check_scale(self.scale)?;
-        let method = self.interp.unwrap_or(match self.preset {
-            Preset::Fast | Preset::Balanced | Preset::Quality => Method::Lanczos3,
-        });
-        Ok(Box::new(SingleFrame {
-            scale: self.scale,
-            method,
-            grid: self.blur.grid(),
-        }))
+        Ok(match self.interp {
+            Some(method) => Box::new(SingleFrame {
+                scale: self.scale,
+                method,
+                grid: self.blur.grid(),
+            }),
+            None => Box::new(MultiFrame::new(self.params())),
+        })
     }
 }
 

@@ -52,6 +52,8 @@ pub mod io;
 pub mod metrics;
 pub mod observe;
 pub mod pipeline;
+pub mod reconstruct;
+pub mod warp;
 pub mod window;
 
 pub use error::{Error, Result};

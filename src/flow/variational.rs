@@ -10,6 +10,8 @@
 //! successive over-relaxation. A 5x5 median filter after each warp removes
 //! outliers (Sun, Roth and Black 2010).
 
+use rayon::prelude::*;
+
 use super::Flow;
 use super::pyramid::{self, gradient, warp_bicubic};
 use crate::frame::Plane;
@@ -239,19 +241,66 @@ fn sor_sweep(
 }
 
 /// 5x5 median filter, edges clamped.
+///
+/// Forgetful selection (Paeth): keep 14 of the 25 window values, drop the
+/// smallest and largest, read the next, until three are left; the median
+/// of those is the window's. Every step is an elementwise min/max over a
+/// whole row, so it vectorises; no data-dependent branches.
 pub fn median5(p: &Plane) -> Plane {
-    let mut buf = [0f32; 25];
-    Plane::from_fn(p.width(), p.height(), |x, y| {
-        let mut k = 0;
-        for dy in -2..=2isize {
-            for dx in -2..=2isize {
-                buf[k] = p.get_clamped(x as isize + dx, y as isize + dy);
-                k += 1;
+    let (w, h) = (p.width(), p.height());
+    let mut out = Plane::new(w, h);
+    if w == 0 || h == 0 {
+        return out;
+    }
+    out.data_mut()
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(y, orow)| {
+            // Five edge-padded source rows.
+            let pad: Vec<Vec<f32>> = (0..5)
+                .map(|j| {
+                    let yy = (y as isize + j as isize - 2).clamp(0, h as isize - 1) as usize;
+                    let r = p.row(yy);
+                    let mut v = Vec::with_capacity(w + 4);
+                    v.extend([r[0], r[0]]);
+                    v.extend_from_slice(r);
+                    v.extend([r[w - 1], r[w - 1]]);
+                    v
+                })
+                .collect();
+            let window = |k: usize| &pad[k / 5][k % 5..k % 5 + w];
+            let mut set: Vec<Vec<f32>> = (0..14).map(|k| window(k).to_vec()).collect();
+            let mut len = 14;
+            let mut next = 14;
+            loop {
+                // Smallest to set[0], largest to set[len - 1].
+                for i in 1..len {
+                    let (lo, hi) = set.split_at_mut(i);
+                    for (a, b) in lo[0].iter_mut().zip(hi[0].iter_mut()) {
+                        let (mn, mx) = (a.min(*b), a.max(*b));
+                        *a = mn;
+                        *b = mx;
+                    }
+                }
+                for i in 1..len - 1 {
+                    let (lo, hi) = set.split_at_mut(len - 1);
+                    for (a, b) in lo[i].iter_mut().zip(hi[0].iter_mut()) {
+                        let (mn, mx) = (a.min(*b), a.max(*b));
+                        *a = mn;
+                        *b = mx;
+                    }
+                }
+                if next == 25 {
+                    break;
+                }
+                set[0].copy_from_slice(window(next));
+                next += 1;
+                len -= 1;
             }
-        }
-        let (_, m, _) = buf.select_nth_unstable_by(12, |a, b| a.total_cmp(b));
-        *m
-    })
+            // Three left, min in set[0] and max in set[2]: the median is set[1].
+            orow.copy_from_slice(&set[1]);
+        });
+    out
 }
 
 #[cfg(test)]
@@ -266,6 +315,24 @@ mod tests {
             };
             0.2 + 0.5 * g(20.0, 20.0, 5.0) + 0.3 * g(40.0, 28.0, 7.0) - 0.2 * g(30.0, 10.0, 4.0)
         })
+    }
+
+    #[test]
+    fn median5_matches_sorting() {
+        for (w, h) in [(1, 1), (3, 2), (7, 5), (23, 17)] {
+            let p = Plane::from_fn(w, h, |x, y| ((x * 7919 + y * 104729) % 97) as f32 - 40.0);
+            let fast = median5(&p);
+            for y in 0..h {
+                for x in 0..w {
+                    let mut v: Vec<f32> = (-2..=2isize)
+                        .flat_map(|dy| (-2..=2isize).map(move |dx| (dx, dy)))
+                        .map(|(dx, dy)| p.get_clamped(x as isize + dx, y as isize + dy))
+                        .collect();
+                    v.sort_by(f32::total_cmp);
+                    assert_eq!(fast.get(x, y), v[12], "{w}x{h} at ({x}, {y})");
+                }
+            }
+        }
     }
 
     #[test]

@@ -1,0 +1,197 @@
+//! Backward warping on the HR grid as a linear operator, with its exact
+//! adjoint, and the upscaling of LR flow fields to HR.
+//!
+//! `WarpOp` built from a flow `w` (target grid -> source grid) computes
+//! `(W x)(q) = x(q + w(q))` by bilinear interpolation; `adjoint` spreads a
+//! target-grid plane back with the same weights, so `<W x, y> = <x, W^T y>`
+//! exactly. Target pixels whose source position falls outside the source
+//! frame are invalid: they read 0 and are reported by [`WarpOp::valid`].
+
+use rayon::prelude::*;
+
+use crate::flow::Flow;
+use crate::frame::Plane;
+use crate::interp::{Grid, Method, resize_plane};
+
+/// A bilinear backward warp as a sparse operator.
+#[derive(Clone, Debug)]
+pub struct WarpOp {
+    src: (usize, usize),
+    dst: (usize, usize),
+    /// Top-left source index of each target pixel's 2x2 footprint.
+    base: Vec<u32>,
+    /// Bilinear weights (top-left, top-right, bottom-left, bottom-right);
+    /// all zero for invalid pixels.
+    weight: Vec<[f32; 4]>,
+}
+
+impl WarpOp {
+    /// The warp reading a `src_w` x `src_h` plane at `q + flow(q)` for every
+    /// pixel `q` of the flow's grid.
+    pub fn new(flow: &Flow, src_w: usize, src_h: usize) -> Self {
+        let (w, h) = (flow.width(), flow.height());
+        let n = w * h;
+        let mut base = vec![0u32; n];
+        let mut weight = vec![[0f32; 4]; n];
+        let (maxx, maxy) = (src_w as f32 - 1.0, src_h as f32 - 1.0);
+        base.par_chunks_mut(w.max(1))
+            .zip(weight.par_chunks_mut(w.max(1)))
+            .enumerate()
+            .for_each(|(y, (brow, wrow))| {
+                for x in 0..w {
+                    let sx = x as f32 + flow.u.get(x, y);
+                    let sy = y as f32 + flow.v.get(x, y);
+                    // Half a pixel of tolerance at the edges, clamped there.
+                    if !(sx >= -0.5 && sy >= -0.5 && sx <= maxx + 0.5 && sy <= maxy + 0.5) {
+                        continue;
+                    }
+                    let sx = sx.clamp(0.0, maxx);
+                    let sy = sy.clamp(0.0, maxy);
+                    let x0 = (sx as usize).min(src_w.saturating_sub(2));
+                    let y0 = (sy as usize).min(src_h.saturating_sub(2));
+                    let fx = if src_w > 1 { sx - x0 as f32 } else { 0.0 };
+                    let fy = if src_h > 1 { sy - y0 as f32 } else { 0.0 };
+                    brow[x] = (y0 * src_w + x0) as u32;
+                    wrow[x] = [
+                        (1.0 - fx) * (1.0 - fy),
+                        fx * (1.0 - fy),
+                        (1.0 - fx) * fy,
+                        fx * fy,
+                    ];
+                }
+            });
+        WarpOp {
+            src: (src_w, src_h),
+            dst: (w, h),
+            base,
+            weight,
+        }
+    }
+
+    /// Offsets of the 2x2 footprint, collapsed on 1-pixel-wide sources.
+    fn offsets(&self) -> [usize; 4] {
+        let dx = usize::from(self.src.0 > 1);
+        let dy = if self.src.1 > 1 { self.src.0 } else { 0 };
+        [0, dx, dy, dy + dx]
+    }
+
+    /// 1 where the target pixel reads inside the source, else 0.
+    pub fn valid(&self) -> Plane {
+        Plane::from_vec(
+            self.dst.0,
+            self.dst.1,
+            self.weight
+                .iter()
+                .map(|w| {
+                    if w.iter().any(|&v| v != 0.0) {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// `W x`.
+    pub fn apply(&self, x: &Plane) -> Plane {
+        debug_assert_eq!((x.width(), x.height()), self.src);
+        let off = self.offsets();
+        let src = x.data();
+        let mut out = Plane::new(self.dst.0, self.dst.1);
+        out.data_mut()
+            .par_iter_mut()
+            .zip(self.base.par_iter().zip(self.weight.par_iter()))
+            .for_each(|(o, (&b, w))| {
+                let b = b as usize;
+                *o = w[0] * src[b + off[0]]
+                    + w[1] * src[b + off[1]]
+                    + w[2] * src[b + off[2]]
+                    + w[3] * src[b + off[3]];
+            });
+        out
+    }
+
+    /// `W^T r`: spreads `r` back onto the source grid.
+    pub fn adjoint(&self, r: &Plane) -> Plane {
+        debug_assert_eq!((r.width(), r.height()), self.dst);
+        let off = self.offsets();
+        let mut out = Plane::new(self.src.0, self.src.1);
+        let o = out.data_mut();
+        for ((&b, w), &v) in self.base.iter().zip(&self.weight).zip(r.data()) {
+            let b = b as usize;
+            for k in 0..4 {
+                o[b + off[k]] += w[k] * v;
+            }
+        }
+        out
+    }
+}
+
+/// The HR version of an LR flow: each component interpolated to
+/// `out_w` x `out_h` on the observation model's grid and scaled by `scale`.
+pub fn upscale_flow(f: &Flow, scale: usize, grid: Grid, out_w: usize, out_h: usize) -> Flow {
+    let up = |p: &Plane| {
+        let mut q = resize_plane(p, scale, out_w, out_h, Method::Bilinear, grid);
+        q.data_mut().iter_mut().for_each(|v| *v *= scale as f32);
+        q
+    };
+    Flow {
+        u: up(&f.u),
+        v: up(&f.v),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pattern(w: usize, h: usize) -> Plane {
+        Plane::from_fn(w, h, |x, y| ((x * 13 + y * 7) % 17) as f32 + 0.1 * x as f32)
+    }
+
+    #[test]
+    fn integer_shift_moves_samples() {
+        let x = pattern(12, 9);
+        let op = WarpOp::new(&Flow::constant(12, 9, 2.0, -1.0), 12, 9);
+        let y = op.apply(&x);
+        assert_eq!(y.get(3, 4), x.get(5, 3));
+        let valid = op.valid();
+        assert_eq!(valid.get(3, 4), 1.0);
+        assert_eq!(valid.get(11, 4), 0.0, "reads past the right edge");
+        assert_eq!(valid.get(3, 0), 0.0, "reads above the top edge");
+    }
+
+    #[test]
+    fn adjoint_identity() {
+        let f = Flow {
+            u: Plane::from_fn(15, 11, |x, y| 0.3 * (x as f32 * 0.7).sin() + 0.1 * y as f32),
+            v: Plane::from_fn(15, 11, |x, y| -0.6 + 0.05 * (x + y) as f32),
+        };
+        let op = WarpOp::new(&f, 15, 11);
+        let x = pattern(15, 11);
+        let r = Plane::from_fn(15, 11, |x, y| (x as f32 - 7.0) * 0.3 + (y % 3) as f32);
+        let lhs: f64 = op
+            .apply(&x)
+            .data()
+            .iter()
+            .zip(r.data())
+            .map(|(&a, &b)| a as f64 * b as f64)
+            .sum();
+        let rhs: f64 = x
+            .data()
+            .iter()
+            .zip(op.adjoint(&r).data())
+            .map(|(&a, &b)| a as f64 * b as f64)
+            .sum();
+        assert!((lhs - rhs).abs() < 1e-3 * lhs.abs(), "{lhs} vs {rhs}");
+    }
+
+    #[test]
+    fn flow_upscaling_scales_vectors() {
+        let f = Flow::constant(8, 6, 0.5, -0.25);
+        let up = upscale_flow(&f, 2, Grid::Centred, 16, 12);
+        assert!((up.u.get(7, 5) - 1.0).abs() < 1e-6);
+        assert!((up.v.get(0, 11) + 0.5).abs() < 1e-6);
+    }
+}
