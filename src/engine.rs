@@ -189,7 +189,10 @@ mod tests {
 
     #[test]
     fn engine_upscales_every_frame_in_order() {
-        let cfg = Config::new(2);
+        let cfg = Config {
+            interp: Some(Method::Lanczos3),
+            ..Config::new(2)
+        };
         let mut e = Engine::new(cfg.strategy().unwrap());
         let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
         let mut out = Vec::new();
@@ -224,6 +227,45 @@ mod tests {
             assert_eq!((f.width, f.height), (6, 6));
             assert!((f.planes[0].get(3, 3) - i as f32).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn multi_frame_engine_emits_every_frame() {
+        let mut e = Engine::new(Config::new(2).strategy().unwrap());
+        let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
+        let mut n = 0;
+        for i in 0..4u64 {
+            let mut f = Frame::new(
+                fmt,
+                24,
+                16,
+                FrameMeta {
+                    index: i,
+                    pts: None,
+                },
+            );
+            f.planes[0]
+                .data_mut()
+                .iter_mut()
+                .enumerate()
+                .for_each(|(k, v)| *v = ((k * 7 + i as usize) % 50) as f32 + 100.0);
+            e.push(f).unwrap();
+            while let Pop::Ready(out) = e.pop().unwrap() {
+                assert_eq!(out.meta.index, n);
+                assert!(
+                    out.planes
+                        .iter()
+                        .all(|p| p.data().iter().all(|v| v.is_finite()))
+                );
+                n += 1;
+            }
+        }
+        e.flush();
+        while let Pop::Ready(out) = e.pop().unwrap() {
+            assert_eq!(out.meta.index, n);
+            n += 1;
+        }
+        assert_eq!(n, 4);
     }
 
     #[test]

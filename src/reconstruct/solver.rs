@@ -226,8 +226,11 @@ impl Problem<'_> {
             axpy(r.data_mut(), -1.0, hx.data());
             let mut p = r.clone();
             let mut rs = dot(r.data(), r.data());
+            // Past f32 precision CG loses orthogonality and drifts: stop
+            // once the residual has fallen by ten orders of magnitude.
+            let stop = rs * 1e-10;
             for _ in 0..s.cg {
-                if rs <= 1e-12 {
+                if rs <= stop || rs == 0.0 {
                     break;
                 }
                 let hp = self.normal(&p, &c, wt.as_ref());
@@ -312,6 +315,7 @@ mod tests {
             .zip(y.data())
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f32::max);
-        assert!(err < 0.5, "max LR residual {err}");
+        let xmax = x.data().iter().fold(0f32, |m, v| m.max(v.abs()));
+        assert!(err < 0.5, "max LR residual {err}, max x {xmax}");
     }
 }
