@@ -64,6 +64,53 @@ pub struct UpscaleArgs {
     /// No progress or summary on stderr (errors are still printed).
     #[arg(short, long)]
     pub quiet: bool,
+
+    // Video file outputs (feature `ffmpeg`); used by `open_io`.
+    /// Video encoder by FFmpeg name (libx264, libx265, ffv1, ...); default:
+    /// libx264 for .mp4/.mkv/.mov, else the container's usual codec.
+    #[arg(long, value_name = "NAME", help_heading = "Video files")]
+    pub codec: Option<String>,
+    /// Constant rate factor (libx264/libx265 default: 18).
+    #[arg(long, value_name = "N", help_heading = "Video files")]
+    pub crf: Option<u32>,
+    /// Encoder option, repeatable: `-x preset=slow -x tune=film` (the
+    /// encoder's preset; --preset is flowsr's own).
+    #[arg(short = 'x', value_name = "KEY=VALUE", value_parser = parse_key_value,
+          help_heading = "Video files")]
+    pub encoder_options: Vec<(String, String)>,
+    /// Do not copy audio, subtitles, chapters and metadata from the input.
+    #[arg(long, help_heading = "Video files")]
+    pub no_copy_streams: bool,
+}
+
+/// Parses `-x KEY=VALUE`.
+fn parse_key_value(s: &str) -> std::result::Result<(String, String), String> {
+    match s.split_once('=') {
+        Some((k, v)) if !k.is_empty() => Ok((k.to_string(), v.to_string())),
+        _ => Err(format!("expected KEY=VALUE, got {s:?}")),
+    }
+}
+
+/// Opens the input and the output (the output before any work, so an
+/// unwritable path fails at once), with the video file options.
+fn open_io(
+    args: &UpscaleArgs,
+    input: &str,
+    output: &str,
+    limits: Limits,
+) -> Result<(Box<dyn io::Source>, Box<dyn io::Sink>)> {
+    let encode = io::EncodeOptions {
+        codec: args.codec.clone(),
+        crf: args.crf,
+        options: args.encoder_options.clone(),
+        copy_streams: !args.no_copy_streams,
+    };
+    let scale = args.scale;
+    let output_info = move |info: &StreamInfo| -> Result<StreamInfo> {
+        limits.check_output(info.width as u64, info.height as u64, scale as u64)?;
+        Ok(info.with_size(info.width * scale, info.height * scale))
+    };
+    io::open_pair(input, output, limits, &output_info, &encode)
 }
 
 #[derive(Args, Debug)]
@@ -152,16 +199,9 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         interp: args.interp.map(Method::from),
     };
     let engine = Engine::new(config.strategy()?);
-    let source = io::open_source(input, limits)?;
+    let (source, sink) = open_io(args, input, output, limits)?;
     let in_info = source.info().clone();
-    limits.check_output(
-        in_info.width as u64,
-        in_info.height as u64,
-        args.scale as u64,
-    )?;
     let out_info = in_info.with_size(in_info.width * args.scale, in_info.height * args.scale);
-    // Created before any work, so an unwritable output fails at once.
-    let sink = io::open_sink(output, &out_info)?;
 
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)

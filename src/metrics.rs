@@ -762,6 +762,7 @@ mod tests {
                     range: ColorRange::Limited,
                 },
                 y4m_tokens: Vec::new(),
+                tags: Default::default(),
             };
             VecSource {
                 info,

@@ -199,6 +199,7 @@ mod tests {
             frame_count: None,
             color: ColorInfo::guess_for_video(2, None),
             y4m_tokens: vec![],
+            tags: Default::default(),
         }
     }
 

@@ -210,6 +210,31 @@ fn files_in_and_out() {
     assert_eq!(got.frames.len(), 3);
 }
 
+/// What an output of unknown type is told: without the `ffmpeg` feature
+/// flowsr names the types it knows, with it FFmpeg has no muxer.
+fn unknown_type() -> &'static str {
+    if cfg!(feature = "ffmpeg") {
+        "knows no container"
+    } else {
+        "unknown file type"
+    }
+}
+
+#[test]
+fn video_files_without_the_feature_say_how_to_build() {
+    if cfg!(feature = "ffmpeg") {
+        return;
+    }
+    let tiny = root().join("tests/data/tiny.y4m");
+    let o = bin()
+        .args([tiny.to_str().unwrap(), "out.mp4"])
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, "--features ffmpeg");
+    let o = bin().args(["in.mkv", "-"]).output().unwrap();
+    assert_clean_failure(&o, "--features ffmpeg");
+}
+
 #[test]
 fn usage_errors() {
     let out = bin().output().unwrap();
@@ -218,7 +243,7 @@ fn usage_errors() {
     let tiny = tiny.to_str().unwrap();
     for (args, want) in [
         (vec!["-s", "1", tiny, "-"], "scale 1"),
-        (vec![tiny, "out.avi"], "unknown file type"),
+        (vec![tiny, "out.xyz"], unknown_type()),
         (vec!["/nonexistent/in.y4m", "-"], "cannot open"),
         (vec![tiny, "/nonexistent/dir/out.y4m"], "cannot create"),
         (vec![tiny, tiny], "also the input"),

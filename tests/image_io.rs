@@ -54,6 +54,7 @@ fn info_for(format: PixelFormat, width: usize, height: usize, color: ColorInfo) 
         frame_count: None,
         color,
         y4m_tokens: Vec::new(),
+        tags: Default::default(),
     }
 }
 

@@ -407,6 +407,7 @@ impl ImageSource {
             frame_count: Some(count),
             color: IMAGE_COLOR,
             y4m_tokens: y4m_tokens(width, height, kind),
+            tags: Default::default(),
         };
         Ok(ImageSource {
             info,

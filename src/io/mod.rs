@@ -3,12 +3,18 @@
 //! - [`y4m`]: YUV4MPEG2 streams on files, stdin and stdout (`-`).
 //! - [`image`]: still images and numbered image sequences (`frames/%05d.png`).
 //! - [`color`]: RGB <-> YUV conversion for the image formats.
+//! - `ffmpeg` (cargo feature `ffmpeg`): any container FFmpeg reads or writes,
+//!   with the other streams copied.
 //!
 //! [`open_source`] and [`open_sink`] pick one by path, the way ffmpeg picks a
 //! muxer: `-` and `*.y4m` are Y4M, `*.png`/`*.jpg`/`*.jpeg` and `%d`
-//! patterns are images.
+//! patterns are images, anything else is a video file for FFmpeg.
+//! [`open_pair`] opens both ends at once, so that a video file output can
+//! copy the input file's audio, subtitles and chapters.
 
 pub mod color;
+#[cfg(feature = "ffmpeg")]
+pub mod ffmpeg;
 pub mod image;
 pub mod y4m;
 
@@ -71,6 +77,26 @@ pub struct StreamInfo {
     /// a Y4M sink writes them back with W and H replaced, so tags flowsr
     /// does not change pass through. Empty for non-Y4M sources.
     pub y4m_tokens: Vec<String>,
+    /// Container facts that Y4M and images do not carry (all `None` there).
+    pub tags: VideoTags,
+}
+
+/// What a video file says about its picture stream beyond size and format.
+/// A video file sink copies these to its output.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct VideoTags {
+    /// Time base of [`FrameMeta::pts`](crate::FrameMeta) as (numerator,
+    /// denominator) seconds; `None` when frames carry no timestamps.
+    pub time_base: Option<(i32, i32)>,
+    /// Sample (pixel) aspect ratio, when stated.
+    pub sample_aspect: Option<(i32, i32)>,
+    /// Colour primaries, transfer and matrix as ITU-T H.273 code points
+    /// (the numbers FFmpeg, H.264 and HEVC use), when stated.
+    pub primaries: Option<u8>,
+    pub transfer: Option<u8>,
+    pub matrix: Option<u8>,
+    /// True if the range was stated by the file (not guessed).
+    pub range_stated: bool,
 }
 
 impl StreamInfo {
@@ -102,10 +128,20 @@ pub trait Sink: Send {
 pub enum Kind {
     Y4m,
     Image,
+    /// A container for FFmpeg (feature `ffmpeg`).
+    Video,
 }
 
+/// Extensions taken as video files even without the `ffmpeg` feature, so
+/// that the error can say how to read them.
+const VIDEO_EXTENSIONS: &[&str] = &[
+    "mp4", "m4v", "mkv", "mka", "avi", "mov", "webm", "mpeg", "mpg", "ts", "m2ts", "mts", "flv",
+    "wmv", "asf", "ogv", "ogg", "nut", "3gp", "mxf", "dv", "h264", "264", "hevc", "265", "ivf",
+];
+
 /// Picks the format by name: `-` and `.y4m` are Y4M; image extensions and
-/// `%d` patterns are images.
+/// `%d` patterns are images; with the `ffmpeg` feature anything else is a
+/// video file (read by content, written by extension).
 pub fn kind_of(path: &str) -> Result<Kind> {
     if path == "-" {
         return Ok(Kind::Y4m);
@@ -117,6 +153,8 @@ pub fn kind_of(path: &str) -> Result<Kind> {
     match ext.as_deref() {
         Some("y4m") => Ok(Kind::Y4m),
         Some("png" | "jpg" | "jpeg") => Ok(Kind::Image),
+        _ if cfg!(feature = "ffmpeg") => Ok(Kind::Video),
+        Some(e) if VIDEO_EXTENSIONS.contains(&e) => Ok(Kind::Video),
         _ => Err(Error::Unsupported(format!(
             "{path}: unknown file type (flowsr reads and writes .y4m, - for a Y4M pipe, \
              .png, .jpg/.jpeg and numbered patterns like frames/%05d.png)"
@@ -129,14 +167,113 @@ pub fn open_source(path: &str, limits: Limits) -> Result<Box<dyn Source>> {
     match kind_of(path)? {
         Kind::Y4m => Ok(Box::new(y4m::Y4mReader::open(path, limits)?)),
         Kind::Image => Ok(Box::new(image::ImageSource::open(path, limits)?)),
+        Kind::Video => open_video_source(path, limits),
     }
 }
 
 /// Opens an output by path (`-` is stdout) for a stream described by `info`.
 /// Files are created here, so an unwritable path fails before any work.
+/// A video file gets the default encoder settings and no copied streams;
+/// use [`open_pair`] for more.
 pub fn open_sink(path: &str, info: &StreamInfo) -> Result<Box<dyn Sink>> {
     match kind_of(path)? {
         Kind::Y4m => Ok(Box::new(y4m::Y4mWriter::create(path, info)?)),
         Kind::Image => Ok(Box::new(image::ImageSink::create(path, info)?)),
+        Kind::Video => open_video_sink(path, info, &EncodeOptions::default()),
     }
+}
+
+/// How to encode a video file output. Ignored by Y4M and image outputs, which
+/// refuse any setting other than the default.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EncodeOptions {
+    /// Encoder name (`libx264`, `ffv1`, ...); `None` picks by extension.
+    pub codec: Option<String>,
+    /// Constant rate factor for encoders that have one (libx264: 18).
+    pub crf: Option<u32>,
+    /// Encoder options as `key=value` pairs, in order (`preset=slow`).
+    pub options: Vec<(String, String)>,
+    /// Copy the input's other streams, chapters and metadata.
+    pub copy_streams: bool,
+}
+
+impl Default for EncodeOptions {
+    fn default() -> Self {
+        EncodeOptions {
+            codec: None,
+            crf: None,
+            options: Vec::new(),
+            copy_streams: true,
+        }
+    }
+}
+
+impl EncodeOptions {
+    fn sets_encoder(&self) -> bool {
+        self.codec.is_some() || self.crf.is_some() || !self.options.is_empty()
+    }
+}
+
+/// Opens an input and an output together. `output_info` maps the input's
+/// description to the output's (the scaler's size); it runs after the input
+/// is open and before the output is created. When both are video files the
+/// input's other streams are copied to the output (see [`EncodeOptions`]).
+/// As with [`open_sink`], an unwritable output fails here, before any work.
+pub fn open_pair(
+    input: &str,
+    output: &str,
+    limits: Limits,
+    output_info: &dyn Fn(&StreamInfo) -> Result<StreamInfo>,
+    encode: &EncodeOptions,
+) -> Result<(Box<dyn Source>, Box<dyn Sink>)> {
+    let out_kind = kind_of(output)?;
+    if out_kind != Kind::Video && encode.sets_encoder() {
+        return Err(Error::InvalidArgument(format!(
+            "--codec, --crf and -x apply to video file outputs, not to {output}"
+        )));
+    }
+    #[cfg(feature = "ffmpeg")]
+    if kind_of(input)? == Kind::Video && out_kind == Kind::Video {
+        return ffmpeg::open_pair(input, output, limits, output_info, encode);
+    }
+    let source = open_source(input, limits)?;
+    let out_info = output_info(source.info())?;
+    let sink = match out_kind {
+        Kind::Video => open_video_sink(output, &out_info, encode)?,
+        _ => open_sink(output, &out_info)?,
+    };
+    Ok((source, sink))
+}
+
+#[cfg(feature = "ffmpeg")]
+fn open_video_source(path: &str, limits: Limits) -> Result<Box<dyn Source>> {
+    Ok(Box::new(ffmpeg::FfmpegSource::open(path, limits)?))
+}
+
+#[cfg(feature = "ffmpeg")]
+fn open_video_sink(path: &str, info: &StreamInfo, encode: &EncodeOptions) -> Result<Box<dyn Sink>> {
+    Ok(Box::new(ffmpeg::FfmpegSink::create(path, info, encode)?))
+}
+
+#[cfg(not(feature = "ffmpeg"))]
+fn needs_ffmpeg(path: &str) -> Error {
+    Error::Unsupported(format!(
+        "{path}: video files need FFmpeg; this flowsr was built without it \
+         (rebuild with `cargo build --release --features ffmpeg`, see the README), \
+         or pipe Y4M to and from the ffmpeg command (`-f yuv4mpegpipe`)"
+    ))
+}
+
+#[cfg(not(feature = "ffmpeg"))]
+fn open_video_source(path: &str, _limits: Limits) -> Result<Box<dyn Source>> {
+    Err(needs_ffmpeg(path))
+}
+
+#[cfg(not(feature = "ffmpeg"))]
+fn open_video_sink(
+    path: &str,
+    _info: &StreamInfo,
+    _encode: &EncodeOptions,
+) -> Result<Box<dyn Sink>> {
+    Err(needs_ffmpeg(path))
 }

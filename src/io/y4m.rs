@@ -185,6 +185,7 @@ pub fn parse_header(line: &[u8], limits: Limits) -> Result<StreamInfo> {
         frame_count: None,
         color: ColorInfo::guess_for_video(height, range),
         y4m_tokens: tokens,
+        tags: Default::default(),
     })
 }
 

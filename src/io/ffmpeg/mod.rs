@@ -1,0 +1,213 @@
+//! Video files through FFmpeg (cargo feature `ffmpeg`).
+//!
+//! - [`demux`]: [`FfmpegSource`] reads any input FFmpeg recognises (by
+//!   content), decodes its best video stream and yields frames whose
+//!   `pts` is the stream's own, in the stream's time base.
+//! - [`mux`]: [`FfmpegSink`] encodes frames (libx264 by default) into the
+//!   container the output's extension names and writes them with their pts.
+//! - [`convert`]: pixel formats and sample copies.
+//!
+//! # Copied streams
+//!
+//! When both ends are files ([`open_pair`]), audio, subtitle and data streams
+//! are stream-copied: the source demuxes their packets and hands them,
+//! rescaled, straight to the output muxer, which the source and the sink
+//! share behind a mutex ([`SharedMuxer`]). They never enter the frame
+//! pipeline, so the SR engine never waits for them, and nothing queues them
+//! in flowsr: FFmpeg's interleaving queue holds them until the video packets
+//! of the same time arrive, and bounds itself (`max_interleave_delta`, 10 s
+//! of media). A bounded channel in between would be no better: it could
+//! fill while the pipeline waits for video, and deadlock.
+
+pub mod convert;
+pub mod demux;
+pub mod mux;
+
+use std::sync::{Arc, Mutex, MutexGuard};
+
+use ff::color::{Primaries, Space, TransferCharacteristic};
+use ffmpeg_next as ff;
+
+use super::{EncodeOptions, Sink, Source, StreamInfo};
+use crate::error::{Error, Result};
+use crate::frame::Limits;
+
+pub use demux::FfmpegSource;
+pub use mux::FfmpegSink;
+
+/// Initialises FFmpeg once and silences its log (flowsr reports errors
+/// itself, in one line).
+pub(crate) fn init() -> Result<()> {
+    static ONCE: std::sync::OnceLock<std::result::Result<(), String>> = std::sync::OnceLock::new();
+    ONCE.get_or_init(|| {
+        ff::init().map_err(|e| e.to_string())?;
+        ff::log::set_level(ff::log::Level::Fatal);
+        Ok(())
+    })
+    .clone()
+    .map_err(|e| Error::Unsupported(format!("cannot initialise FFmpeg: {e}")))
+}
+
+/// An FFmpeg error as a flowsr I/O error, with what was being done.
+pub(crate) fn av_error(context: impl Into<String>, e: ff::Error) -> Error {
+    let kind = match e {
+        ff::Error::Other { errno } => std::io::Error::from_raw_os_error(errno).kind(),
+        ff::Error::InvalidData => std::io::ErrorKind::InvalidData,
+        _ => std::io::ErrorKind::Other,
+    };
+    Error::io(context, std::io::Error::new(kind, e.to_string()))
+}
+
+/// The output muxer, shared by the sink (video packets) and, when streams
+/// are copied, the source (every other packet).
+pub struct SharedMuxer {
+    inner: Mutex<MuxState>,
+}
+
+pub(crate) struct MuxState {
+    pub octx: ff::format::context::Output,
+    /// Set once the trailer is written; later packets are dropped.
+    pub finished: bool,
+}
+
+impl SharedMuxer {
+    fn new(octx: ff::format::context::Output) -> Arc<Self> {
+        Arc::new(SharedMuxer {
+            inner: Mutex::new(MuxState {
+                octx,
+                finished: false,
+            }),
+        })
+    }
+
+    pub(crate) fn lock(&self) -> MutexGuard<'_, MuxState> {
+        // A panic while holding the lock leaves the muxer usable for an
+        // error path; keep going with the data.
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+/// One input stream copied to the output.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct CopyRoute {
+    pub out_index: usize,
+    pub in_tb: ff::Rational,
+    pub out_tb: ff::Rational,
+}
+
+/// Opens a file input and a file output, copying the input's other streams.
+pub fn open_pair(
+    input: &str,
+    output: &str,
+    limits: Limits,
+    output_info: &dyn Fn(&StreamInfo) -> Result<StreamInfo>,
+    encode: &EncodeOptions,
+) -> Result<(Box<dyn Source>, Box<dyn Sink>)> {
+    let mut source = FfmpegSource::open(input, limits)?;
+    let out_info = output_info(source.info())?;
+    let copy_from = encode.copy_streams.then(|| source.input());
+    let (sink, routes) = FfmpegSink::create_with(output, &out_info, encode, copy_from)?;
+    if !routes.is_empty() {
+        source.copy_to(sink.muxer(), routes);
+    }
+    Ok((Box::new(source), Box::new(sink)))
+}
+
+// ITU-T H.273 code points <-> FFmpeg's colour enums. FFmpeg's enum values
+// are the H.273 numbers, so the maps are "find the variant with that value".
+
+pub(crate) fn primaries_code(p: Primaries) -> Option<u8> {
+    (p != Primaries::Unspecified).then(|| ff::ffi::AVColorPrimaries::from(p) as u8)
+}
+
+pub(crate) fn transfer_code(t: TransferCharacteristic) -> Option<u8> {
+    (t != TransferCharacteristic::Unspecified)
+        .then(|| ff::ffi::AVColorTransferCharacteristic::from(t) as u8)
+}
+
+pub(crate) fn matrix_code(s: Space) -> Option<u8> {
+    (s != Space::Unspecified).then(|| ff::ffi::AVColorSpace::from(s) as u8)
+}
+
+pub(crate) fn primaries_from(code: u8) -> Primaries {
+    use Primaries::*;
+    [
+        BT709, BT470M, BT470BG, SMPTE170M, SMPTE240M, Film, BT2020, SMPTE428, SMPTE431, SMPTE432,
+    ]
+    .into_iter()
+    .find(|&p| primaries_code(p) == Some(code))
+    .unwrap_or(Unspecified)
+}
+
+pub(crate) fn transfer_from(code: u8) -> TransferCharacteristic {
+    use TransferCharacteristic::*;
+    [
+        BT709,
+        GAMMA22,
+        GAMMA28,
+        SMPTE170M,
+        SMPTE240M,
+        Linear,
+        Log,
+        LogSqrt,
+        IEC61966_2_4,
+        BT1361_ECG,
+        IEC61966_2_1,
+        BT2020_10,
+        BT2020_12,
+        SMPTE2084,
+        SMPTE428,
+        ARIB_STD_B67,
+    ]
+    .into_iter()
+    .find(|&t| transfer_code(t) == Some(code))
+    .unwrap_or(Unspecified)
+}
+
+pub(crate) fn matrix_from(code: u8) -> Space {
+    use Space::*;
+    [
+        RGB,
+        BT709,
+        FCC,
+        BT470BG,
+        SMPTE170M,
+        SMPTE240M,
+        YCGCO,
+        BT2020NCL,
+        BT2020CL,
+        SMPTE2085,
+        ChromaDerivedNCL,
+        ChromaDerivedCL,
+        ICTCP,
+    ]
+    .into_iter()
+    .find(|&s| matrix_code(s) == Some(code))
+    .unwrap_or(Unspecified)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colour_codes_are_h273() {
+        assert_eq!(primaries_code(Primaries::BT709), Some(1));
+        assert_eq!(primaries_code(Primaries::BT2020), Some(9));
+        assert_eq!(transfer_code(TransferCharacteristic::SMPTE2084), Some(16));
+        assert_eq!(matrix_code(Space::SMPTE170M), Some(6));
+        assert_eq!(primaries_code(Primaries::Unspecified), None);
+        for c in 0..=22u8 {
+            if let Some(back) = primaries_code(primaries_from(c)) {
+                assert_eq!(back, c);
+            }
+            if let Some(back) = transfer_code(transfer_from(c)) {
+                assert_eq!(back, c);
+            }
+            if let Some(back) = matrix_code(matrix_from(c)) {
+                assert_eq!(back, c);
+            }
+        }
+        assert_eq!(matrix_from(6), Space::SMPTE170M);
+    }
+}
