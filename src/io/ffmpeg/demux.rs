@@ -289,10 +289,12 @@ impl FfmpegSource {
         }
         Some(Error::Io {
             context: format!(
-                "{}: the input is damaged or truncated: decoded {} frames",
-                self.path, self.next_index
+                "{}: the input is damaged or truncated: {} frames decoded ({})",
+                self.path,
+                self.next_index,
+                why.join("; ")
             ),
-            source: std::io::Error::new(std::io::ErrorKind::InvalidData, why.join("; ")),
+            source: std::io::Error::new(std::io::ErrorKind::InvalidData, "damaged input"),
         })
     }
 }
