@@ -16,6 +16,7 @@
 //! | [`io::y4m`] | YUV4MPEG2 parsing and writing (files, stdin/stdout) |
 //! | [`io::image`] | still images and `%05d` image sequences (PNG/JPEG in, PNG out) |
 //! | [`io::color`] | RGB <-> YUV (BT.601/709, full/limited) for the image formats |
+//! | `io::ffmpeg` | video files through FFmpeg (feature `ffmpeg`): decode, encode, stream copy |
 //! | [`interp`] | single-frame interpolators: nearest, bilinear, bicubic, Lanczos-3 |
 //! | [`window`] | the previous/current/next window state machine |
 //! | [`engine`] | window + reconstruction strategy, presets |
