@@ -108,7 +108,7 @@ fn formats_and_odd_sizes() {
         (33, 17, "mono"),
     ] {
         let (bytes, cw, ch, bps) = build(2, w, h, tag);
-        let out = run(&["-q", "-", "-"], &bytes);
+        let out = run(&["-q", "--preset", "fast", "-", "-"], &bytes);
         assert!(out.status.success(), "{tag} {w}x{h}: {}", stderr(&out));
         let (ow, oh) = (2 * w, 2 * h);
         let (ocw, och) = match tag {
@@ -162,7 +162,7 @@ fn malformed_headers_fail_cleanly() {
 fn truncated_last_frame_is_an_error() {
     let mut bytes = sample(3).to_bytes();
     bytes.truncate(bytes.len() - 1000);
-    let out = run(&["-q", "-", "-"], &bytes);
+    let out = run(&["-q", "--preset", "fast", "-", "-"], &bytes);
     assert_clean_failure(&out, "frame 2 is truncated");
     assert!(stderr(&out).contains("2 frames before it were written"));
     // The two whole frames were still written, as a valid stream.

@@ -175,11 +175,9 @@ pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
                         p.alpha * 0.5 / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
                 }
             }
+            let sys = System::new(width, height, u, v, &a11, &a12, &a22, &b1, &b2, &phi_s);
             for _ in 0..p.sor {
-                sor_sweep(
-                    width, height, u, v, &mut du, &mut dv, &a11, &a12, &a22, &b1, &b2, &phi_s,
-                    p.omega,
-                );
+                sys.sweep(&mut du, &mut dv, p.omega);
             }
         }
         for (x, d) in w.u.data_mut().iter_mut().zip(&du) {
@@ -195,47 +193,150 @@ pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn sor_sweep(
+/// The linear system of one IRLS step in the increments (du, dv), with
+/// everything that stays fixed during the SOR sweeps precomputed:
+/// `(a11 + sw) du = cu + sum_n w_n du_n - a12 dv` (and likewise for dv),
+/// where `sw` is the sum of the pixel's edge weights and `cu` gathers the
+/// current flow's smoothness pull and the data term's constant.
+struct System {
     width: usize,
     height: usize,
-    u: &[f32],
-    v: &[f32],
-    du: &mut [f32],
-    dv: &mut [f32],
-    a11: &[f32],
-    a12: &[f32],
-    a22: &[f32],
-    b1: &[f32],
-    b2: &[f32],
-    phi_s: &[f32],
-    omega: f32,
-) {
-    for y in 0..height {
-        for x in 0..width {
-            let i = y * width + x;
-            let (mut sw, mut su, mut sv) = (0.0f32, 0.0f32, 0.0f32);
-            let mut edge = |j: usize, wgt: f32| {
-                sw += wgt;
-                su += wgt * (u[j] + du[j] - u[i]);
-                sv += wgt * (v[j] + dv[j] - v[i]);
-            };
-            if x > 0 {
-                edge(i - 1, phi_s[i - 1]);
+    /// Weight of the edge to the right (0 in the last column).
+    ex: Vec<f32>,
+    /// Weight of the edge below (0 in the last row).
+    ey: Vec<f32>,
+    cu: Vec<f32>,
+    cv: Vec<f32>,
+    a12: Vec<f32>,
+    inv11: Vec<f32>,
+    inv22: Vec<f32>,
+}
+
+impl System {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        width: usize,
+        height: usize,
+        u: &[f32],
+        v: &[f32],
+        a11: &[f32],
+        a12: &[f32],
+        a22: &[f32],
+        b1: &[f32],
+        b2: &[f32],
+        phi_s: &[f32],
+    ) -> Self {
+        let n = width * height;
+        let mut ex = vec![0f32; n];
+        let mut ey = vec![0f32; n];
+        for y in 0..height {
+            for x in 0..width {
+                let i = y * width + x;
+                if x + 1 < width {
+                    ex[i] = phi_s[i];
+                }
+                if y + 1 < height {
+                    ey[i] = phi_s[i];
+                }
             }
-            if x + 1 < width {
-                edge(i + 1, phi_s[i]);
+        }
+        let mut cu = vec![0f32; n];
+        let mut cv = vec![0f32; n];
+        let mut inv11 = vec![0f32; n];
+        let mut inv22 = vec![0f32; n];
+        for y in 0..height {
+            for x in 0..width {
+                let i = y * width + x;
+                let (mut sw, mut su, mut sv) = (0.0f32, 0.0f32, 0.0f32);
+                let mut edge = |j: usize, wgt: f32| {
+                    sw += wgt;
+                    su += wgt * (u[j] - u[i]);
+                    sv += wgt * (v[j] - v[i]);
+                };
+                if x > 0 {
+                    edge(i - 1, ex[i - 1]);
+                }
+                if x + 1 < width {
+                    edge(i + 1, ex[i]);
+                }
+                if y > 0 {
+                    edge(i - width, ey[i - width]);
+                }
+                if y + 1 < height {
+                    edge(i + width, ey[i]);
+                }
+                cu[i] = su - b1[i];
+                cv[i] = sv - b2[i];
+                inv11[i] = 1.0 / (a11[i] + sw + 1e-12);
+                inv22[i] = 1.0 / (a22[i] + sw + 1e-12);
             }
-            if y > 0 {
-                edge(i - width, phi_s[i - width]);
+        }
+        System {
+            width,
+            height,
+            ex,
+            ey,
+            cu,
+            cv,
+            a12: a12.to_vec(),
+            inv11,
+            inv22,
+        }
+    }
+
+    /// The weighted sum of the neighbours' values of `d` at pixel `i`.
+    #[inline]
+    fn pull(&self, d: &[f32], x: usize, y: usize, i: usize) -> f32 {
+        let w = self.width;
+        let mut s = 0.0;
+        if x > 0 {
+            s += self.ex[i - 1] * d[i - 1];
+        }
+        if x + 1 < w {
+            s += self.ex[i] * d[i + 1];
+        }
+        if y > 0 {
+            s += self.ey[i - w] * d[i - w];
+        }
+        if y + 1 < self.height {
+            s += self.ey[i] * d[i + w];
+        }
+        s
+    }
+
+    #[inline]
+    fn update(&self, du: &mut [f32], dv: &mut [f32], i: usize, pu: f32, pv: f32, omega: f32) {
+        let du_new = (self.cu[i] + pu - self.a12[i] * dv[i]) * self.inv11[i];
+        du[i] += omega * (du_new - du[i]);
+        let dv_new = (self.cv[i] + pv - self.a12[i] * du[i]) * self.inv22[i];
+        dv[i] += omega * (dv_new - dv[i]);
+    }
+
+    /// One lexicographic SOR sweep; interior pixels take a branch-free path.
+    fn sweep(&self, du: &mut [f32], dv: &mut [f32], omega: f32) {
+        let (w, h) = (self.width, self.height);
+        for y in 0..h {
+            let interior_row = y > 0 && y + 1 < h && w > 2;
+            if !interior_row {
+                for x in 0..w {
+                    let i = y * w + x;
+                    let (pu, pv) = (self.pull(du, x, y, i), self.pull(dv, x, y, i));
+                    self.update(du, dv, i, pu, pv, omega);
+                }
+                continue;
             }
-            if y + 1 < height {
-                edge(i + width, phi_s[i]);
+            let row = y * w;
+            for x in [0, w - 1] {
+                let i = row + x;
+                let (pu, pv) = (self.pull(du, x, y, i), self.pull(dv, x, y, i));
+                self.update(du, dv, i, pu, pv, omega);
             }
-            let du_new = (su - b1[i] - a12[i] * dv[i]) / (a11[i] + sw + 1e-12);
-            du[i] += omega * (du_new - du[i]);
-            let dv_new = (sv - b2[i] - a12[i] * du[i]) / (a22[i] + sw + 1e-12);
-            dv[i] += omega * (dv_new - dv[i]);
+            for i in row + 1..row + w - 1 {
+                let (el, er, eu, ed) = (self.ex[i - 1], self.ex[i], self.ey[i - w], self.ey[i]);
+                let pu = el * du[i - 1] + er * du[i + 1] + eu * du[i - w] + ed * du[i + w];
+                let pv = el * dv[i - 1] + er * dv[i + 1] + eu * dv[i - w] + ed * dv[i + w];
+                self.update(du, dv, i, pu, pv, omega);
+            }
         }
     }
 }
