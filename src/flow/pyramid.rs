@@ -236,6 +236,8 @@ mod tests {
         let p = Plane::new(100, 60);
         let l = build(&p, 0.5, 8, 10);
         let sizes: Vec<_> = l.iter().map(|p| (p.width(), p.height())).collect();
-        assert_eq!(sizes, vec![(100, 60), (50, 30), (25, 15)]);
+        // 13x8 is kept (no side below 8); the next, 7x4, would be.
+        assert_eq!(sizes, vec![(100, 60), (50, 30), (25, 15), (13, 8)]);
+        assert_eq!(build(&p, 0.5, 9, 10).len(), 3);
     }
 }
