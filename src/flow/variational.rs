@@ -10,6 +10,8 @@
 //! successive over-relaxation. A 5x5 median filter after each warp removes
 //! outliers (Sun, Roth and Black 2010).
 
+use rayon::prelude::*;
+
 use super::Flow;
 use super::pyramid::{self, gradient, warp_bicubic};
 use crate::frame::Plane;
@@ -238,20 +240,39 @@ fn sor_sweep(
     }
 }
 
-/// 5x5 median filter, edges clamped.
+/// 5x5 median filter, edges clamped. Rows in parallel (the result does
+/// not depend on the thread count).
 pub fn median5(p: &Plane) -> Plane {
-    let mut buf = [0f32; 25];
-    Plane::from_fn(p.width(), p.height(), |x, y| {
-        let mut k = 0;
-        for dy in -2..=2isize {
-            for dx in -2..=2isize {
-                buf[k] = p.get_clamped(x as isize + dx, y as isize + dy);
-                k += 1;
+    let (w, h) = (p.width(), p.height());
+    let mut out = Plane::new(w, h);
+    out.data_mut()
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let mut buf = [0f32; 25];
+            let rows: [&[f32]; 5] = std::array::from_fn(|k| {
+                p.row((y as isize + k as isize - 2).clamp(0, h as isize - 1) as usize)
+            });
+            for (x, o) in row.iter_mut().enumerate() {
+                let mut k = 0;
+                if x >= 2 && x + 2 < w {
+                    for r in &rows {
+                        buf[k..k + 5].copy_from_slice(&r[x - 2..x + 3]);
+                        k += 5;
+                    }
+                } else {
+                    for r in &rows {
+                        for dx in -2..=2isize {
+                            buf[k] = r[(x as isize + dx).clamp(0, w as isize - 1) as usize];
+                            k += 1;
+                        }
+                    }
+                }
+                let (_, m, _) = buf.select_nth_unstable_by(12, |a, b| a.total_cmp(b));
+                *o = *m;
             }
-        }
-        let (_, m, _) = buf.select_nth_unstable_by(12, |a, b| a.total_cmp(b));
-        *m
-    })
+        });
+    out
 }
 
 #[cfg(test)]
