@@ -1,15 +1,557 @@
-//! Dense Inverse Search (placeholder until the DIS solver lands).
+//! Dense Inverse Search after Kroeger, Timofte, Dai and Van Gool (ECCV 2016).
+//!
+//! On each level of a pyramid (ratio 0.5), coarsest first:
+//!
+//! 1. a grid of overlapping square patches of A (side [`Params::patch`],
+//!    spaced [`Params::stride`], the last row and column flush with the
+//!    frame edge so every pixel is covered) is searched for in B by
+//!    inverse-compositional Gauss-Newton: the template's gradients and its
+//!    2x2 Hessian are computed once per patch, each iteration samples B
+//!    at the patch translated by the current displacement (bicubic or
+//!    bilinear; every pixel of the patch shares the fractional offset, so
+//!    the interpolation weights are computed once per iteration) and
+//!    solves for the increment. A patch starts from the coarser level's
+//!    dense flow at its centre, and falls back to that start if it wanders
+//!    further than a patch side from it;
+//! 2. densification: each pixel's flow is the average of the
+//!    displacements of the patches covering it, weighted by
+//!    `1 / max(eps, |B(x + u_i) - A(x)|)`, the patch's photometric residual
+//!    at that pixel;
+//! 3. optionally a short variational refinement
+//!    ([`super::variational::refine`]).
+//!
+//! Patches are independent and the densification visits them in a fixed
+//! order, so the result does not depend on the number of threads.
 
-use super::Flow;
+use rayon::prelude::*;
+
+use super::pyramid::{self, gradient, keys4};
+use super::{Flow, variational};
 use crate::frame::Plane;
 
-/// DIS parameters.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct Params {}
+/// DIS parameters; intensities are in `[0, 1]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    /// Patch side in pixels (clipped to the level size on tiny levels).
+    pub patch: usize,
+    /// Spacing of the patch grid; below `patch` the patches overlap.
+    pub stride: usize,
+    /// The pyramid (ratio 0.5) stops before a side drops below this; the
+    /// coarsest level is where the search starts.
+    pub min_size: usize,
+    /// Finest level searched (0 = full resolution, the paper's `theta_ss`);
+    /// the flow of a coarser finest level is upsampled to full size.
+    pub finest: usize,
+    /// Gauss-Newton iterations per patch at most.
+    pub iters: usize,
+    /// A patch stops iterating once its update is shorter than this (px).
+    pub min_update: f32,
+    /// Tikhonov damping added to the patch Hessian's diagonal, per patch
+    /// pixel (unit-range intensity squared per pixel squared): keeps flat
+    /// and edge-only patches finite and near their initial guess.
+    pub damping: f32,
+    /// Floor of the photometric residual in the densification weights
+    /// `1 / max(eps, |residual|)` (the paper's 1 on 8-bit codes is 1/255).
+    pub eps: f32,
+    /// Bicubic (Keys) sampling of B in the search; bilinear if false.
+    pub bicubic: bool,
+    /// Variational refinement after each level's densification: warps
+    /// (outer iterations, 0 disables the refinement) ...
+    pub refine_outer: usize,
+    /// ... SOR sweeps per warp ...
+    pub refine_sor: usize,
+    /// ... smoothness weight ...
+    pub refine_alpha: f32,
+    /// ... gradient-constancy weight ...
+    pub refine_gamma: f32,
+    /// ... and 5x5 median filtering of the flow after each warp.
+    pub refine_median: bool,
+}
 
-/// Flow from `a` to `b`.
-pub fn flow(a: &Plane, b: &Plane, _p: &Params, init: Option<&Flow>) -> Flow {
-    let _ = b;
-    init.cloned()
-        .unwrap_or_else(|| Flow::zero(a.width(), a.height()))
+impl Default for Params {
+    fn default() -> Self {
+        // Tuned with flow::synth views (scale 2) of carphone and castel:
+        // the damping is what keeps low-contrast patches (a blown-out
+        // window, faint aliased texture) at the coarser level's flow; less
+        // of it lets them wander by 1-3 px, more slows textured patches.
+        // A 5x5 median in the refinement helps a little (about 10%) but
+        // doubles the time.
+        Params {
+            patch: 8,
+            stride: 4,
+            min_size: 16,
+            finest: 0,
+            iters: 16,
+            min_update: 0.01,
+            damping: 1e-2,
+            eps: 1.0 / 255.0,
+            bicubic: true,
+            refine_outer: 2,
+            refine_sor: 10,
+            refine_alpha: 0.03,
+            refine_gamma: 0.1,
+            refine_median: false,
+        }
+    }
+}
+
+/// Flow from `a` to `b` (unit-range planes of one size), optionally
+/// starting from `init` (resized to the coarsest level).
+pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
+    let (width, height) = (a.width(), a.height());
+    if width == 0 || height == 0 {
+        return Flow::zero(width, height);
+    }
+    let pa = pyramid::build(a, 0.5, p.min_size.max(1), 64);
+    let pb = pyramid::build(b, 0.5, p.min_size.max(1), 64);
+    let finest = p.finest.min(pa.len() - 1);
+    let coarsest = pa.last().expect("a pyramid has a level");
+    let mut w = match init {
+        Some(f) => f.resized(coarsest.width(), coarsest.height()),
+        None => Flow::zero(coarsest.width(), coarsest.height()),
+    };
+    let vp = variational::Params {
+        alpha: p.refine_alpha,
+        gamma: p.refine_gamma,
+        outer: p.refine_outer,
+        inner: 1,
+        sor: p.refine_sor,
+        median: p.refine_median,
+        ..variational::Params::default()
+    };
+    for (la, lb) in pa.iter().zip(&pb).skip(finest).rev() {
+        if (w.width(), w.height()) != (la.width(), la.height()) {
+            w = w.resized(la.width(), la.height());
+        }
+        w = level(la, lb, &w, p);
+        if p.refine_outer > 0 {
+            variational::refine(la, lb, &mut w, &vp);
+        }
+    }
+    if (w.width(), w.height()) != (width, height) {
+        w = w.resized(width, height);
+    }
+    w
+}
+
+/// Patch origins along one axis of length `len`: every `stride` from 0,
+/// the last flush with the end; and the patch side (`patch` clipped).
+fn grid(len: usize, patch: usize, stride: usize) -> (Vec<usize>, usize) {
+    let side = patch.clamp(1, len);
+    let stride = stride.max(1);
+    let mut v: Vec<usize> = (0..=len - side).step_by(stride).collect();
+    if *v.last().expect("0 is in the grid") != len - side {
+        v.push(len - side);
+    }
+    (v, side)
+}
+
+/// One row of patches: each one's displacement, and its densification
+/// weights at its pixels (patch after patch, row-major).
+type PatchRow = (Vec<(f32, f32)>, Vec<f32>);
+
+/// One level: patch search initialised from `prev`, then densification.
+fn level(a: &Plane, b: &Plane, prev: &Flow, p: &Params) -> Flow {
+    let (width, height) = (a.width(), a.height());
+    let (xs, pw) = grid(width, p.patch, p.stride);
+    let (ys, ph) = grid(height, p.patch, p.stride);
+    let (ax, ay) = gradient(a);
+    let n = pw * ph;
+    // Per patch row: the displacement of each patch and its densification
+    // weight at each of its pixels.
+    let rows: Vec<PatchRow> = ys
+        .par_iter()
+        .map(|&y0| {
+            let mut s = Scratch::new(pw, ph);
+            let mut disp = Vec::with_capacity(xs.len());
+            let mut wgt = vec![0f32; xs.len() * n];
+            for (k, &x0) in xs.iter().enumerate() {
+                let cx = x0 as f32 + (pw - 1) as f32 * 0.5;
+                let cy = y0 as f32 + (ph - 1) as f32 * 0.5;
+                let start = (
+                    pyramid::sample_bilinear(&prev.u, cx, cy),
+                    pyramid::sample_bilinear(&prev.v, cx, cy),
+                );
+                let patch = Patch::new(a, &ax, &ay, x0, y0, pw, ph, p.damping);
+                let d = patch.search(b, start, p, &mut s);
+                // Residual at the final displacement.
+                sample_patch(b, x0, y0, pw, ph, d, p.bicubic, &mut s);
+                for ((o, &sv), &tv) in wgt[k * n..(k + 1) * n].iter_mut().zip(&s.out).zip(&patch.t)
+                {
+                    *o = 1.0 / (sv - tv).abs().max(p.eps);
+                }
+                disp.push(d);
+            }
+            (disp, wgt)
+        })
+        .collect();
+    let mut out = prev.clone();
+    out.u
+        .data_mut()
+        .par_chunks_mut(width)
+        .zip(out.v.data_mut().par_chunks_mut(width))
+        .enumerate()
+        .for_each(|(y, (ur, vr))| {
+            let mut su = vec![0f32; width];
+            let mut sv = vec![0f32; width];
+            let mut sw = vec![0f32; width];
+            for (&y0, (disp, wgt)) in ys.iter().zip(&rows) {
+                if y < y0 || y >= y0 + ph {
+                    continue;
+                }
+                let j = y - y0;
+                for (k, (&x0, &(du, dv))) in xs.iter().zip(disp).enumerate() {
+                    let wr = &wgt[k * n + j * pw..k * n + (j + 1) * pw];
+                    for (i, &wv) in wr.iter().enumerate() {
+                        su[x0 + i] += wv * du;
+                        sv[x0 + i] += wv * dv;
+                        sw[x0 + i] += wv;
+                    }
+                }
+            }
+            for x in 0..width {
+                if sw[x] > 0.0 {
+                    ur[x] = su[x] / sw[x];
+                    vr[x] = sv[x] / sw[x];
+                }
+            }
+        });
+    out
+}
+
+/// Per-thread buffers of the patch sampler.
+struct Scratch {
+    /// The sampled patch of B.
+    out: Vec<f32>,
+    /// Horizontally filtered rows.
+    tmp: Vec<f32>,
+}
+
+impl Scratch {
+    fn new(pw: usize, ph: usize) -> Self {
+        Scratch {
+            out: vec![0.0; pw * ph],
+            tmp: vec![0.0; pw * (ph + 3)],
+        }
+    }
+}
+
+/// `B(x + d)` for the `pw` x `ph` patch at (x0, y0), into `s.out`. The
+/// whole patch shares the fractional part of `d`, so the interpolation is
+/// a separable filter with one set of weights; taps outside the plane are
+/// clamped to the edge.
+#[allow(clippy::too_many_arguments)]
+fn sample_patch(
+    b: &Plane,
+    x0: usize,
+    y0: usize,
+    pw: usize,
+    ph: usize,
+    d: (f32, f32),
+    bicubic: bool,
+    s: &mut Scratch,
+) {
+    let (w, h) = (b.width() as isize, b.height() as isize);
+    let (fx, fy) = (d.0.floor(), d.1.floor());
+    let (tx, ty) = (d.0 - fx, d.1 - fy);
+    // Tap weights and the offset of the first tap.
+    let (wx, wy, ntap, first) = if bicubic {
+        (keys4(tx), keys4(ty), 4usize, -1isize)
+    } else {
+        ([1.0 - tx, tx, 0.0, 0.0], [1.0 - ty, ty, 0.0, 0.0], 2, 0)
+    };
+    // Far outside, everything clamps to the edge anyway; keep the integer
+    // offsets in range.
+    let ix = x0 as isize + (fx.clamp(-(w as f32) - 8.0, w as f32 + 8.0) as isize) + first;
+    let iy = y0 as isize + (fy.clamp(-(h as f32) - 8.0, h as f32 + 8.0) as isize) + first;
+    let rows = ph + ntap - 1;
+    let data = b.data();
+    let inside_x = ix >= 0 && ix + (pw + ntap - 1) as isize <= w;
+    for r in 0..rows {
+        let yy = (iy + r as isize).clamp(0, h - 1) as usize;
+        let src = &data[yy * w as usize..(yy + 1) * w as usize];
+        let dst = &mut s.tmp[r * pw..(r + 1) * pw];
+        if inside_x {
+            let src = &src[ix as usize..ix as usize + pw + ntap - 1];
+            if ntap == 4 {
+                for (i, o) in dst.iter_mut().enumerate() {
+                    *o = wx[0] * src[i]
+                        + wx[1] * src[i + 1]
+                        + wx[2] * src[i + 2]
+                        + wx[3] * src[i + 3];
+                }
+            } else {
+                for (i, o) in dst.iter_mut().enumerate() {
+                    *o = wx[0] * src[i] + wx[1] * src[i + 1];
+                }
+            }
+        } else {
+            for (i, o) in dst.iter_mut().enumerate() {
+                let mut acc = 0.0;
+                for (k, &wk) in wx.iter().enumerate().take(ntap) {
+                    let xx = (ix + (i + k) as isize).clamp(0, w - 1) as usize;
+                    acc += wk * src[xx];
+                }
+                *o = acc;
+            }
+        }
+    }
+    for j in 0..ph {
+        let o = &mut s.out[j * pw..(j + 1) * pw];
+        o.fill(0.0);
+        for (k, &wk) in wy.iter().enumerate().take(ntap) {
+            let t = &s.tmp[(j + k) * pw..(j + k + 1) * pw];
+            for (ov, &tv) in o.iter_mut().zip(t) {
+                *ov += wk * tv;
+            }
+        }
+    }
+}
+
+/// A template patch of A with its gradients and inverse Hessian.
+struct Patch {
+    x0: usize,
+    y0: usize,
+    pw: usize,
+    ph: usize,
+    /// Template intensities, row-major.
+    t: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    /// Inverse of the damped Gauss-Newton Hessian `sum g g^T + lambda I`.
+    hinv: [f32; 3],
+}
+
+impl Patch {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        a: &Plane,
+        ax: &Plane,
+        ay: &Plane,
+        x0: usize,
+        y0: usize,
+        pw: usize,
+        ph: usize,
+        damping: f32,
+    ) -> Self {
+        let n = pw * ph;
+        let (mut t, mut gx, mut gy) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
+        for y in y0..y0 + ph {
+            t.extend_from_slice(&a.row(y)[x0..x0 + pw]);
+            gx.extend_from_slice(&ax.row(y)[x0..x0 + pw]);
+            gy.extend_from_slice(&ay.row(y)[x0..x0 + pw]);
+        }
+        let (mut hxx, mut hxy, mut hyy) = (0f64, 0f64, 0f64);
+        for (&x, &y) in gx.iter().zip(&gy) {
+            let (x, y) = (x as f64, y as f64);
+            hxx += x * x;
+            hxy += x * y;
+            hyy += y * y;
+        }
+        // Strictly positive damping so flat patches stay finite.
+        let lambda = (damping as f64 * n as f64).max(1e-12);
+        hxx += lambda;
+        hyy += lambda;
+        let det = hxx * hyy - hxy * hxy;
+        let hinv = [(hyy / det) as f32, (-hxy / det) as f32, (hxx / det) as f32];
+        Patch {
+            x0,
+            y0,
+            pw,
+            ph,
+            t,
+            gx,
+            gy,
+            hinv,
+        }
+    }
+
+    /// Inverse-compositional search for the displacement of the patch in
+    /// `b`, from `start`: Gauss-Newton steps while the patch's sum of
+    /// squared differences keeps decreasing, returning the best
+    /// displacement seen (`start` if the search leaves the trust region).
+    fn search(&self, b: &Plane, start: (f32, f32), p: &Params, s: &mut Scratch) -> (f32, f32) {
+        let (mut u, mut v) = start;
+        let max = (self.pw.max(self.ph) as f32).powi(2);
+        let min2 = p.min_update * p.min_update;
+        let mut best = (start, f32::INFINITY);
+        for it in 0..=p.iters {
+            sample_patch(b, self.x0, self.y0, self.pw, self.ph, (u, v), p.bicubic, s);
+            let (mut bx, mut by, mut ssd) = (0f32, 0f32, 0f32);
+            for (((&sv, &tv), &gx), &gy) in s.out.iter().zip(&self.t).zip(&self.gx).zip(&self.gy) {
+                let r = sv - tv;
+                bx += gx * r;
+                by += gy * r;
+                ssd += r * r;
+            }
+            if ssd >= best.1 {
+                break;
+            }
+            best = ((u, v), ssd);
+            if it == p.iters {
+                break;
+            }
+            let du = self.hinv[0] * bx + self.hinv[1] * by;
+            let dv = self.hinv[1] * bx + self.hinv[2] * by;
+            if du * du + dv * dv < min2 {
+                break;
+            }
+            u -= du;
+            v -= dv;
+            if (u - start.0).powi(2) + (v - start.1).powi(2) > max
+                || !(u.is_finite() && v.is_finite())
+            {
+                return start;
+            }
+        }
+        best.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Smooth texture: a few Gaussian blobs on a gentle ramp, shifted by
+    /// (dx, dy).
+    fn blobs(w: usize, h: usize, dx: f32, dy: f32) -> Plane {
+        Plane::from_fn(w, h, |x, y| {
+            let (x, y) = (x as f32 - dx, y as f32 - dy);
+            let g = |cx: f32, cy: f32, s: f32| {
+                (-((x - cx).powi(2) + (y - cy).powi(2)) / (2.0 * s * s)).exp()
+            };
+            0.2 + 0.004 * x + 0.5 * g(20.0, 20.0, 3.0) + 0.3 * g(26.0, 15.0, 4.0)
+                - 0.2 * g(16.0, 26.0, 3.5)
+        })
+    }
+
+    /// Smooth texture everywhere: a few plane waves, shifted by (dx, dy).
+    fn waves(w: usize, h: usize, dx: f32, dy: f32) -> Plane {
+        Plane::from_fn(w, h, |x, y| {
+            let (x, y) = (x as f32 - dx, y as f32 - dy);
+            0.5 + 0.2 * (0.7 * x + 0.3 * y).sin()
+                + 0.15 * (0.4 * x - 0.9 * y).sin()
+                + 0.1 * (0.25 * x + 0.55 * y + 1.0).cos()
+        })
+    }
+
+    #[test]
+    fn grid_covers_the_axis() {
+        assert_eq!(grid(20, 8, 4), (vec![0, 4, 8, 12], 8));
+        assert_eq!(grid(21, 8, 4), (vec![0, 4, 8, 12, 13], 8));
+        assert_eq!(grid(5, 8, 4), (vec![0], 5));
+    }
+
+    #[test]
+    fn single_patch_recovers_a_shift() {
+        let a = blobs(48, 48, 0.0, 0.0);
+        let b = blobs(48, 48, 0.6, -0.45);
+        let (ax, ay) = gradient(&a);
+        let p = Params {
+            iters: 50,
+            min_update: 1e-4,
+            ..Params::default()
+        };
+        for bicubic in [true, false] {
+            let p = Params { bicubic, ..p };
+            let patch = Patch::new(&a, &ax, &ay, 16, 16, 12, 12, p.damping);
+            let mut s = Scratch::new(12, 12);
+            let (u, v) = patch.search(&b, (0.0, 0.0), &p, &mut s);
+            let tol = if bicubic { 0.01 } else { 0.05 };
+            assert!(
+                (u - 0.6).abs() < tol && (v + 0.45).abs() < tol,
+                "bicubic {bicubic}: {u} {v}"
+            );
+        }
+    }
+
+    #[test]
+    fn sampler_matches_pointwise_sampling() {
+        let b = blobs(30, 30, 0.0, 0.0);
+        let mut s = Scratch::new(8, 8);
+        // Inside, and hanging over the top-left and bottom-right edges.
+        for &(x0, y0, d) in &[
+            (10, 10, (0.3f32, -0.7f32)),
+            (0, 0, (-1.6, -2.2)),
+            (22, 22, (2.5, 1.2)),
+        ] {
+            sample_patch(&b, x0, y0, 8, 8, d, true, &mut s);
+            for j in 0..8 {
+                for i in 0..8 {
+                    let (x, y) = ((x0 + i) as f32 + d.0, (y0 + j) as f32 + d.1);
+                    let inside = (1.0..28.0).contains(&x) && (1.0..28.0).contains(&y);
+                    if inside {
+                        let want = pyramid::sample_bicubic(&b, x, y);
+                        assert!((s.out[j * 8 + i] - want).abs() < 1e-5);
+                    }
+                }
+            }
+            sample_patch(&b, x0, y0, 8, 8, d, false, &mut s);
+            for j in 0..8 {
+                for i in 0..8 {
+                    let (x, y) = ((x0 + i) as f32 + d.0, (y0 + j) as f32 + d.1);
+                    let want = pyramid::sample_bilinear(&b, x, y);
+                    assert!((s.out[j * 8 + i] - want).abs() < 1e-5, "{x} {y}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn damping_keeps_a_flat_patch_at_its_guess() {
+        let a = Plane::filled(32, 32, 0.5);
+        let b = blobs(32, 32, 0.0, 0.0);
+        let (ax, ay) = gradient(&a);
+        let patch = Patch::new(&a, &ax, &ay, 8, 8, 8, 8, Params::default().damping);
+        assert!(patch.hinv.iter().all(|v| v.is_finite()));
+        let mut s = Scratch::new(8, 8);
+        let d = patch.search(&b, (1.25, -0.5), &Params::default(), &mut s);
+        assert_eq!(d, (1.25, -0.5));
+    }
+
+    #[test]
+    fn search_stays_within_a_patch_side() {
+        // A is a bright blob; B is the same blob far away: a patch on the
+        // blob's flank is pulled past a patch side and must fall back.
+        let a = blobs(64, 64, 0.0, 0.0);
+        let b = blobs(64, 64, 30.0, 30.0);
+        let (ax, ay) = gradient(&a);
+        let p = Params::default();
+        let patch = Patch::new(&a, &ax, &ay, 16, 16, 8, 8, p.damping);
+        let mut s = Scratch::new(8, 8);
+        let (u, v) = patch.search(&b, (0.0, 0.0), &p, &mut s);
+        assert!(u * u + v * v <= 64.0, "{u} {v}");
+    }
+
+    #[test]
+    fn dense_flow_of_a_smooth_shift() {
+        let a = waves(64, 48, 0.0, 0.0);
+        let b = waves(64, 48, 0.4, -0.3);
+        let p = Params {
+            refine_outer: 0,
+            ..Params::default()
+        };
+        let f = flow(&a, &b, &p, None);
+        assert!(f.is_finite());
+        let e = f.mean_epe(&Flow::constant(64, 48, 0.4, -0.3), 8);
+        assert!(e < 0.05, "{e}");
+    }
+
+    #[test]
+    fn thread_count_does_not_matter() {
+        let a = waves(64, 48, 0.0, 0.0);
+        let b = waves(64, 48, 0.7, 0.2);
+        let run = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| flow(&a, &b, &Params::default(), None))
+        };
+        assert_eq!(run(1), run(3));
+    }
 }
