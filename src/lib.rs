@@ -52,6 +52,7 @@ pub mod io;
 pub mod metrics;
 pub mod observe;
 pub mod pipeline;
+pub mod reconstruct;
 pub mod window;
 
 pub use error::{Error, Result};
