@@ -324,7 +324,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         .map_err(|e| Error::InvalidArgument(format!("cannot start threads: {e}")))?;
     let entries: Vec<_> = eval::default_entries(args.scale, protocol)
         .into_iter()
-        .filter(|e| args.only.is_empty() || args.only.iter().any(|n| *n == e.name))
+        .filter(|e| args.only.is_empty() || args.only.contains(&e.name))
         .collect();
     let mut rows = Vec::new();
     let mut panels: Vec<(String, Vec<flowsr::Frame>)> = Vec::new();
