@@ -372,6 +372,97 @@ impl Dct {
     }
 }
 
+/// The (2r+1) x (2r+1) median of `p`, with coordinates clamped at the edges
+/// (edge samples repeated). `radius` 0 returns `p` unchanged.
+///
+/// Radius 1 has a fast path (each column's three samples sorted once, then
+/// the median of nine as `med3(max of lows, med3 of middles, min of highs)`);
+/// larger radii select the median of each window. Rows run in parallel with
+/// rayon; the output does not depend on the thread count. Samples are
+/// compared as numbers (NaN is not expected: samples are codes).
+pub fn median_denoise(p: &Plane, radius: usize) -> Plane {
+    let (w, h) = (p.width(), p.height());
+    if radius == 0 || w == 0 || h == 0 {
+        return p.clone();
+    }
+    let mut out = vec![0f32; w * h];
+    if radius == 1 {
+        out.par_chunks_mut(w).enumerate().for_each_init(
+            || vec![0f32; 3 * (w + 2)],
+            |cols, (y, o)| median3_row(p, y, o, cols),
+        );
+    } else {
+        let n = 2 * radius + 1;
+        out.par_chunks_mut(w).enumerate().for_each_init(
+            || Vec::with_capacity(n * n),
+            |win, (y, o)| median_row(p, y, radius, o, win),
+        );
+    }
+    Plane::from_vec(w, h, out)
+}
+
+#[inline]
+fn min(a: f32, b: f32) -> f32 {
+    if a < b { a } else { b }
+}
+
+#[inline]
+fn max(a: f32, b: f32) -> f32 {
+    if a > b { a } else { b }
+}
+
+#[inline]
+fn med3(a: f32, b: f32, c: f32) -> f32 {
+    max(min(a, b), min(max(a, b), c))
+}
+
+/// Row `y` of the 3 x 3 median.
+fn median3_row(p: &Plane, y: usize, out: &mut [f32], cols: &mut [f32]) {
+    let w = p.width();
+    let above = p.row(y.saturating_sub(1));
+    let here = p.row(y);
+    let below = p.row((y + 1).min(p.height() - 1));
+    // Each column sorted (lo, mid, hi), with one clamped column each side.
+    let (lo, rest) = cols.split_at_mut(w + 2);
+    let (mid, hi) = rest.split_at_mut(w + 2);
+    for x in 0..w {
+        let (a, b, c) = (above[x], here[x], below[x]);
+        lo[x + 1] = min(min(a, b), c);
+        mid[x + 1] = med3(a, b, c);
+        hi[x + 1] = max(max(a, b), c);
+    }
+    for v in [&mut *lo, &mut *mid, &mut *hi] {
+        v[0] = v[1];
+        v[w + 1] = v[w];
+    }
+    for (x, o) in out.iter_mut().enumerate() {
+        let l = max(max(lo[x], lo[x + 1]), lo[x + 2]);
+        let m = med3(mid[x], mid[x + 1], mid[x + 2]);
+        let u = min(min(hi[x], hi[x + 1]), hi[x + 2]);
+        *o = med3(l, m, u);
+    }
+}
+
+/// Row `y` of the (2r+1) x (2r+1) median, window by window.
+fn median_row(p: &Plane, y: usize, r: usize, out: &mut [f32], win: &mut Vec<f32>) {
+    let (w, h) = (p.width() as isize, p.height() as isize);
+    let r = r as isize;
+    let rows: Vec<&[f32]> = (y as isize - r..=y as isize + r)
+        .map(|j| p.row(j.clamp(0, h - 1) as usize))
+        .collect();
+    for (x, o) in out.iter_mut().enumerate() {
+        let x = x as isize;
+        win.clear();
+        for row in &rows {
+            for i in x - r..=x + r {
+                win.push(row[i.clamp(0, w - 1) as usize]);
+            }
+        }
+        let half = win.len() / 2;
+        *o = *win.select_nth_unstable_by(half, f32::total_cmp).1;
+    }
+}
+
 /// Parses a deblur option: `wiener` (K = [`DEFAULT_K`]) or `wiener:K` with
 /// `0 < K <= 1`; returns K.
 pub fn parse_deblur(s: &str) -> Result<f32> {
@@ -596,6 +687,89 @@ mod tests {
             .build()
             .unwrap()
             .install(f)
+    }
+
+    /// The median by sorting each clamped window.
+    fn naive_median(p: &Plane, r: usize) -> Plane {
+        let r = r as isize;
+        Plane::from_fn(p.width(), p.height(), |x, y| {
+            let mut v: Vec<f32> = (-r..=r)
+                .flat_map(|dy| (-r..=r).map(move |dx| (dx, dy)))
+                .map(|(dx, dy)| p.get_clamped(x as isize + dx, y as isize + dy))
+                .collect();
+            v.sort_by(f32::total_cmp);
+            v[v.len() / 2]
+        })
+    }
+
+    #[test]
+    fn median_matches_the_sorting_reference() {
+        let mut seed = 1;
+        for (w, h) in [(1, 1), (2, 3), (3, 2), (1, 7), (17, 9), (65, 33)] {
+            // Few levels (many ties) and many levels.
+            for levels in [4, 256] {
+                seed += 1;
+                let p = seeded(w, h, levels, seed);
+                for r in 1..=3 {
+                    let fast = median_denoise(&p, r);
+                    let slow = naive_median(&p, r);
+                    assert_eq!(fast, slow, "{w}x{h} levels {levels} r={r}");
+                }
+            }
+        }
+        let p = seeded(5, 4, 256, 9);
+        assert_eq!(median_denoise(&p, 0), p);
+        assert_ne!(median_denoise(&p, 1), p);
+        let e = Plane::new(0, 3);
+        assert_eq!(median_denoise(&e, 1), e);
+    }
+
+    #[test]
+    fn median_removes_salt_and_pepper() {
+        let mut p = Plane::filled(40, 30, 100.0);
+        let mut s = 12345u64;
+        let mut count = 0;
+        for y in 0..30 {
+            for x in 0..40 {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                // ~5% impulses, never two adjacent in a row (at most 3 in any 3x3).
+                if (s >> 33) % 20 == 0 && (x == 0 || p.get(x - 1, y) == 100.0) {
+                    p.set(x, y, if (s >> 20) & 1 == 0 { 0.0 } else { 255.0 });
+                    count += 1;
+                }
+            }
+        }
+        assert!(count > 30, "{count} impulses");
+        let worst = (0..30)
+            .flat_map(|y| (0..40).map(move |x| (x, y)))
+            .filter(|&(x, y)| {
+                let mut n = 0;
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        n += (p.get_clamped(x as isize + dx, y as isize + dy) != 100.0) as u32;
+                    }
+                }
+                n > 4
+            })
+            .count();
+        assert_eq!(
+            worst, 0,
+            "the test pattern has a window with a noisy majority"
+        );
+        assert_eq!(median_denoise(&p, 1), Plane::filled(40, 30, 100.0));
+        assert_eq!(median_denoise(&p, 2), Plane::filled(40, 30, 100.0));
+    }
+
+    #[test]
+    fn median_parallel_equals_serial() {
+        let p = seeded(257, 67, 256, 5);
+        for r in [1, 2] {
+            let one = in_pool(1, || median_denoise(&p, r));
+            let four = in_pool(4, || median_denoise(&p, r));
+            assert_eq!(one, four, "r={r}");
+        }
     }
 
     #[test]
