@@ -326,9 +326,12 @@ impl Dct {
         } else {
             // Split the two real signals' spectra: V0 = (Z[k] + conj Z[n-k]) / 2,
             // V1 = (Z[k] - conj Z[n-k]) / 2i.
-            for k in 0..n {
+            // (At k = 0, Z[n] is Z[0] and the twiddle is 1.)
+            o0[0] = buf[0].re;
+            o1[0] = buf[0].im;
+            for k in 1..n {
                 let z = buf[k];
-                let zc = buf[(n - k) % n].conj();
+                let zc = buf[n - k].conj();
                 let v0 = (z + zc) * 0.5;
                 let v1 = (z - zc) * C32::new(0.0, -0.5);
                 o0[k] = (self.tw[k] * v0).re;
@@ -377,7 +380,7 @@ impl Dct {
 ///
 /// Radius 1 has a fast path (each column's three samples sorted once, then
 /// the median of nine as `med3(max of lows, med3 of middles, min of highs)`);
-/// larger radii select the median of each window. Rows run in parallel with
+/// larger radii slide a sorted window along each row. Rows run in parallel with
 /// rayon; the output does not depend on the thread count. Samples are
 /// compared as numbers (NaN is not expected: samples are codes).
 pub fn median_denoise(p: &Plane, radius: usize) -> Plane {
@@ -392,10 +395,9 @@ pub fn median_denoise(p: &Plane, radius: usize) -> Plane {
             |cols, (y, o)| median3_row(p, y, o, cols),
         );
     } else {
-        let n = 2 * radius + 1;
         out.par_chunks_mut(w).enumerate().for_each_init(
-            || Vec::with_capacity(n * n),
-            |win, (y, o)| median_row(p, y, radius, o, win),
+            || MedianRows::new(w, radius),
+            |buf, (y, o)| median_row(p, y, radius, o, buf),
         );
     }
     Plane::from_vec(w, h, out)
@@ -443,23 +445,81 @@ fn median3_row(p: &Plane, y: usize, out: &mut [f32], cols: &mut [f32]) {
     }
 }
 
-/// Row `y` of the (2r+1) x (2r+1) median, window by window.
-fn median_row(p: &Plane, y: usize, r: usize, out: &mut [f32], win: &mut Vec<f32>) {
-    let (w, h) = (p.width() as isize, p.height() as isize);
-    let r = r as isize;
-    let rows: Vec<&[f32]> = (y as isize - r..=y as isize + r)
-        .map(|j| p.row(j.clamp(0, h - 1) as usize))
-        .collect();
-    for (x, o) in out.iter_mut().enumerate() {
-        let x = x as isize;
-        win.clear();
-        for row in &rows {
-            for i in x - r..=x + r {
-                win.push(row[i.clamp(0, w - 1) as usize]);
-            }
+/// `f`'s bits as an `i32` ordered as [`f32::total_cmp`] orders the floats
+/// (the map is its own inverse).
+#[inline]
+fn order_key(f: f32) -> i32 {
+    let b = f.to_bits() as i32;
+    b ^ ((((b >> 31) as u32) >> 1) as i32)
+}
+
+/// Buffers of [`median_row`].
+struct MedianRows {
+    /// Each clamped column's 2r+1 keys, sorted; columns -r..w+r.
+    cols: Vec<i32>,
+    /// The sorted window, and the next one.
+    win: Vec<i32>,
+    next: Vec<i32>,
+}
+
+impl MedianRows {
+    fn new(w: usize, r: usize) -> Self {
+        let n = 2 * r + 1;
+        MedianRows {
+            cols: vec![0; (w + 2 * r) * n],
+            win: Vec::with_capacity(n * n),
+            next: Vec::with_capacity(n * n),
         }
-        let half = win.len() / 2;
-        *o = *win.select_nth_unstable_by(half, f32::total_cmp).1;
+    }
+}
+
+/// Row `y` of the (2r+1) x (2r+1) median: a sorted window slides along the
+/// row, each step merging out the leaving column and merging in the
+/// entering one (both pre-sorted), in `O(r^2)`.
+fn median_row(p: &Plane, y: usize, r: usize, out: &mut [f32], buf: &mut MedianRows) {
+    let (w, h) = (p.width(), p.height());
+    let n = 2 * r + 1;
+    let rows: Vec<&[f32]> = (y as isize - r as isize..=(y + r) as isize)
+        .map(|j| p.row(j.clamp(0, h as isize - 1) as usize))
+        .collect();
+    for (c, col) in buf.cols.chunks_exact_mut(n).enumerate() {
+        let x = (c as isize - r as isize).clamp(0, w as isize - 1) as usize;
+        for (k, row) in col.iter_mut().zip(&rows) {
+            *k = order_key(row[x]);
+        }
+        col.sort_unstable();
+    }
+    let col = |c: usize| &buf.cols[c * n..(c + 1) * n];
+    let win = &mut buf.win;
+    win.clear();
+    for c in 0..n {
+        win.extend_from_slice(col(c));
+    }
+    win.sort_unstable();
+    let half = n * n / 2;
+    let next = &mut buf.next;
+    for (x, o) in out.iter_mut().enumerate() {
+        *o = f32::from_bits(order_key(f32::from_bits(win[half] as u32)) as u32);
+        if x + 1 == w {
+            break;
+        }
+        // Window x + 1 = window x - column x + column x + n (padded indices).
+        let (leave, enter) = (col(x), col(x + n));
+        next.clear();
+        let (mut j, mut i) = (0, 0);
+        for &v in win.iter() {
+            if j < n && v == leave[j] {
+                j += 1;
+                continue;
+            }
+            while i < n && enter[i] < v {
+                next.push(enter[i]);
+                i += 1;
+            }
+            next.push(v);
+        }
+        next.extend_from_slice(&enter[i..]);
+        std::mem::swap(win, next);
     }
 }
 
@@ -710,7 +770,7 @@ mod tests {
             for levels in [4, 256] {
                 seed += 1;
                 let p = seeded(w, h, levels, seed);
-                for r in 1..=3 {
+                for r in [1, 2, 3, 5] {
                     let fast = median_denoise(&p, r);
                     let slow = naive_median(&p, r);
                     assert_eq!(fast, slow, "{w}x{h} levels {levels} r={r}");
