@@ -8,10 +8,12 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use flowsr::engine::{Config, Engine, Preset};
+use flowsr::engine::{Config, Engine, FlowChoice, Preset, Tuning};
 use flowsr::interp::{self, Method};
 use flowsr::io::{self, StreamInfo};
+use flowsr::observe::Blur;
 use flowsr::pipeline::{self, Options};
+use flowsr::reconstruct::{ChromaMode, Fusion};
 use flowsr::{Error, Limits, Result, metrics};
 
 /// Streaming video super-resolution.
@@ -65,6 +67,10 @@ pub struct EvalArgs {
     /// Worker threads (0: one per core).
     #[arg(short, long, default_value_t = 0)]
     pub threads: usize,
+    /// Overrides for the presets, as upscaling flags in one argument, e.g.
+    /// --tune "--flow dis --dynamic 0" (the model follows --degrade).
+    #[arg(long, value_name = "FLAGS", allow_hyphen_values = true)]
+    pub tune: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -98,6 +104,8 @@ pub struct UpscaleArgs {
     /// No progress or summary on stderr (errors are still printed).
     #[arg(short, long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub sr: SrArgs,
 
     // Video file outputs (feature `ffmpeg`); used by `open_io`.
     /// Video encoder by FFmpeg name (libx264, libx265, ffv1, ...); default:
@@ -145,6 +153,113 @@ fn open_io(
         Ok(info.with_size(info.width * scale, info.height * scale))
     };
     io::open_pair(input, output, limits, &output_info, &encode)
+}
+
+/// The multi-frame SR knobs; each overrides the preset's value.
+#[derive(Args, Debug, Clone)]
+#[command(next_help_heading = "Super-resolution")]
+pub struct SrArgs {
+    /// How the input was made from the scene: bicubic (antialiased bicubic
+    /// downscaling, LR pixel i centred at HR (i+0.5)*s-0.5), gaussian:SIGMA
+    /// (Gaussian blur of SIGMA HR pixels), box (block mean), none (plain
+    /// decimation: LR pixel i is HR pixel s*i). Reconstruction and the
+    /// single-frame grid follow it.
+    #[arg(long, value_name = "MODEL", default_value = "bicubic", value_parser = parse_blur)]
+    pub blur: Blur,
+    /// Optical flow solver: variational (Brox/Liu, accurate) or dis (dense
+    /// inverse search, fast). Presets: fast=dis, balanced/quality=variational.
+    #[arg(long, value_enum)]
+    pub flow: Option<FlowArg>,
+    /// Initial estimate: the interpolated frame fused with its warped
+    /// neighbours by mean, median or robust (similarity-weighted) fusion;
+    /// none starts from the interpolated frame alone. Default robust.
+    #[arg(long, value_enum)]
+    pub fusion: Option<FusionArg>,
+    /// Reweighting (outer) iterations of the reconstruction.
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<usize>,
+    /// Conjugate-gradient steps per outer iteration.
+    #[arg(long, value_name = "N")]
+    pub cg: Option<usize>,
+    /// Total-variation weight (0 turns the TV prior off). Default 0.5.
+    #[arg(long, value_name = "LAMBDA")]
+    pub tv: Option<f32>,
+    /// Scale (8-bit codes) of the robust data weight; 0 makes the data term
+    /// plain least squares. Default 6.
+    #[arg(long, value_name = "DELTA")]
+    pub robust: Option<f32>,
+    /// Weight of the dynamic-SR prior (the previous HR output warped onto
+    /// the current frame); 0 turns it off. Default 0.2.
+    #[arg(long, value_name = "WEIGHT")]
+    pub dynamic: Option<f32>,
+    /// Use only the current LR frame in the data term (single-frame
+    /// back-projection; the dynamic prior still applies).
+    #[arg(long)]
+    pub no_neighbours: bool,
+    /// Chroma: lanczos (interpolate) or motion (reconstruct with the luma motion).
+    #[arg(long, value_enum)]
+    pub chroma: Option<ChromaArg>,
+    /// Wiener deconvolution of the result by the model's blur:
+    /// wiener or wiener:K (noise-to-signal ratio, default 0.01).
+    #[arg(long, value_name = "wiener[:K]", value_parser = flowsr::reconstruct::post::parse_deblur)]
+    pub deblur: Option<f32>,
+    /// Median denoising of the result: median or median:R (radius 1..=5).
+    #[arg(long, value_name = "median[:R]", value_parser = flowsr::reconstruct::post::parse_denoise)]
+    pub denoise: Option<usize>,
+}
+
+fn parse_blur(s: &str) -> std::result::Result<Blur, String> {
+    s.parse::<Blur>().map_err(|e| e.to_string())
+}
+
+impl SrArgs {
+    /// The overrides these flags name.
+    pub fn tuning(&self) -> Tuning {
+        Tuning {
+            flow: self.flow.map(|f| match f {
+                FlowArg::Variational => FlowChoice::Variational,
+                FlowArg::Dis => FlowChoice::Dis,
+            }),
+            fusion: self.fusion.map(|f| match f {
+                FusionArg::None => None,
+                FusionArg::Mean => Some(Fusion::Mean),
+                FusionArg::Median => Some(Fusion::Median),
+                FusionArg::Robust => Some(Fusion::Robust),
+            }),
+            outer: self.iterations,
+            cg: self.cg,
+            tv: self.tv,
+            robust: self.robust,
+            dynamic: self.dynamic,
+            neighbours: self.no_neighbours.then_some(false),
+            chroma: self.chroma.map(|c| match c {
+                ChromaArg::Lanczos => ChromaMode::Lanczos,
+                ChromaArg::Motion => ChromaMode::Motion,
+            }),
+            deblur: self.deblur.map(Some),
+            denoise: self.denoise.map(Some),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FlowArg {
+    Variational,
+    Dis,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FusionArg {
+    None,
+    Mean,
+    Median,
+    Robust,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ChromaArg {
+    Lanczos,
+    Motion,
 }
 
 #[derive(Args, Debug)]
@@ -231,6 +346,8 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
     let config = Config {
         preset: args.preset.into(),
         interp: args.interp.map(Method::from),
+        blur: args.sr.blur,
+        tuning: args.sr.tuning(),
         ..Config::new(args.scale)
     };
     let engine = Engine::new(config.strategy()?);
@@ -362,9 +479,30 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         .num_threads(args.threads)
         .build()
         .map_err(|e| Error::InvalidArgument(format!("cannot start threads: {e}")))?;
+    let tuning = match &args.tune {
+        Some(t) => {
+            #[derive(Parser)]
+            struct Tune {
+                #[command(flatten)]
+                sr: SrArgs,
+            }
+            let words = std::iter::once("tune").chain(t.split_whitespace());
+            Tune::try_parse_from(words)
+                .map_err(|e| Error::InvalidArgument(format!("--tune: {e}")))?
+                .sr
+                .tuning()
+        }
+        None => Tuning::default(),
+    };
     let entries: Vec<_> = eval::default_entries(args.scale, protocol)
         .into_iter()
         .filter(|e| args.only.is_empty() || args.only.contains(&e.name))
+        .map(|mut e| {
+            if e.config.interp.is_none() {
+                e.config.tuning = tuning;
+            }
+            e
+        })
         .collect();
     let mut rows = Vec::new();
     let mut panels: Vec<(String, Vec<flowsr::Frame>)> = Vec::new();
