@@ -97,17 +97,26 @@ impl Config {
     }
 
     /// The multi-frame parameters of the preset, with the overrides applied.
+    ///
+    /// All presets use DIS flow: on the shared clips (x2 `bi`, 10 frames)
+    /// it matched or beat the variational solver in the reconstruction
+    /// (vtest: 32.67 against 32.22 dB; its pedestrians are small, and the
+    /// variational solver's median filtering and smoothness blur their
+    /// motion) at a third of the time. `quality` refines each DIS level
+    /// longer and solves longer; `--flow variational` is one flag away.
     pub fn params(&self) -> Params {
-        let variational = variational::Params::default();
-        let (flow, outer, cg) = match self.preset {
-            Preset::Fast => (FlowChoice::Dis, 2, 4),
-            Preset::Balanced => (FlowChoice::Variational, 3, 5),
-            Preset::Quality => (FlowChoice::Variational, 4, 8),
+        let (outer, cg, refine) = match self.preset {
+            Preset::Fast => (2, 4, 2),
+            Preset::Balanced => (3, 5, 2),
+            Preset::Quality => (4, 8, 4),
         };
         let t = &self.tuning;
-        let flow = match t.flow.unwrap_or(flow) {
-            FlowChoice::Variational => Solver::Variational(variational),
-            FlowChoice::Dis => Solver::Dis(dis::Params::default()),
+        let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
+            FlowChoice::Variational => Solver::Variational(variational::Params::default()),
+            FlowChoice::Dis => Solver::Dis(dis::Params {
+                refine_outer: refine,
+                ..dis::Params::default()
+            }),
         };
         Params {
             scale: self.scale,

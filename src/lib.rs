@@ -17,9 +17,14 @@
 //! | [`io::image`] | still images and `%05d` image sequences (PNG/JPEG in, PNG out) |
 //! | [`io::color`] | RGB <-> YUV (BT.601/709, full/limited) for the image formats |
 //! | `io::ffmpeg` | video files through FFmpeg (feature `ffmpeg`): decode, encode, stream copy |
-//! | [`interp`] | single-frame interpolators: nearest, bilinear, bicubic, Lanczos-3 |
+//! | [`interp`] | single-frame interpolators: nearest, bilinear, bicubic, Lanczos-3, on the centred or decimation grid |
+//! | [`flow`] | dense optical flow: variational (Brox/Liu), DIS, pyramids, forward-backward confidence |
+//! | [`warp`] | HR backward warping as a linear operator with its adjoint; flow upscaling |
+//! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation) and its adjoint |
+//! | [`reconstruct`] | multi-frame SR: fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
 //! | [`window`] | the previous/current/next window state machine |
-//! | [`engine`] | window + reconstruction strategy, presets |
+//! | [`engine`] | window + reconstruction strategy, presets and knobs |
+//! | [`eval`] | the EVAL.md protocol: degrade, upscale with each method, score |
 //! | [`pipeline`] | reader / processing / writer threads, bounded channels, errors |
 //! | [`metrics`] | PSNR and SSIM per plane, mean over frames |
 //!

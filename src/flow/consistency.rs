@@ -24,6 +24,30 @@ pub fn confidence(fwd: &Flow, bwd: &Flow, sigma: f32) -> Plane {
     })
 }
 
+/// [`confidence`] times a photometric check: `exp(-r^2 / (2 sigma_ph^2))`
+/// with `r = a(x) - b(x + fwd(x))` (unit-range planes). Consistent but
+/// wrong flows (between unrelated pictures, at a scene cut) fail here.
+pub fn confidence_photometric(
+    fwd: &Flow,
+    bwd: &Flow,
+    a: &Plane,
+    b: &Plane,
+    sigma: f32,
+    sigma_ph: f32,
+) -> Plane {
+    let mut c = confidence(fwd, bwd, sigma);
+    let k = 1.0 / (2.0 * sigma_ph * sigma_ph);
+    let w = c.width();
+    c.data_mut().iter_mut().enumerate().for_each(|(i, v)| {
+        let (x, y) = (i % w, i / w);
+        let tx = x as f32 + fwd.u.get(x, y);
+        let ty = y as f32 + fwd.v.get(x, y);
+        let r = a.get(x, y) - sample_bilinear(b, tx, ty);
+        *v *= (-r * r * k).exp();
+    });
+    c
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -37,5 +61,17 @@ mod tests {
         assert_eq!(c.get(19, 5), 0.0, "leaves the frame");
         let bad = Flow::constant(20, 10, 0.0, 0.0);
         assert!(confidence(&f, &bad, 0.5).get(5, 5) < 1e-3);
+    }
+
+    #[test]
+    fn photometric_check_rejects_wrong_content() {
+        let a = Plane::from_fn(20, 10, |x, y| ((x * 3 + y * 5) % 7) as f32 / 7.0);
+        let zero = Flow::zero(20, 10);
+        let same = confidence_photometric(&zero, &zero, &a, &a, 0.5, 0.05);
+        assert!((same.get(4, 4) - 1.0).abs() < 1e-6);
+        let other = Plane::from_fn(20, 10, |x, y| ((x * 5 + y * 2) % 7) as f32 / 7.0);
+        let cut = confidence_photometric(&zero, &zero, &a, &other, 0.5, 0.05);
+        let mean = cut.data().iter().sum::<f32>() / cut.data().len() as f32;
+        assert!(mean < 0.3, "{mean}");
     }
 }

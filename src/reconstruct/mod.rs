@@ -68,6 +68,10 @@ pub struct Params {
     pub denoise: Option<usize>,
 }
 
+/// Tolerance of the photometric check in the flow confidence (unit range:
+/// about 15 codes at 8 bit, above the aliasing a correct match leaves).
+const PHOTO_SIGMA: f32 = 0.06;
+
 /// The state kept between frames.
 pub struct MultiFrame {
     p: Params,
@@ -115,6 +119,8 @@ fn mean(p: &Plane) -> f32 {
 /// A neighbour as the reconstruction sees it (LR grid of the luma).
 struct Neighbour {
     frame: std::sync::Arc<Frame>,
+    /// The previous frame (else the next).
+    is_prev: bool,
     /// Flow neighbour -> current.
     to_cur: Flow,
     /// Flow current -> neighbour.
@@ -162,12 +168,18 @@ impl crate::engine::Reconstruct for MultiFrame {
             }
             _ => None,
         };
+        let conf_pair = |a: &Plane, b: &Plane, a_to_b: &Flow, b_to_a: &Flow| {
+            (
+                consistency::confidence_photometric(a_to_b, b_to_a, a, b, p.fb_sigma, PHOTO_SIGMA),
+                consistency::confidence_photometric(b_to_a, a_to_b, b, a, p.fb_sigma, PHOTO_SIGMA),
+            )
+        };
         if let (Some(prev), Some((to_cur, from_cur))) = (&w.prev, prev_pair) {
-            let conf = consistency::confidence(&to_cur, &from_cur, p.fb_sigma);
-            let conf_cur = consistency::confidence(&from_cur, &to_cur, p.fb_sigma);
+            let (conf, conf_cur) = conf_pair(&unit(prev), &cur_unit, &to_cur, &from_cur);
             if mean(&conf) >= p.cut {
                 neighbours.push(Neighbour {
                     frame: prev.clone(),
+                    is_prev: true,
                     to_cur,
                     from_cur,
                     conf,
@@ -180,13 +192,14 @@ impl crate::engine::Reconstruct for MultiFrame {
         }
         if let Some(next) = &w.next {
             if p.neighbours {
-                let (from_cur, to_cur) = self.flow_pair(&cur_unit, &unit(next));
+                let next_unit = unit(next);
+                let (from_cur, to_cur) = self.flow_pair(&cur_unit, &next_unit);
                 self.next_pair = Some((cur.meta.index, from_cur.clone(), to_cur.clone()));
-                let conf = consistency::confidence(&to_cur, &from_cur, p.fb_sigma);
-                let conf_cur = consistency::confidence(&from_cur, &to_cur, p.fb_sigma);
+                let (conf, conf_cur) = conf_pair(&next_unit, &cur_unit, &to_cur, &from_cur);
                 if mean(&conf) >= p.cut {
                     neighbours.push(Neighbour {
                         frame: next.clone(),
+                        is_prev: false,
                         to_cur,
                         from_cur,
                         conf,
@@ -195,10 +208,8 @@ impl crate::engine::Reconstruct for MultiFrame {
                 }
             }
         }
-        let has_prev = w.prev.is_some()
-            && neighbours
-                .first()
-                .is_some_and(|n| Some(n.frame.meta.index) == w.prev.as_ref().map(|f| f.meta.index));
+        // The dynamic prior needs the previous frame's motion (absent after a cut).
+        let prev_nb = neighbours.iter().find(|n| n.is_prev);
 
         // 2-4. Each plane.
         let (hw, hh) = (cur.width * s, cur.height * s);
@@ -263,8 +274,8 @@ impl crate::engine::Reconstruct for MultiFrame {
             };
 
             // Dynamic prior: the previous output warped onto this frame.
-            let prior = match (&self.prev_hr, has_prev, neighbours.first()) {
-                (Some(prev_hr), true, Some(n)) if p.dynamic > 0.0 => {
+            let prior = match (&self.prev_hr, prev_nb) {
+                (Some(prev_hr), Some(n)) if p.dynamic > 0.0 => {
                     let from_cur = resize_flow(&n.from_cur, lw, lh);
                     let hr = upscale_flow(&from_cur, s, grid, phw, phh);
                     let back = WarpOp::new(&hr, phw, phh);

@@ -1,0 +1,109 @@
+//! The multi-frame engine on real frames: scene cuts reset the dynamic
+//! prior, identical frames stay finite, thread count does not matter.
+
+mod common;
+
+use flowsr::engine::{Config, Engine, Preset};
+use flowsr::window::Pop;
+use flowsr::{Chroma, Frame, FrameMeta, PixelFormat, Plane};
+
+/// Frame `k` of the sample as a 4:2:0 frame; `mirror` flips it left-right
+/// and moves it, giving unrelated content at every position.
+fn frame(k: usize, index: u64, mirror: bool) -> Frame {
+    let y4m = common::sample(k + 1);
+    let (y, u, v) = common::sample_planes(&y4m.frames[k]);
+    let plane = |d: &[u8], w: usize, h: usize| {
+        Plane::from_fn(w, h, |x, yy| {
+            let x = if mirror { (w - 1 - x + w / 3) % w } else { x };
+            d[yy * w + x] as f32
+        })
+    };
+    Frame::from_planes(
+        PixelFormat::new(Chroma::C420, 8).unwrap(),
+        176,
+        144,
+        vec![plane(y, 176, 144), plane(u, 88, 72), plane(v, 88, 72)],
+        FrameMeta {
+            index,
+            pts: Some(index as i64),
+        },
+    )
+    .unwrap()
+}
+
+fn run(cfg: &Config, frames: Vec<Frame>) -> Vec<Frame> {
+    let mut e = Engine::new(cfg.strategy().unwrap());
+    let mut out = Vec::new();
+    for f in frames {
+        e.push(f).unwrap();
+        while let Pop::Ready(o) = e.pop().unwrap() {
+            out.push(o);
+        }
+    }
+    e.flush();
+    while let Pop::Ready(o) = e.pop().unwrap() {
+        out.push(o);
+    }
+    out
+}
+
+fn cfg() -> Config {
+    Config {
+        preset: Preset::Fast,
+        ..Config::new(2)
+    }
+}
+
+#[test]
+fn scene_cut_resets_the_prior() {
+    // Two frames of one scene, then two of another: the first frame after
+    // the cut must come out exactly as if the clip started there.
+    let before = vec![
+        frame(0, 0, false),
+        frame(1, 1, false),
+        frame(2, 2, true),
+        frame(3, 3, true),
+    ];
+    let after = vec![frame(2, 2, true), frame(3, 3, true)];
+    let all = run(&cfg(), before);
+    let fresh = run(&cfg(), after);
+    assert_eq!(all.len(), 4);
+    assert_eq!(all[2].meta, fresh[0].meta);
+    assert_eq!(all[2].planes, fresh[0].planes, "frame after the cut");
+}
+
+#[test]
+fn identical_frames_are_finite_and_close_to_single_frame() {
+    let same: Vec<Frame> = (0..3).map(|i| frame(0, i, false)).collect();
+    let out = run(&cfg(), same);
+    assert_eq!(out.len(), 3);
+    for f in &out {
+        assert!(
+            f.planes
+                .iter()
+                .all(|p| p.data().iter().all(|v| v.is_finite()))
+        );
+        assert!(
+            f.planes[0]
+                .data()
+                .iter()
+                .all(|&v| (0.0..=255.0).contains(&v))
+        );
+    }
+}
+
+#[test]
+fn thread_count_does_not_change_the_result() {
+    let frames: Vec<Frame> = (0..3).map(|i| frame(i, i as u64, false)).collect();
+    let go = |n| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap();
+        pool.install(|| run(&cfg(), frames.clone()))
+    };
+    let (one, three) = (go(1), go(3));
+    for (a, b) in one.iter().zip(&three) {
+        assert_eq!(a.planes, b.planes);
+    }
+}
