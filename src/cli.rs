@@ -91,8 +91,9 @@ pub struct UpscaleArgs {
     /// Integer upscaling factor, 2 to 8.
     #[arg(short, long, default_value_t = 2)]
     pub scale: usize,
-    /// Speed/quality trade-off (until the multi-frame core lands, every
-    /// preset interpolates with Lanczos-3).
+    /// Speed/quality trade-off of the multi-frame SR: fast (2x4 solver
+    /// steps, short flow refinement), balanced (3x5), quality (4x8, longer
+    /// flow refinement). All use DIS flow; see the SR flags to change any part.
     #[arg(long, value_enum, default_value_t = PresetArg::Balanced)]
     pub preset: PresetArg,
     /// Force single-frame interpolation with this method.
@@ -166,8 +167,9 @@ pub struct SrArgs {
     /// single-frame grid follow it.
     #[arg(long, value_name = "MODEL", default_value = "bicubic", value_parser = parse_blur)]
     pub blur: Blur,
-    /// Optical flow solver: variational (Brox/Liu, accurate) or dis (dense
-    /// inverse search, fast). Presets: fast=dis, balanced/quality=variational.
+    /// Optical flow solver: dis (dense inverse search; every preset's, it
+    /// measured best in the reconstruction) or variational (Brox/Liu
+    /// coarse-to-fine, the most accurate on smooth motion, slower).
     #[arg(long, value_enum)]
     pub flow: Option<FlowArg>,
     /// Initial estimate: the interpolated frame fused with its warped
