@@ -34,12 +34,7 @@ fn y4m_to_sequence_and_back() {
     let dir = temp_dir("seq");
     let tiny = root().join("tests/data/tiny.y4m");
     let pattern = dir.join("f_%03d.png");
-    let out = bin()
-        .arg("-q")
-        .arg(&tiny)
-        .arg(&pattern)
-        .output()
-        .unwrap();
+    let out = bin().arg("-q").arg(&tiny).arg(&pattern).output().unwrap();
     assert!(out.status.success(), "{}", stderr(&out));
     for k in 1..=3 {
         let p = dir.join(format!("f_{k:03}.png"));
@@ -47,12 +42,7 @@ fn y4m_to_sequence_and_back() {
     }
     assert!(!dir.join("f_004.png").exists());
     // And the sequence back to Y4M: 3 frames at 2x again, 4:4:4.
-    let back = bin()
-        .arg("-q")
-        .arg(&pattern)
-        .arg("-")
-        .output()
-        .unwrap();
+    let back = bin().arg("-q").arg(&pattern).arg("-").output().unwrap();
     assert!(back.status.success(), "{}", stderr(&back));
     let got = parse(&back.stdout, frame_bytes(192, 128, 192, 128, 1));
     assert_eq!(got.frames.len(), 3);
