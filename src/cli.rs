@@ -188,12 +188,18 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         // The reader of our output went away: that is its choice, not an error.
         Some(e) if e.is_broken_pipe() => return Ok(()),
         Some(e) => {
+            remove_if_empty(output, stats.frames_written);
             return Err(Error::InvalidArgument(format!(
                 "{e}{}",
                 if stats.frames_written > 0 {
                     format!(
-                        " ({} frames before it were written to {output})",
-                        stats.frames_written
+                        " ({} frames before it were written to {})",
+                        stats.frames_written,
+                        if output == "-" {
+                            "standard output"
+                        } else {
+                            output
+                        }
                     )
                 } else {
                     String::new()
@@ -215,6 +221,15 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// After a failed run that wrote no frame, removes the Y4M output file (it
+/// holds only a header, which would pass for a valid empty video). Outputs
+/// with frames are kept: they are a valid stream of the frames done.
+fn remove_if_empty(output: &str, frames_written: u64) {
+    if frames_written == 0 && output != "-" && io::kind_of(output).ok() == Some(io::Kind::Y4m) {
+        let _ = std::fs::remove_file(output);
+    }
 }
 
 fn make_progress(quiet: bool, info: &StreamInfo) -> ProgressBar {

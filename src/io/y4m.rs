@@ -117,6 +117,20 @@ pub fn parse_header(line: &[u8], limits: Limits) -> Result<StreamInfo> {
             "no space after the YUV4MPEG2 magic".into(),
         ));
     }
+    // Printable ASCII only, so no value quoted in a message can carry a
+    // control character (or a CR from a CRLF line end) to the terminal.
+    if let Some(i) = rest.iter().position(|b| !(0x20..=0x7e).contains(b)) {
+        return Err(Error::Y4mHeader(format!(
+            "byte 0x{:02X} at offset {} is not printable ASCII{}",
+            rest[i],
+            MAGIC.len() + i,
+            if rest[i] == b'\r' {
+                " (a CRLF line end?)"
+            } else {
+                ""
+            }
+        )));
+    }
     let text = std::str::from_utf8(rest)
         .map_err(|_| Error::Y4mHeader("the header is not ASCII text".into()))?;
     let (mut width, mut height, mut format, mut frame_rate, mut range) =
@@ -344,6 +358,12 @@ impl Source for Y4mReader {
             return Err(Error::Y4mFrame {
                 index,
                 reason: format!("expected a FRAME marker, found {shown:?}"),
+            });
+        }
+        if !ended && line.len() > MAX_LINE {
+            return Err(Error::Y4mFrame {
+                index,
+                reason: format!("no newline within {MAX_LINE} bytes of the FRAME marker"),
             });
         }
         if !ended {

@@ -142,3 +142,41 @@ pub fn crop(p: &[u8], w: usize, cw: usize, ch: usize) -> Vec<u8> {
         .flat_map(|y| p[y * w..y * w + cw].to_vec())
         .collect()
 }
+
+/// Checks that `bytes` is a whole Y4M stream: a header flowsr can parse and
+/// then only complete `FRAME` records. Returns the stream and the number of
+/// frames, or what is wrong. Reads no pixels, so huge headers cost nothing.
+pub fn check_y4m(bytes: &[u8]) -> Result<(flowsr::io::StreamInfo, usize), String> {
+    let nl = bytes
+        .iter()
+        .position(|&b| b == b'\n')
+        .ok_or("no header newline")?;
+    let no_limit = flowsr::Limits {
+        max_input_pixels: u64::MAX,
+        max_output_pixels: u64::MAX,
+    };
+    let info = flowsr::io::y4m::parse_header(&bytes[..nl], no_limit).map_err(|e| e.to_string())?;
+    let size = info
+        .format
+        .frame_bytes(info.width, info.height)
+        .ok_or("frame size overflows")?;
+    let mut rest = &bytes[nl + 1..];
+    let mut n = 0;
+    while !rest.is_empty() {
+        let eol = rest
+            .iter()
+            .position(|&b| b == b'\n')
+            .ok_or(format!("frame {n}: no marker line"))?;
+        let marker = &rest[..eol];
+        if !(marker == b"FRAME" || marker.starts_with(b"FRAME ")) {
+            return Err(format!("frame {n}: bad marker"));
+        }
+        rest = &rest[eol + 1..];
+        if rest.len() < size {
+            return Err(format!("frame {n}: {} of {size} bytes", rest.len()));
+        }
+        rest = &rest[size..];
+        n += 1;
+    }
+    Ok((info, n))
+}
