@@ -190,7 +190,8 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         Some(e) => {
             remove_if_empty(output, stats.frames_written);
             return Err(Error::InvalidArgument(format!(
-                "{e}{}",
+                "{}{}",
+                one_line(&e),
                 if stats.frames_written > 0 {
                     format!(
                         " ({} frames before it were written to {})",
@@ -225,11 +226,24 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
 
 /// After a failed run that wrote no frame, removes the Y4M output file (it
 /// holds only a header, which would pass for a valid empty video). Outputs
-/// with frames are kept: they are a valid stream of the frames done.
+/// with frames are kept: they are a valid stream of the frames done. Only a
+/// regular file is removed, never a device such as /dev/full.
 fn remove_if_empty(output: &str, frames_written: u64) {
-    if frames_written == 0 && output != "-" && io::kind_of(output).ok() == Some(io::Kind::Y4m) {
+    let regular = std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file());
+    if frames_written == 0 && regular && io::kind_of(output).ok() == Some(io::Kind::Y4m) {
         let _ = std::fs::remove_file(output);
     }
+}
+
+/// An error and its `source()` chain on one line: `what: why: why`.
+pub fn one_line(e: &dyn std::error::Error) -> String {
+    let mut msg = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        msg.push_str(&format!(": {c}"));
+        cause = c.source();
+    }
+    msg
 }
 
 fn make_progress(quiet: bool, info: &StreamInfo) -> ProgressBar {

@@ -105,7 +105,7 @@ pub enum Kind {
 }
 
 /// Picks the format by name: `-` and `.y4m` are Y4M; image extensions and
-/// `%d` patterns are images.
+/// `%d` patterns are images; a device or FIFO without an extension is Y4M.
 pub fn kind_of(path: &str) -> Result<Kind> {
     if path == "-" {
         return Ok(Kind::Y4m);
@@ -117,11 +117,18 @@ pub fn kind_of(path: &str) -> Result<Kind> {
     match ext.as_deref() {
         Some("y4m") => Ok(Kind::Y4m),
         Some("png" | "jpg" | "jpeg") => Ok(Kind::Image),
+        // A device or pipe by path (/dev/stdout, /dev/full, a FIFO) is a stream.
+        _ if is_stream_device(path) => Ok(Kind::Y4m),
         _ => Err(Error::Unsupported(format!(
             "{path}: unknown file type (flowsr reads and writes .y4m, - for a Y4M pipe, \
              .png, .jpg/.jpeg and numbered patterns like frames/%05d.png)"
         ))),
     }
+}
+
+/// True if `path` exists and is neither a regular file nor a directory.
+fn is_stream_device(path: &str) -> bool {
+    std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir())
 }
 
 /// Opens an input by path (`-` is stdin).
