@@ -3,6 +3,7 @@
 use std::io::IsTerminal;
 use std::path::Path;
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -171,6 +172,7 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
             Error::InvalidArgument(format!("cannot start {} threads: {e}", args.threads))
         })?;
     let progress = make_progress(args.quiet, &in_info);
+    let stop = stop_on_signals()?;
     let outcome = pipeline::run(
         source,
         sink,
@@ -178,11 +180,15 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         Options {
             capacity: 2,
             pool: Some(Arc::new(pool)),
+            stop: Some(stop),
         },
         &mut |_| progress.inc(1),
     );
     progress.finish_and_clear();
     let stats = outcome.stats;
+    if outcome.stopped && outcome.error.is_none() {
+        exit_stopped(stats.frames_written, output);
+    }
     match outcome.error {
         None => {}
         // The reader of our output went away: that is its choice, not an error.
@@ -222,6 +228,37 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The exit status after SIGINT or SIGTERM (128 + 2, as shells report ^C).
+const EXIT_STOPPED: i32 = 130;
+
+/// A flag set by the first SIGINT or SIGTERM; a second one exits at once
+/// with [`EXIT_STOPPED`], whatever is in flight.
+fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        // The order matters: the exit is armed only once the flag is set.
+        signal_hook::flag::register_conditional_shutdown(sig, EXIT_STOPPED, stop.clone())
+            .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
+            .map_err(|e| Error::io("cannot install the signal handlers", e))?;
+    }
+    Ok(stop)
+}
+
+/// Ends a run stopped by a signal: the frames done were written and the
+/// output finished, so it is a valid stream of them.
+fn exit_stopped(frames: u64, output: &str) -> ! {
+    eprintln!(
+        "flowsr: stopped by a signal; {frames} frames were written to {}",
+        if output == "-" {
+            "standard output"
+        } else {
+            output
+        }
+    );
+    std::process::exit(EXIT_STOPPED)
 }
 
 /// After a failed run that wrote no frame, removes the Y4M output file (it

@@ -11,12 +11,19 @@
 //! part way (a truncated frame), the frames read before it are still
 //! processed and written, and then the input's error is returned, so the
 //! caller can report it and exit non-zero.
+//!
+//! A run can be stopped from outside (a signal handler, a UI) through
+//! [`Options::stop`]: the reader stops between frames, the frames already
+//! read are processed and written, the sink is finished, and the
+//! [`Outcome`] says it was stopped. A reader blocked on an input that sends
+//! nothing more is given [`STOP_GRACE`] and then left behind.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{Receiver, Sender, bounded};
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, bounded};
 
 use crate::engine::Engine;
 use crate::error::{Error, Result};
@@ -30,13 +37,22 @@ pub struct Options {
     pub capacity: usize,
     /// Rayon pool for the processing stage (the global pool if `None`).
     pub pool: Option<Arc<rayon::ThreadPool>>,
+    /// Set to stop the run early but cleanly (see the module docs).
+    pub stop: Option<Arc<AtomicBool>>,
 }
+
+/// How long, after a stop, the processing stage waits for a frame the reader
+/// may still be reading before it takes the input as ended.
+pub const STOP_GRACE: Duration = Duration::from_millis(250);
+/// How often the processing stage looks at the stop flag while it waits.
+const STOP_POLL: Duration = Duration::from_millis(20);
 
 impl Default for Options {
     fn default() -> Self {
         Options {
             capacity: 2,
             pool: None,
+            stop: None,
         }
     }
 }
@@ -55,6 +71,8 @@ pub struct Stats {
 pub struct Outcome {
     pub stats: Stats,
     pub error: Option<Error>,
+    /// The run ended early because [`Options::stop`] was set.
+    pub stopped: bool,
 }
 
 impl Outcome {
@@ -67,9 +85,20 @@ impl Outcome {
     }
 }
 
-fn read_stage(mut source: Box<dyn Source>, tx: Sender<Frame>) -> (u64, Result<()>) {
+fn is_set(stop: &Option<Arc<AtomicBool>>) -> bool {
+    stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst))
+}
+
+fn read_stage(
+    mut source: Box<dyn Source>,
+    tx: Sender<Frame>,
+    stop: Option<Arc<AtomicBool>>,
+) -> (u64, Result<()>) {
     let mut n = 0;
     loop {
+        if is_set(&stop) {
+            return (n, Ok(()));
+        }
         match source.read_frame() {
             Ok(Some(f)) => {
                 if tx.send(f).is_err() {
@@ -83,7 +112,42 @@ fn read_stage(mut source: Box<dyn Source>, tx: Sender<Frame>) -> (u64, Result<()
     }
 }
 
-fn process_stage(mut engine: Engine, rx: Receiver<Frame>, tx: Sender<Frame>) -> Result<()> {
+/// The next input frame, or `None` at the end of the input. Once `stop` is
+/// set, frames still arriving within [`STOP_GRACE`] of each other are taken
+/// and then the input counts as ended, even if the reader is still blocked.
+fn next_frame(rx: &Receiver<Frame>, stop: &Option<Arc<AtomicBool>>) -> Option<Frame> {
+    if stop.is_none() {
+        return rx.recv().ok();
+    }
+    loop {
+        let wait = if is_set(stop) { STOP_GRACE } else { STOP_POLL };
+        match rx.recv_timeout(wait) {
+            Ok(f) => return Some(f),
+            Err(RecvTimeoutError::Disconnected) => return None,
+            Err(RecvTimeoutError::Timeout) if is_set(stop) && wait == STOP_GRACE => return None,
+            Err(RecvTimeoutError::Timeout) => {}
+        }
+    }
+}
+
+fn process_stage(
+    mut engine: Engine,
+    rx: Receiver<Frame>,
+    tx: Sender<Frame>,
+    stop: Option<Arc<AtomicBool>>,
+) -> (u64, Result<()>) {
+    let mut n = 0;
+    let result = process_frames(&mut engine, &rx, &tx, &stop, &mut n);
+    (n, result)
+}
+
+fn process_frames(
+    engine: &mut Engine,
+    rx: &Receiver<Frame>,
+    tx: &Sender<Frame>,
+    stop: &Option<Arc<AtomicBool>>,
+    n: &mut u64,
+) -> Result<()> {
     let drain = |engine: &mut Engine| -> Result<bool> {
         loop {
             match engine.pop()? {
@@ -93,12 +157,13 @@ fn process_stage(mut engine: Engine, rx: Receiver<Frame>, tx: Sender<Frame>) -> 
             }
         }
     };
-    for frame in rx {
+    while let Some(frame) = next_frame(rx, stop) {
+        *n += 1;
         engine.push(frame)?;
-        drain(&mut engine)?;
+        drain(engine)?;
     }
     engine.flush();
-    drain(&mut engine)?;
+    drain(engine)?;
     Ok(())
 }
 
@@ -117,15 +182,17 @@ pub fn run(
     let (in_tx, in_rx) = bounded::<Frame>(cap);
     let (out_tx, out_rx) = bounded::<Frame>(cap);
 
+    let stop = opts.stop.clone();
     let reader = thread::Builder::new()
         .name("flowsr-read".into())
-        .spawn(move || read_stage(source, in_tx));
+        .spawn(move || read_stage(source, in_tx, stop));
     let pool = opts.pool.clone();
+    let stop = opts.stop.clone();
     let sr = thread::Builder::new()
         .name("flowsr-sr".into())
         .spawn(move || match pool {
-            Some(p) => p.install(|| process_stage(engine, in_rx, out_tx)),
-            None => process_stage(engine, in_rx, out_tx),
+            Some(p) => p.install(|| process_stage(engine, in_rx, out_tx, stop)),
+            None => process_stage(engine, in_rx, out_tx, stop),
         });
 
     let mut written = 0;
@@ -141,18 +208,27 @@ pub fn run(
     // Unblocks the sr stage if the writer stopped early.
     drop(out_rx);
 
+    let (frames_taken, sr_result) = match sr {
+        Ok(h) => h
+            .join()
+            .unwrap_or_else(|_| (0, Err(panic_error("processing")))),
+        Err(e) => (0, Err(Error::io("cannot start the processing thread", e))),
+    };
+    let stopped = is_set(&opts.stop);
     let (frames_read, read_result) = match reader {
+        // A stopped reader may be blocked on its input for good: leave it.
+        Ok(h) if stopped && !h.is_finished() => (frames_taken, Ok(())),
         Ok(h) => h.join().unwrap_or_else(|_| (0, Err(panic_error("reader")))),
         Err(e) => (0, Err(Error::io("cannot start the reader thread", e))),
-    };
-    let sr_result = match sr {
-        Ok(h) => h.join().unwrap_or_else(|_| Err(panic_error("processing"))),
-        Err(e) => Err(Error::io("cannot start the processing thread", e)),
     };
     if write_result.is_ok() {
         write_result = sink.finish();
     }
-    let error = first_real_error([read_result, sr_result, write_result]);
+    let mut error = first_real_error([read_result, sr_result, write_result]);
+    if stopped && matches!(error, Some(Error::Aborted)) {
+        // The reader found the processing stage gone after the stop.
+        error = None;
+    }
     Outcome {
         stats: Stats {
             frames_read,
@@ -160,6 +236,7 @@ pub fn run(
             elapsed: start.elapsed(),
         },
         error,
+        stopped,
     }
 }
 
@@ -311,6 +388,98 @@ mod tests {
         ));
         assert_eq!(got, vec![0, 1, 2, 3, 4]);
         assert!(fin, "frames before the error form a finished stream");
+    }
+
+    /// Sets `stop` when it hands out frame `at`; blocks for good after `n`.
+    struct StoppingSource {
+        info: StreamInfo,
+        next: u64,
+        n: u64,
+        at: u64,
+        stop: Arc<AtomicBool>,
+    }
+
+    impl Source for StoppingSource {
+        fn info(&self) -> &StreamInfo {
+            &self.info
+        }
+        fn read_frame(&mut self) -> Result<Option<Frame>> {
+            if self.next == self.at {
+                self.stop.store(true, Ordering::SeqCst);
+            }
+            if self.next == self.n {
+                // An input that stays open and sends nothing.
+                loop {
+                    thread::park();
+                }
+            }
+            let meta = FrameMeta {
+                index: self.next,
+                pts: None,
+            };
+            self.next += 1;
+            Ok(Some(Frame::new(self.info.format, 4, 2, meta)))
+        }
+    }
+
+    fn stopped_run(n: u64, at: u64) -> (Outcome, Vec<u64>, bool) {
+        let stop = Arc::new(AtomicBool::new(false));
+        let got = Arc::new(Mutex::new(Vec::new()));
+        let finished = Arc::new(Mutex::new(false));
+        let src = StoppingSource {
+            info: info(),
+            next: 0,
+            n,
+            at,
+            stop: stop.clone(),
+        };
+        let sink = VecSink {
+            got: got.clone(),
+            fail_after: None,
+            finished: finished.clone(),
+        };
+        let cfg = Config {
+            scale: 2,
+            preset: Preset::Fast,
+            interp: None,
+        };
+        let opts = Options {
+            stop: Some(stop),
+            ..Options::default()
+        };
+        let engine = Engine::new(cfg.strategy().unwrap());
+        let out = run(Box::new(src), Box::new(sink), engine, opts, &mut |_| {});
+        let g = got.lock().unwrap().clone();
+        let fin = *finished.lock().unwrap();
+        (out, g, fin)
+    }
+
+    #[test]
+    fn stop_ends_reading_and_writes_what_was_read() {
+        let (out, got, fin) = stopped_run(50, 4);
+        assert!(out.stopped && out.error.is_none(), "{:?}", out.error);
+        assert_eq!(
+            got,
+            vec![0, 1, 2, 3, 4],
+            "frame 4 was read, so it is written"
+        );
+        assert_eq!(out.stats.frames_read, 5);
+        assert!(fin, "the sink is finished");
+    }
+
+    #[test]
+    fn stop_does_not_wait_for_a_silent_input() {
+        // Three frames, then the reader blocks; the stop comes as it blocks.
+        let (out, got, fin) = stopped_run(3, 3);
+        assert!(out.stopped && out.error.is_none(), "{:?}", out.error);
+        assert_eq!(got, vec![0, 1, 2]);
+        assert!(fin);
+    }
+
+    #[test]
+    fn no_stop_flag_is_not_stopped() {
+        let (out, _, _) = go(3, false, None);
+        assert!(!out.stopped);
     }
 
     #[test]
