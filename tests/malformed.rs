@@ -124,6 +124,14 @@ fn corpus_through_the_binary() {
             let file = file.unwrap_or_else(|| panic!("{}: no output file", case.name));
             check(&case, "file", &out, Some(&file));
         }
+        // 8192x8192 is past the output limit at x4.
+        if case.ok && !case.name.contains("8192") {
+            // Larger factors too: a 1-wide 4:2:0 frame at x4 once panicked.
+            for s in ["4", "8"] {
+                let out = run(&["-q", "-s", s, "-", "-"], &bytes);
+                check(&case, &format!("-s {s}"), &out, Some(&out.stdout));
+            }
+        }
         if !case.ok {
             let err = stderr(&out);
             // Header errors name the file they are about.
@@ -212,6 +220,61 @@ fn long_lines_are_refused_without_buffering_them() {
     let (_, err) = read_all(&frame);
     let msg = err.unwrap().to_string();
     assert!(msg.contains("bad Y4M frame 0: no newline"), "{msg}");
+}
+
+/// Tiny frames of every layout, at every factor, through every method and
+/// preset: the engine never panics and keeps the sizes.
+#[test]
+fn tiny_frames_every_layout_scale_and_method() {
+    use flowsr::engine::{Config, Engine, Preset};
+    use flowsr::interp::Method;
+    use flowsr::window::Pop;
+    use flowsr::{Chroma, Frame, FrameMeta, PixelFormat};
+    let methods = [
+        None,
+        Some(Method::Nearest),
+        Some(Method::Bilinear),
+        Some(Method::Bicubic),
+        Some(Method::Lanczos3),
+    ];
+    for chroma in [Chroma::C420, Chroma::C422, Chroma::C444, Chroma::Mono] {
+        let format = PixelFormat::new(chroma, 10).unwrap();
+        for (w, h) in [(1, 1), (1, 2), (2, 1), (1, 5), (3, 1), (3, 3), (5, 2)] {
+            for scale in 2..=8 {
+                for (m, preset) in methods.iter().zip([
+                    Preset::Fast,
+                    Preset::Balanced,
+                    Preset::Quality,
+                    Preset::Fast,
+                    Preset::Balanced,
+                ]) {
+                    let cfg = Config {
+                        scale,
+                        preset,
+                        interp: *m,
+                    };
+                    let mut e = Engine::new(cfg.strategy().unwrap());
+                    for i in 0..2 {
+                        let meta = FrameMeta {
+                            index: i,
+                            pts: None,
+                        };
+                        e.push(Frame::new(format, w, h, meta)).unwrap();
+                    }
+                    e.flush();
+                    let mut n = 0;
+                    while let Pop::Ready(f) = e.pop().unwrap() {
+                        let want = format.plane_sizes(w * scale, h * scale);
+                        let got: Vec<_> =
+                            f.planes.iter().map(|p| (p.width(), p.height())).collect();
+                        assert_eq!(got, want, "{chroma:?} {w}x{h} x{scale} {m:?}");
+                        n += 1;
+                    }
+                    assert_eq!(n, 2);
+                }
+            }
+        }
+    }
 }
 
 #[test]

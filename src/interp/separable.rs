@@ -193,7 +193,9 @@ fn horizontal_polyphase(
     padded[pad + n..].fill(last);
     let count = row.len().div_ceil(s);
     for (p, ph) in phases.iter().enumerate() {
-        let outs = (row.len() - p).div_ceil(s).min(count);
+        // A row shorter than the factor (the chroma of a 1-wide 4:2:0
+        // frame at x4) has no output at all in its last phases.
+        let outs = row.len().saturating_sub(p).div_ceil(s).min(count);
         let acc = &mut acc[..outs];
         acc.fill(0.0);
         let base = (pad as isize + ph.offset) as usize;

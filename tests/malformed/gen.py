@@ -210,6 +210,10 @@ add("size_2x1_420.y4m", stream(b"YUV4MPEG2 W2 H1 C420jpeg\n", [picture(0, 2, 1)]
 add("size_2x1_422p10.y4m",
     stream(b"YUV4MPEG2 W2 H1 C422p10\n", [picture(1, 2, 1, "422", 10)]), "ok", 1)
 add("size_1x2_444.y4m", stream(b"YUV4MPEG2 W1 H2 C444\n", [picture(2, 1, 2, "444")]), "ok", 1)
+# Found by the pipeline fuzzer: a 1-wide 4:2:0 or 4:2:2 frame at x4 or more
+# panicked (chroma rows shorter than the factor). malformed.rs runs every
+# "ok" file at -s 4 and -s 8 as well.
+add("size_1x3_422.y4m", stream(b"YUV4MPEG2 W1 H3 C422\n", [picture(0, 1, 3, "422")]), "ok", 1)
 add("size_3x5_420_odd.y4m", stream(b"YUV4MPEG2 W3 H5 C420jpeg\n", [picture(0, 3, 5)]), "ok", 1)
 add("zero_frames.y4m", H8, "ok", 0)
 add("zero_frames_8192x8192.y4m", b"YUV4MPEG2 W8192 H8192 C420jpeg\n", "ok", 0)
