@@ -3,6 +3,7 @@
 use std::io::IsTerminal;
 use std::path::Path;
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -365,6 +366,7 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
             Error::InvalidArgument(format!("cannot start {} threads: {e}", args.threads))
         })?;
     let progress = make_progress(args.quiet, &in_info);
+    let stop = stop_on_signals()?;
     let outcome = pipeline::run(
         source,
         sink,
@@ -372,22 +374,33 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         Options {
             capacity: 2,
             pool: Some(Arc::new(pool)),
+            stop: Some(stop),
         },
         &mut |_| progress.inc(1),
     );
     progress.finish_and_clear();
     let stats = outcome.stats;
+    if outcome.stopped && outcome.error.is_none() {
+        exit_stopped(stats.frames_written, output);
+    }
     match outcome.error {
         None => {}
         // The reader of our output went away: that is its choice, not an error.
         Some(e) if e.is_broken_pipe() => return Ok(()),
         Some(e) => {
+            remove_if_empty(output, stats.frames_written);
             return Err(Error::InvalidArgument(format!(
-                "{e}{}",
+                "{}{}",
+                one_line(&e),
                 if stats.frames_written > 0 {
                     format!(
-                        " ({} frames before it were written to {output})",
-                        stats.frames_written
+                        " ({} frames before it were written to {})",
+                        stats.frames_written,
+                        if output == "-" {
+                            "standard output"
+                        } else {
+                            output
+                        }
                     )
                 } else {
                     String::new()
@@ -409,6 +422,59 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The exit status after SIGINT or SIGTERM (128 + 2, as shells report ^C).
+const EXIT_STOPPED: i32 = 130;
+
+/// A flag set by the first SIGINT or SIGTERM; a second one exits at once
+/// with [`EXIT_STOPPED`], whatever is in flight.
+fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        // The order matters: the exit is armed only once the flag is set.
+        signal_hook::flag::register_conditional_shutdown(sig, EXIT_STOPPED, stop.clone())
+            .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
+            .map_err(|e| Error::io("cannot install the signal handlers", e))?;
+    }
+    Ok(stop)
+}
+
+/// Ends a run stopped by a signal: the frames done were written and the
+/// output finished, so it is a valid stream of them.
+fn exit_stopped(frames: u64, output: &str) -> ! {
+    eprintln!(
+        "flowsr: stopped by a signal; {frames} frames were written to {}",
+        if output == "-" {
+            "standard output"
+        } else {
+            output
+        }
+    );
+    std::process::exit(EXIT_STOPPED)
+}
+
+/// After a failed run that wrote no frame, removes the Y4M output file (it
+/// holds only a header, which would pass for a valid empty video). Outputs
+/// with frames are kept: they are a valid stream of the frames done. Only a
+/// regular file is removed, never a device such as /dev/full.
+fn remove_if_empty(output: &str, frames_written: u64) {
+    let regular = std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file());
+    if frames_written == 0 && regular && io::kind_of(output).ok() == Some(io::Kind::Y4m) {
+        let _ = std::fs::remove_file(output);
+    }
+}
+
+/// An error and its `source()` chain on one line: `what: why: why`.
+pub fn one_line(e: &dyn std::error::Error) -> String {
+    let mut msg = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        msg.push_str(&format!(": {c}"));
+        cause = c.source();
+    }
+    msg
 }
 
 fn make_progress(quiet: bool, info: &StreamInfo) -> ProgressBar {

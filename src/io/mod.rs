@@ -140,8 +140,9 @@ const VIDEO_EXTENSIONS: &[&str] = &[
 ];
 
 /// Picks the format by name: `-` and `.y4m` are Y4M; image extensions and
-/// `%d` patterns are images; with the `ffmpeg` feature anything else is a
-/// video file (read by content, written by extension).
+/// `%d` patterns are images; a device or FIFO (`/dev/stdout`, `/dev/full`)
+/// is Y4M; with the `ffmpeg` feature anything else is a video file (read by
+/// content, written by extension).
 pub fn kind_of(path: &str) -> Result<Kind> {
     if path == "-" {
         return Ok(Kind::Y4m);
@@ -153,6 +154,8 @@ pub fn kind_of(path: &str) -> Result<Kind> {
     match ext.as_deref() {
         Some("y4m") => Ok(Kind::Y4m),
         Some("png" | "jpg" | "jpeg") => Ok(Kind::Image),
+        // A device or pipe by path (/dev/stdout, /dev/full, a FIFO) is a stream.
+        _ if is_stream_device(path) => Ok(Kind::Y4m),
         _ if cfg!(feature = "ffmpeg") => Ok(Kind::Video),
         Some(e) if VIDEO_EXTENSIONS.contains(&e) => Ok(Kind::Video),
         _ => Err(Error::Unsupported(format!(
@@ -160,6 +163,11 @@ pub fn kind_of(path: &str) -> Result<Kind> {
              .png, .jpg/.jpeg and numbered patterns like frames/%05d.png)"
         ))),
     }
+}
+
+/// True if `path` exists and is neither a regular file nor a directory.
+fn is_stream_device(path: &str) -> bool {
+    std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir())
 }
 
 /// Opens an input by path (`-` is stdin).
