@@ -200,8 +200,17 @@ pub fn score(truth: &[Frame], test: &[Frame]) -> Result<(f64, f64)> {
 /// Runs one entry: upscale, time, score.
 pub fn run_entry(entry: &Entry, truth: &[Frame], lr: &[Frame]) -> Result<(Row, Vec<Frame>)> {
     let start = Instant::now();
-    let out = upscale_all(&entry.config, lr)?;
+    let mut out = upscale_all(&entry.config, lr)?;
     let secs = start.elapsed().as_secs_f64();
+    // Scored as written: rounded and clamped to the clip's depth.
+    for f in &mut out {
+        let max = f.format.max_value();
+        for p in &mut f.planes {
+            p.data_mut()
+                .iter_mut()
+                .for_each(|v| *v = quantize(*v, max) as f32);
+        }
+    }
     let (psnr_y, ssim_y) = score(truth, &out)?;
     Ok((
         Row {

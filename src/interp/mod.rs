@@ -76,15 +76,21 @@ pub fn resize_plane(
     separable::resize(plane, scale as f64, out_w, out_h, method, grid)
 }
 
-/// Upscales every plane of `frame` by `scale` with `method`.
+/// Upscales every plane of `frame` by `scale` with `method`; overshoot
+/// (Lanczos and bicubic ring at edges) is clamped to the format's range.
 pub fn upscale_frame(frame: &Frame, scale: usize, method: Method, grid: Grid) -> Frame {
     let (w, h) = (frame.width * scale, frame.height * scale);
     let sizes = frame.format.plane_sizes(w, h);
+    let max = frame.format.max_value();
     let planes = frame
         .planes
         .par_iter()
         .zip(sizes)
-        .map(|(p, (pw, ph))| resize_plane(p, scale, pw, ph, method, grid))
+        .map(|(p, (pw, ph))| {
+            let mut q = resize_plane(p, scale, pw, ph, method, grid);
+            q.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
+            q
+        })
         .collect();
     Frame {
         format: frame.format,

@@ -219,7 +219,9 @@ impl crate::engine::Reconstruct for MultiFrame {
             let y_cur = &cur.planes[pi];
             let (lw, lh) = (y_cur.width(), y_cur.height());
             if pi > 0 && p.chroma == ChromaMode::Lanczos {
-                planes.push(resize_plane(y_cur, s, phw, phh, Method::Lanczos3, grid));
+                let mut c = resize_plane(y_cur, s, phw, phh, Method::Lanczos3, grid);
+                c.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
+                planes.push(c);
                 continue;
             }
             let obs = self.model(phw, phh, lw, lh);
