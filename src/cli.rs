@@ -192,7 +192,7 @@ pub struct SrArgs {
     #[arg(long, value_name = "DELTA")]
     pub robust: Option<f32>,
     /// Weight of the dynamic-SR prior (the previous HR output warped onto
-    /// the current frame); 0 turns it off. Default 0.2.
+    /// the current frame); 0 turns it off. Default 0.05.
     #[arg(long, value_name = "WEIGHT")]
     pub dynamic: Option<f32>,
     /// Use only the current LR frame in the data term (single-frame

@@ -105,11 +105,17 @@ impl Config {
     /// motion) at a third of the time. `quality` refines each DIS level
     /// longer and solves longer; `--flow variational` is one flag away.
     pub fn params(&self) -> Params {
-        let (outer, cg, refine) = match self.preset {
+        let (mut outer, mut cg, refine) = match self.preset {
             Preset::Fast => (2, 4, 2),
             Preset::Balanced => (3, 5, 2),
             Preset::Quality => (4, 8, 4),
         };
+        if self.blur == Blur::None {
+            // Without blur the current frame pins its own samples exactly and
+            // longer solves only fit the neighbours' misregistration (dec,
+            // x2: quality's 4x8 lost 0.4 dB to fast's 2x4 on the shared clips).
+            (outer, cg) = (outer.min(2), cg.min(4));
+        }
         let t = &self.tuning;
         let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
             FlowChoice::Variational => Solver::Variational(variational::Params::default()),
@@ -131,7 +137,7 @@ impl Config {
                 robust: t.robust.unwrap_or(6.0),
             },
             neighbours: t.neighbours.unwrap_or(true),
-            dynamic: t.dynamic.unwrap_or(0.2),
+            dynamic: t.dynamic.unwrap_or(0.05),
             fb_sigma: 0.5,
             cut: 0.2,
             chroma: t.chroma.unwrap_or(ChromaMode::Lanczos),
