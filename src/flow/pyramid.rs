@@ -106,18 +106,7 @@ pub fn keys4(t: f32) -> [f32; 4] {
 
 /// `p(x + u(x), y + v(x))` with bicubic interpolation.
 pub fn warp_bicubic(p: &Plane, u: &Plane, v: &Plane) -> Plane {
-    let w = p.width();
-    let mut out = Plane::new(w, p.height());
-    out.data_mut()
-        .par_chunks_mut(w.max(1))
-        .enumerate()
-        .for_each(|(y, row)| {
-            let (ur, vr) = (u.row(y), v.row(y));
-            for (x, o) in row.iter_mut().enumerate() {
-                *o = sample_bicubic(p, x as f32 + ur[x], y as f32 + vr[x]);
-            }
-        });
-    out
+    warp_with(p, u, v, sample_bicubic)
 }
 
 /// Resamples to `width` x `height` bilinearly on the centred grid.
@@ -137,8 +126,8 @@ pub fn resize_bilinear(p: &Plane, width: usize, height: usize) -> Plane {
     out
 }
 
-/// `p(x + u(x), y + v(x))` for every pixel: backward warping by a flow.
-pub fn warp_bilinear(p: &Plane, u: &Plane, v: &Plane) -> Plane {
+/// Backward warping with the given point sampler.
+fn warp_with(p: &Plane, u: &Plane, v: &Plane, sample: fn(&Plane, f32, f32) -> f32) -> Plane {
     let w = p.width();
     let mut out = Plane::new(w, p.height());
     out.data_mut()
@@ -147,7 +136,7 @@ pub fn warp_bilinear(p: &Plane, u: &Plane, v: &Plane) -> Plane {
         .for_each(|(y, row)| {
             let (ur, vr) = (u.row(y), v.row(y));
             for (x, o) in row.iter_mut().enumerate() {
-                *o = sample_bilinear(p, x as f32 + ur[x], y as f32 + vr[x]);
+                *o = sample(p, x as f32 + ur[x], y as f32 + vr[x]);
             }
         });
     out
