@@ -500,7 +500,7 @@ fn run_metrics(args: &MetricsArgs) -> Result<()> {
     let mut reference = io::open_source(&args.reference, limits)?;
     let mut test = io::open_source(&args.test, limits)?;
     let report = metrics::compare(reference.as_mut(), test.as_mut(), args.crop)?;
-    print!("{report}");
+    println!("{report}");
     Ok(())
 }
 

@@ -140,7 +140,14 @@ impl Config {
             dynamic: t.dynamic.unwrap_or(0.05),
             fb_sigma: 0.5,
             cut: 0.2,
-            chroma: t.chroma.unwrap_or(ChromaMode::Lanczos),
+            // Motion-compensated chroma measured better (carphone, bi x2,
+            // balanced: U +0.19, V +0.65 dB over Lanczos) at about 1.5x the
+            // time, so the quality preset pays for it.
+            chroma: t.chroma.unwrap_or(if self.preset == Preset::Quality {
+                ChromaMode::Motion
+            } else {
+                ChromaMode::Lanczos
+            }),
             deblur: t.deblur.unwrap_or(None),
             denoise: t.denoise.unwrap_or(None),
         }
