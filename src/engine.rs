@@ -105,7 +105,7 @@ impl Config {
     /// motion) at a third of the time. `quality` refines each DIS level
     /// longer and solves longer; `--flow variational` is one flag away.
     pub fn params(&self) -> Params {
-        let (mut outer, mut cg, refine) = match self.preset {
+        let (mut outer, mut cg, mut refine) = match self.preset {
             Preset::Fast => (2, 4, 2),
             Preset::Balanced => (3, 5, 2),
             Preset::Quality => (4, 8, 4),
@@ -113,8 +113,9 @@ impl Config {
         if self.blur == Blur::None {
             // Without blur the current frame pins its own samples exactly and
             // longer solves only fit the neighbours' misregistration (dec,
-            // x2: quality's 4x8 lost 0.4 dB to fast's 2x4 on the shared clips).
-            (outer, cg) = (outer.min(2), cg.min(4));
+            // x2: quality's 4x8 lost 0.4 dB to fast's 2x4 on the shared clips),
+            // and so did longer flow refinement (4 warps: -0.15 dB).
+            (outer, cg, refine) = (outer.min(2), cg.min(4), refine.min(2));
         }
         let t = &self.tuning;
         let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
