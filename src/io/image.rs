@@ -619,24 +619,7 @@ fn frame_to_png(frame: &Frame, color: ColorInfo) -> Png {
 
 impl Sink for ImageSink {
     fn write_frame(&mut self, frame: &Frame) -> Result<()> {
-        let index = frame.meta.index;
-        let info = &self.info;
-        if frame.format != info.format || (frame.width, frame.height) != (info.width, info.height) {
-            return Err(Error::FrameChange {
-                index,
-                reason: format!(
-                    "{}x{} {} {}-bit frame written to a {}x{} {} {}-bit image output",
-                    frame.width,
-                    frame.height,
-                    frame.format.chroma.name(),
-                    frame.format.depth,
-                    info.width,
-                    info.height,
-                    info.format.chroma.name(),
-                    info.format.depth
-                ),
-            });
-        }
+        self.info.check_frame(frame)?;
         let (path, file) = match (&self.name, self.first.take()) {
             (_, Some(first)) => first,
             (Name::Plain(p), None) => {

@@ -100,6 +100,28 @@ pub struct VideoTags {
 }
 
 impl StreamInfo {
+    /// Checks that `frame` has this stream's size and format (what every
+    /// sink needs before writing it).
+    pub fn check_frame(&self, frame: &Frame) -> Result<()> {
+        if (frame.width, frame.height, frame.format) == (self.width, self.height, self.format) {
+            return Ok(());
+        }
+        Err(Error::FrameChange {
+            index: frame.meta.index,
+            reason: format!(
+                "{}x{} {} {}-bit does not match the stream's {}x{} {} {}-bit",
+                frame.width,
+                frame.height,
+                frame.format.chroma.name(),
+                frame.format.depth,
+                self.width,
+                self.height,
+                self.format.chroma.name(),
+                self.format.depth
+            ),
+        })
+    }
+
     /// The same stream with its picture size replaced (the output of a scaler).
     pub fn with_size(&self, width: usize, height: usize) -> StreamInfo {
         StreamInfo {

@@ -491,25 +491,7 @@ pub fn pack_plane(plane: &Plane, format: PixelFormat, out: &mut Vec<u8>) {
 
 impl Sink for Y4mWriter {
     fn write_frame(&mut self, frame: &Frame) -> Result<()> {
-        if frame.width != self.info.width
-            || frame.height != self.info.height
-            || frame.format != self.info.format
-        {
-            return Err(Error::FrameChange {
-                index: frame.meta.index,
-                reason: format!(
-                    "{}x{} {} {}-bit does not match the stream's {}x{} {} {}-bit",
-                    frame.width,
-                    frame.height,
-                    frame.format.chroma.name(),
-                    frame.format.depth,
-                    self.info.width,
-                    self.info.height,
-                    self.info.format.chroma.name(),
-                    self.info.format.depth
-                ),
-            });
-        }
+        self.info.check_frame(frame)?;
         self.buf.clear();
         for p in &frame.planes {
             pack_plane(p, frame.format, &mut self.buf);

@@ -423,18 +423,7 @@ fn libc_einval() -> i32 {
 
 impl Sink for FfmpegSink {
     fn write_frame(&mut self, frame: &Frame) -> Result<()> {
-        if frame.width != self.info.width
-            || frame.height != self.info.height
-            || frame.format != self.info.format
-        {
-            return Err(Error::FrameChange {
-                index: frame.meta.index,
-                reason: format!(
-                    "{}x{} does not match the output's {}x{}",
-                    frame.width, frame.height, self.info.width, self.info.height
-                ),
-            });
-        }
+        self.info.check_frame(frame)?;
         let mut av = from_frame(frame)?;
         let pts = match frame.meta.pts {
             Some(p) if self.use_pts => p,
