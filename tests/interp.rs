@@ -23,6 +23,15 @@ fn pattern(w: usize, h: usize, seed: u64) -> Plane {
     })
 }
 
+/// Largest absolute sample difference.
+fn max_diff(a: &Plane, b: &Plane) -> f32 {
+    a.data()
+        .iter()
+        .zip(b.data())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max)
+}
+
 fn assert_matches_reference(src: &Plane, scale: usize, method: Method) {
     for grid in [Grid::Centred, Grid::Dec] {
         assert_matches_reference_on(src, scale, method, grid);
@@ -34,12 +43,7 @@ fn assert_matches_reference_on(src: &Plane, scale: usize, method: Method, grid: 
     let fast = resize_plane(src, scale, ow, oh, method, grid);
     let slow = reference::resize(src, scale as f64, ow, oh, method, grid);
     assert_eq!((fast.width(), fast.height()), (ow, oh));
-    let worst = fast
-        .data()
-        .iter()
-        .zip(slow.data())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let worst = max_diff(&fast, &slow);
     // f32 accumulation of up to 36 products of values <= 255.
     assert!(
         worst < 2e-3,
@@ -78,12 +82,7 @@ fn odd_chroma_target_size() {
     let p = pattern(88, 72, 9);
     let fast = resize_plane(&p, 3, 263, 215, Method::Lanczos3, Grid::Centred);
     let slow = reference::resize(&p, 3.0, 263, 215, Method::Lanczos3, Grid::Centred);
-    let worst = fast
-        .data()
-        .iter()
-        .zip(slow.data())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let worst = max_diff(&fast, &slow);
     assert!(worst < 2e-3, "{worst}");
 }
 

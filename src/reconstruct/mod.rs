@@ -156,6 +156,7 @@ impl crate::engine::Reconstruct for MultiFrame {
         let grid = p.blur.grid();
         let unit = |f: &Frame| flow::unit(f.luma(), max);
         let cur_unit = unit(cur);
+        let prev_unit = w.prev.as_deref().map(unit);
 
         // 1. Motion towards each neighbour.
         let mut neighbours = Vec::new();
@@ -163,8 +164,8 @@ impl crate::engine::Reconstruct for MultiFrame {
             (Some(prev), Some((idx, a_to_b, b_to_a))) if idx == prev.meta.index => {
                 Some((a_to_b, b_to_a))
             }
-            (Some(prev), _) if p.neighbours || p.dynamic > 0.0 => {
-                Some(self.flow_pair(&unit(prev), &cur_unit))
+            (Some(_), _) if p.neighbours || p.dynamic > 0.0 => {
+                prev_unit.as_ref().map(|pu| self.flow_pair(pu, &cur_unit))
             }
             _ => None,
         };
@@ -174,8 +175,8 @@ impl crate::engine::Reconstruct for MultiFrame {
                 consistency::confidence_photometric(b_to_a, a_to_b, b, a, p.fb_sigma, PHOTO_SIGMA),
             )
         };
-        if let (Some(prev), Some((to_cur, from_cur))) = (&w.prev, prev_pair) {
-            let (conf, conf_cur) = conf_pair(&unit(prev), &cur_unit, &to_cur, &from_cur);
+        if let (Some(prev), Some(pu), Some((to_cur, from_cur))) = (&w.prev, &prev_unit, prev_pair) {
+            let (conf, conf_cur) = conf_pair(pu, &cur_unit, &to_cur, &from_cur);
             if mean(&conf) >= p.cut {
                 neighbours.push(Neighbour {
                     frame: prev.clone(),
