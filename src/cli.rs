@@ -184,15 +184,16 @@ pub struct SrArgs {
     /// Conjugate-gradient steps per outer iteration.
     #[arg(long, value_name = "N")]
     pub cg: Option<usize>,
-    /// Total-variation weight (0 turns the TV prior off). Default 0.5.
+    /// Total-variation weight (0 turns the TV prior off). Default 0.5
+    /// (0.05 with --blur none).
     #[arg(long, value_name = "LAMBDA")]
     pub tv: Option<f32>,
     /// Scale (8-bit codes) of the robust data weight; 0 makes the data term
-    /// plain least squares. Default 6.
+    /// plain least squares. Default 6 (12 with --blur none).
     #[arg(long, value_name = "DELTA")]
     pub robust: Option<f32>,
     /// Weight of the dynamic-SR prior (the previous HR output warped onto
-    /// the current frame); 0 turns it off. Default 0.05.
+    /// the current frame); 0 turns it off. Default 0.05 (0.2 with --blur none).
     #[arg(long, value_name = "WEIGHT")]
     pub dynamic: Option<f32>,
     /// Use only the current LR frame in the data term (single-frame
@@ -209,6 +210,17 @@ pub struct SrArgs {
     /// Median denoising of the result: median or median:R (radius 1..=5).
     #[arg(long, value_name = "median[:R]", value_parser = flowsr::reconstruct::post::parse_denoise)]
     pub denoise: Option<usize>,
+    /// Re-registration: measure the motion again between antialiased views
+    /// of HR estimates (the previous output, the current estimate, N times a
+    /// prediction of the next frame) and solve again; 0 turns it off.
+    /// Default 1 (fast) or 2 with --blur none, else 0.
+    #[arg(long, value_name = "N")]
+    pub register: Option<usize>,
+    /// Weight of a prior towards the single-frame interpolation, for pixels
+    /// no frame constrains (0 turns it off). Default 0.03 with --blur none,
+    /// else 0.
+    #[arg(long, value_name = "WEIGHT")]
+    pub anchor: Option<f32>,
 }
 
 fn parse_blur(s: &str) -> std::result::Result<Blur, String> {
@@ -241,6 +253,8 @@ impl SrArgs {
             }),
             deblur: self.deblur.map(Some),
             denoise: self.denoise.map(Some),
+            register: self.register,
+            anchor: self.anchor,
         }
     }
 }

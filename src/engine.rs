@@ -70,6 +70,9 @@ pub struct Tuning {
     /// `Some(None)` turns deblurring off.
     pub deblur: Option<Option<f32>>,
     pub denoise: Option<Option<usize>>,
+    /// Re-registration passes of the next frame (0 turns re-registration off).
+    pub register: Option<usize>,
+    pub anchor: Option<f32>,
 }
 
 /// What to build an engine from.
@@ -110,12 +113,23 @@ impl Config {
             Preset::Balanced => (3, 5, 2),
             Preset::Quality => (4, 8, 4),
         };
+        // (tv, anchor, dynamic, robust, re-registration passes of the next frame)
+        let (mut tv, mut anchor, mut dynamic, mut robust, mut register) = (0.5, 0.0, 0.05, 6.0, 0);
         if self.blur == Blur::None {
             // Without blur the current frame pins its own samples exactly and
             // longer solves only fit the neighbours' misregistration (dec,
             // x2: quality's 4x8 lost 0.4 dB to fast's 2x4 on the shared clips),
             // and so did longer flow refinement (4 warps: -0.15 dB).
             (outer, cg, refine) = (outer.min(2), cg.min(4), refine.min(2));
+            // The LR frames alias, so their flow is biased: re-registration
+            // from HR estimates measured +0.34 dB (dec x2, fast, first 30
+            // frames of each shared clip, mean; +0.96 on carphone). With
+            // better motion a stronger dynamic prior pays (0.05 -> 0.2), less
+            // TV and a light anchor to bicubic keep static regions near
+            // bicubic's level (vtest), and a wider robust scale keeps more of
+            // the neighbours: these four together +0.15 dB.
+            (tv, anchor, dynamic, robust) = (0.05, 0.03, 0.2, 12.0);
+            register = if self.preset == Preset::Fast { 1 } else { 2 };
         }
         let t = &self.tuning;
         let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
@@ -133,12 +147,12 @@ impl Config {
             solver: Settings {
                 outer: t.outer.unwrap_or(outer),
                 cg: t.cg.unwrap_or(cg),
-                tv: t.tv.unwrap_or(0.5),
+                tv: t.tv.unwrap_or(tv),
                 tv_eps: 1.0,
-                robust: t.robust.unwrap_or(6.0),
+                robust: t.robust.unwrap_or(robust),
             },
             neighbours: t.neighbours.unwrap_or(true),
-            dynamic: t.dynamic.unwrap_or(0.05),
+            dynamic: t.dynamic.unwrap_or(dynamic),
             fb_sigma: 0.5,
             cut: 0.2,
             // Motion-compensated chroma measured better (carphone, bi x2,
@@ -151,6 +165,8 @@ impl Config {
             }),
             deblur: t.deblur.unwrap_or(None),
             denoise: t.denoise.unwrap_or(None),
+            register: Some(t.register.unwrap_or(register)).filter(|&n| n > 0),
+            anchor: t.anchor.unwrap_or(anchor),
         }
     }
 }

@@ -107,3 +107,61 @@ fn thread_count_does_not_change_the_result() {
         assert_eq!(a.planes, b.planes);
     }
 }
+
+/// A pan over the sample's first frame at (0.7, 0.4) HR pixels per frame,
+/// decimated (the `dec` model): frame t's HR truth and its LR frame.
+fn pan(t: usize) -> (Plane, Frame) {
+    let y4m = common::sample(1);
+    let (y, _, _) = common::sample_planes(&y4m.frames[0]);
+    let scene = Plane::from_fn(176, 144, |x, yy| y[yy * 176 + x] as f32);
+    let (dx, dy) = (0.7 * t as f32, 0.4 * t as f32);
+    let hr = Plane::from_fn(160, 128, |x, yy| {
+        flowsr::flow::pyramid::sample_bicubic(&scene, x as f32 + dx, yy as f32 + dy)
+            .clamp(0.0, 255.0)
+    });
+    let lr = |p: &Plane| {
+        Plane::from_fn(p.width() / 2, p.height() / 2, |i, j| {
+            p.get(2 * i, 2 * j).round()
+        })
+    };
+    let frame = Frame::from_planes(
+        PixelFormat::new(Chroma::C444, 8).unwrap(),
+        80,
+        64,
+        vec![
+            lr(&hr),
+            lr(&Plane::filled(160, 128, 128.0)),
+            lr(&Plane::filled(160, 128, 128.0)),
+        ],
+        FrameMeta {
+            index: t as u64,
+            pts: Some(t as i64),
+        },
+    )
+    .unwrap();
+    (hr, frame)
+}
+
+#[test]
+fn re_registration_helps_on_aliased_frames() {
+    // Decimated frames alias, and the flow between them is biased; the
+    // re-registration measures it again from HR estimates and must bring
+    // the reconstruction closer to the truth.
+    let clip: Vec<(Plane, Frame)> = (0..6).map(pan).collect();
+    let frames: Vec<Frame> = clip.iter().map(|(_, f)| f.clone()).collect();
+    let score = |register: usize| {
+        let mut c = Config {
+            blur: flowsr::observe::Blur::None,
+            ..cfg()
+        };
+        c.tuning.register = Some(register);
+        let out = run(&c, frames.clone());
+        (1..5)
+            .map(|t| flowsr::metrics::psnr(&clip[t].0, &out[t].planes[0], 255.0, 8))
+            .sum::<f64>()
+            / 4.0
+    };
+    let (without, with) = (score(0), score(2));
+    eprintln!("dec pan: {without:.3} dB without re-registration, {with:.3} with");
+    assert!(with > without + 1.0, "{without:.3} -> {with:.3}");
+}

@@ -50,7 +50,7 @@ fn solve(assumed: [(f32, f32); 4], settings: Settings) -> Plane {
     let problem = Problem {
         obs: &obs,
         frames,
-        prior: None,
+        priors: Vec::new(),
     };
     let x0 = resize_plane(&ys[0], 2, 176, 144, Method::Bicubic, Grid::Dec);
     problem.solve(x0, &settings)

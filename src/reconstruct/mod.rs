@@ -12,8 +12,13 @@
 //!    residual weight, a total-variation prior, and the dynamic-SR prior —
 //!    the previous HR output warped onto the current frame, weighted by its
 //!    flow's confidence; a scene cut (the neighbour's confidence collapses)
-//!    drops the neighbour and resets the prior;
-//! 4. optional Wiener deblurring and median denoising ([`post`]).
+//!    drops the neighbour and resets the prior; optionally an anchor to the
+//!    single-frame interpolation for pixels no frame constrains;
+//! 4. optionally (on by default without blur, where LR frames alias),
+//!    re-registration: the flows are measured again between antialiased
+//!    views of HR estimates (the previous output, the current estimate, a
+//!    prediction of the next frame) and the luma is solved again;
+//! 5. optional Wiener deblurring and median denoising ([`post`]).
 //!
 //! Chroma is either interpolated (Lanczos) or reconstructed the same way
 //! with the luma motion.
@@ -66,6 +71,12 @@ pub struct Params {
     pub deblur: Option<f32>,
     /// Median denoising with this radius.
     pub denoise: Option<usize>,
+    /// Re-register the neighbours from the first HR estimate and solve the
+    /// luma again (chroma reuses the motion): `Some(n)` refines the next
+    /// frame's motion `n` times; `None` skips it.
+    pub register: Option<usize>,
+    /// Weight of the anchor to the single-frame interpolation (0: off).
+    pub anchor: f32,
 }
 
 /// Tolerance of the photometric check in the flow confidence (unit range:
@@ -116,6 +127,20 @@ fn mean(p: &Plane) -> f32 {
     (p.data().iter().map(|&v| v as f64).sum::<f64>() / n as f64) as f32
 }
 
+/// Confidences of the flows `a -> b` (on `a`'s grid) and `b -> a` (on `b`'s).
+fn confidences(
+    a: &Plane,
+    b: &Plane,
+    a_to_b: &Flow,
+    b_to_a: &Flow,
+    fb_sigma: f32,
+) -> (Plane, Plane) {
+    (
+        consistency::confidence_photometric(a_to_b, b_to_a, a, b, fb_sigma, PHOTO_SIGMA),
+        consistency::confidence_photometric(b_to_a, a_to_b, b, a, fb_sigma, PHOTO_SIGMA),
+    )
+}
+
 /// A neighbour as the reconstruction sees it (LR grid of the luma).
 struct Neighbour {
     frame: std::sync::Arc<Frame>,
@@ -153,7 +178,6 @@ impl crate::engine::Reconstruct for MultiFrame {
         let p = self.p;
         let s = p.scale;
         let max = cur.format.max_value();
-        let grid = p.blur.grid();
         let unit = |f: &Frame| flow::unit(f.luma(), max);
         let cur_unit = unit(cur);
         let prev_unit = w.prev.as_deref().map(unit);
@@ -170,10 +194,7 @@ impl crate::engine::Reconstruct for MultiFrame {
             _ => None,
         };
         let conf_pair = |a: &Plane, b: &Plane, a_to_b: &Flow, b_to_a: &Flow| {
-            (
-                consistency::confidence_photometric(a_to_b, b_to_a, a, b, p.fb_sigma, PHOTO_SIGMA),
-                consistency::confidence_photometric(b_to_a, a_to_b, b, a, p.fb_sigma, PHOTO_SIGMA),
-            )
+            confidences(a, b, a_to_b, b_to_a, p.fb_sigma)
         };
         if let (Some(prev), Some(pu), Some((to_cur, from_cur))) = (&w.prev, &prev_unit, prev_pair) {
             let (conf, conf_cur) = conf_pair(pu, &cur_unit, &to_cur, &from_cur);
@@ -210,135 +231,239 @@ impl crate::engine::Reconstruct for MultiFrame {
             }
         }
         // The dynamic prior needs the previous frame's motion (absent after a cut).
-        let prev_nb = neighbours.iter().find(|n| n.is_prev);
+        let prev_idx = neighbours.iter().position(|n| n.is_prev);
 
-        // 2-4. Each plane.
-        let (hw, hh) = (cur.width * s, cur.height * s);
-        let sizes = cur.format.plane_sizes(hw, hh);
-        let mut planes = Vec::with_capacity(cur.planes.len());
-        for (pi, (phw, phh)) in sizes.into_iter().enumerate() {
-            let y_cur = &cur.planes[pi];
-            let (lw, lh) = (y_cur.width(), y_cur.height());
-            if pi > 0 && p.chroma == ChromaMode::Lanczos {
-                let mut c = resize_plane(y_cur, s, phw, phh, Method::Lanczos3, grid);
-                c.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
-                planes.push(c);
-                continue;
-            }
-            let obs = self.model(phw, phh, lw, lh);
-            let interp_method = if grid == Grid::Dec {
-                Method::Bicubic
-            } else {
-                Method::Lanczos3
-            };
-            let interp = |pl: &Plane| resize_plane(pl, s, phw, phh, interp_method, grid);
-            let x_cur = interp(y_cur);
-
-            // Per-neighbour operators on this plane's grids.
-            struct PlaneNb {
-                warp: WarpOp,
-                conf: Plane,
-                est: Option<(Plane, Plane)>,
-            }
-            let mut nbs = Vec::new();
-            for n in &neighbours {
-                let to_cur = resize_flow(&n.to_cur, lw, lh);
-                let hr_to_cur = upscale_flow(&to_cur, s, grid, phw, phh);
-                let warp = WarpOp::new(&hr_to_cur, phw, phh);
-                let conf = resize_conf(&n.conf, lw, lh);
-                let est = p.fusion.map(|_| {
-                    let from_cur = resize_flow(&n.from_cur, lw, lh);
-                    let hr_from_cur = upscale_flow(&from_cur, s, grid, phw, phh);
-                    let back = WarpOp::new(&hr_from_cur, phw, phh);
-                    let c = resize_conf(&n.conf_cur, lw, lh);
-                    let c_hr = upscale_plain(&c, s, phw, phh, grid);
-                    let valid = back.valid();
-                    let c_hr = Plane::from_vec(
-                        phw,
-                        phh,
-                        c_hr.data()
-                            .iter()
-                            .zip(valid.data())
-                            .map(|(a, b)| a * b)
-                            .collect(),
-                    );
-                    (back.apply(&interp(&n.frame.planes[pi])), c_hr)
-                });
-                nbs.push(PlaneNb { warp, conf, est });
-            }
-
-            let x0 = match p.fusion {
-                Some(mode) => {
-                    let others: Vec<(Plane, Plane)> =
-                        nbs.iter_mut().filter_map(|n| n.est.take()).collect();
-                    fusion::fuse(&x_cur, &others, mode, max)
-                }
-                None => x_cur,
-            };
-
-            // Dynamic prior: the previous output warped onto this frame.
-            let prior = match (&self.prev_hr, prev_nb) {
-                (Some(prev_hr), Some(n)) if p.dynamic > 0.0 => {
-                    let from_cur = resize_flow(&n.from_cur, lw, lh);
-                    let hr = upscale_flow(&from_cur, s, grid, phw, phh);
-                    let back = WarpOp::new(&hr, phw, phh);
-                    let c = upscale_plain(&resize_conf(&n.conf_cur, lw, lh), s, phw, phh, grid);
-                    let valid = back.valid();
-                    let weight = Plane::from_vec(
-                        phw,
-                        phh,
-                        c.data()
-                            .iter()
-                            .zip(valid.data())
-                            .map(|(a, b)| p.dynamic * a * b)
-                            .collect(),
-                    );
-                    Some(solver::Prior {
-                        x: back.apply(&prev_hr.planes[pi]),
-                        weight,
-                    })
-                }
-                _ => None,
-            };
-
-            let mut frames = vec![solver::Observed {
-                y: y_cur,
-                warp: None,
-                confidence: Plane::filled(lw, lh, 1.0),
-            }];
-            if p.neighbours {
-                for (n, nb) in neighbours.iter().zip(&nbs) {
-                    frames.push(solver::Observed {
-                        y: &n.frame.planes[pi],
-                        warp: Some(&nb.warp),
-                        confidence: nb.conf.clone(),
-                    });
-                }
-            }
-            let problem = solver::Problem {
-                obs: &obs,
-                frames,
-                prior,
-            };
-            let mut x = problem.solve(x0, &scaled(p.solver, max));
+        // 2-4. Luma, re-registered and solved again if asked, then chroma.
+        let mut luma = self.solve_plane(0, cur, &neighbours, prev_idx, None);
+        if let Some(next_passes) = p.register {
+            luma = self.reregister(cur, &mut neighbours, prev_idx, luma, next_passes);
+        }
+        let mut planes = vec![luma];
+        for pi in 1..cur.planes.len() {
+            planes.push(self.solve_plane(pi, cur, &neighbours, prev_idx, None));
+        }
+        // 5. Post-steps.
+        for x in &mut planes {
             if let Some(k) = p.deblur {
-                x = post::wiener_deblur(&x, &post::psf(p.blur, s), k);
+                *x = post::wiener_deblur(x, &post::psf(p.blur, s), k);
             }
             if let Some(r) = p.denoise {
-                x = post::median_denoise(&x, r);
+                *x = post::median_denoise(x, r);
             }
             x.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
-            planes.push(x);
         }
         let out = Frame {
             format: cur.format,
-            width: hw,
-            height: hh,
+            width: cur.width * s,
+            height: cur.height * s,
             planes,
             meta: cur.meta,
         };
         self.prev_hr = Some(out.clone());
         Ok(out)
+    }
+}
+
+impl MultiFrame {
+    /// Re-registers the neighbours from HR estimates seen through an
+    /// antialiasing model, then solves the luma again from `luma`.
+    ///
+    /// LR frames alias differently (each samples the scene at its own
+    /// phase), which biases the flow between them. Their HR estimates do
+    /// not alias, and neither do their antialiased LR views, so the flow
+    /// between those views is not biased: the previous frame is seen
+    /// through its HR output, the next one through a prediction (`luma`
+    /// warped onto it, corrected by back-projection of its own samples),
+    /// refined `next_passes` times.
+    fn reregister(
+        &mut self,
+        cur: &Frame,
+        neighbours: &mut [Neighbour],
+        prev_idx: Option<usize>,
+        luma: Plane,
+        next_passes: usize,
+    ) -> Plane {
+        let p = self.p;
+        let s = p.scale;
+        let max = cur.format.max_value();
+        let grid = p.blur.grid();
+        let (lw, lh) = (cur.width, cur.height);
+        let (hw, hh) = (luma.width(), luma.height());
+        let aa = Observation::new(hw, hh, s, Blur::Bicubic);
+        let obs = self.model(hw, hh, lw, lh);
+        let view = |x: &Plane| flow::unit(&aa.degrade(x), max);
+        let b = view(&luma);
+        let mut changed = false;
+        let set = |this: &Self, n: &mut Neighbour, a: &Plane| {
+            let (to_cur, from_cur) = this.flow_pair(a, &b);
+            let (to_cur, from_cur) = (resize_flow(&to_cur, lw, lh), resize_flow(&from_cur, lw, lh));
+            let (conf, conf_cur) = confidences(a, &b, &to_cur, &from_cur, p.fb_sigma);
+            n.conf = resize_conf(&conf, lw, lh);
+            n.conf_cur = resize_conf(&conf_cur, lw, lh);
+            n.to_cur = to_cur;
+            n.from_cur = from_cur;
+        };
+        if let (Some(i), Some(prev_hr)) = (prev_idx, &self.prev_hr) {
+            let a = view(prev_hr.luma());
+            set(self, &mut neighbours[i], &a);
+            changed = true;
+        }
+        for n in neighbours.iter_mut().filter(|n| !n.is_prev) {
+            for _ in 0..next_passes {
+                let warp = WarpOp::new(&upscale_flow(&n.to_cur, s, grid, hw, hh), hw, hh);
+                let valid = warp.valid();
+                let fill = resize_plane(n.frame.luma(), s, hw, hh, Method::Bicubic, grid);
+                let warped = warp.apply(&luma);
+                let mut pred = Plane::from_vec(
+                    hw,
+                    hh,
+                    warped
+                        .data()
+                        .iter()
+                        .zip(valid.data())
+                        .zip(fill.data())
+                        .map(|((w, v), f)| w * v + f * (1.0 - v))
+                        .collect(),
+                );
+                let mut r = obs.degrade(&pred);
+                r.data_mut()
+                    .iter_mut()
+                    .zip(n.frame.luma().data())
+                    .for_each(|(r, y)| *r = y - *r);
+                let up = obs.adjoint(&r);
+                pred.data_mut()
+                    .iter_mut()
+                    .zip(up.data())
+                    .for_each(|(x, u)| *x += u);
+                let a = view(&pred);
+                set(self, n, &a);
+                changed = true;
+            }
+        }
+        if changed {
+            self.solve_plane(0, cur, neighbours, prev_idx, Some(luma))
+        } else {
+            luma
+        }
+    }
+
+    /// Plane `pi` of the current HR frame, before the post-steps; `start`
+    /// replaces the fused initial estimate.
+    fn solve_plane(
+        &mut self,
+        pi: usize,
+        cur: &Frame,
+        neighbours: &[Neighbour],
+        prev_idx: Option<usize>,
+        start: Option<Plane>,
+    ) -> Plane {
+        let p = self.p;
+        let s = p.scale;
+        let max = cur.format.max_value();
+        let grid = p.blur.grid();
+        let (phw, phh) = cur.format.plane_sizes(cur.width * s, cur.height * s)[pi];
+        let y_cur = &cur.planes[pi];
+        let (lw, lh) = (y_cur.width(), y_cur.height());
+        if pi > 0 && p.chroma == ChromaMode::Lanczos {
+            let mut c = resize_plane(y_cur, s, phw, phh, Method::Lanczos3, grid);
+            c.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
+            return c;
+        }
+        let obs = self.model(phw, phh, lw, lh);
+        let interp_method = if grid == Grid::Dec {
+            Method::Bicubic
+        } else {
+            Method::Lanczos3
+        };
+        let interp = |pl: &Plane| resize_plane(pl, s, phw, phh, interp_method, grid);
+        // A weight plane on the LR grid, upscaled and masked by a warp's validity.
+        let hr_weight = |c: &Plane, back: &WarpOp, k: f32| {
+            let c = upscale_plain(&resize_conf(c, lw, lh), s, phw, phh, grid);
+            let valid = back.valid();
+            Plane::from_vec(
+                phw,
+                phh,
+                c.data()
+                    .iter()
+                    .zip(valid.data())
+                    .map(|(a, b)| k * a * b)
+                    .collect(),
+            )
+        };
+        let back_warp = |n: &Neighbour| {
+            let from_cur = resize_flow(&n.from_cur, lw, lh);
+            WarpOp::new(&upscale_flow(&from_cur, s, grid, phw, phh), phw, phh)
+        };
+
+        // The data term's warps (current HR -> neighbour) and confidences.
+        let warps: Vec<WarpOp> = neighbours
+            .iter()
+            .map(|n| {
+                let to_cur = resize_flow(&n.to_cur, lw, lh);
+                WarpOp::new(&upscale_flow(&to_cur, s, grid, phw, phh), phw, phh)
+            })
+            .collect();
+        let confs: Vec<Plane> = neighbours
+            .iter()
+            .map(|n| resize_conf(&n.conf, lw, lh))
+            .collect();
+
+        let x0 = match (start, p.fusion) {
+            (Some(x), _) => x,
+            (None, Some(mode)) => {
+                let others: Vec<(Plane, Plane)> = neighbours
+                    .iter()
+                    .map(|n| {
+                        let back = back_warp(n);
+                        let c = hr_weight(&n.conf_cur, &back, 1.0);
+                        (back.apply(&interp(&n.frame.planes[pi])), c)
+                    })
+                    .collect();
+                fusion::fuse(&interp(y_cur), &others, mode, max)
+            }
+            (None, None) => interp(y_cur),
+        };
+
+        // Dynamic prior: the previous output warped onto this frame.
+        let mut priors = Vec::new();
+        if let (Some(prev_hr), Some(n)) = (&self.prev_hr, prev_idx.map(|i| &neighbours[i])) {
+            if p.dynamic > 0.0 {
+                let back = back_warp(n);
+                priors.push(solver::Prior {
+                    x: back.apply(&prev_hr.planes[pi]),
+                    weight: hr_weight(&n.conf_cur, &back, p.dynamic),
+                });
+            }
+        }
+        // Anchor: where no frame constrains a pixel, stay near the
+        // single-frame interpolation rather than wherever TV drifts.
+        if p.anchor > 0.0 {
+            priors.push(solver::Prior {
+                x: interp(y_cur),
+                weight: Plane::filled(phw, phh, p.anchor),
+            });
+        }
+
+        let mut frames = vec![solver::Observed {
+            y: y_cur,
+            warp: None,
+            confidence: Plane::filled(lw, lh, 1.0),
+        }];
+        if p.neighbours {
+            for ((n, w), c) in neighbours.iter().zip(&warps).zip(&confs) {
+                frames.push(solver::Observed {
+                    y: &n.frame.planes[pi],
+                    warp: Some(w),
+                    confidence: c.clone(),
+                });
+            }
+        }
+        let problem = solver::Problem {
+            obs: &obs,
+            frames,
+            priors,
+        };
+        problem.solve(x0, &scaled(p.solver, max))
     }
 }
 

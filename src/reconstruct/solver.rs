@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! min_x  1/2 sum_k || c_k^(1/2) (A W_k x - y_k) ||^2        data: every LR frame
-//!      + 1/2 || m^(1/2) (x - p) ||^2                        dynamic-SR prior
+//!      + 1/2 sum_j || m_j^(1/2) (x - p_j) ||^2              priors (dynamic SR, anchor)
 //!      + lambda sum_i sqrt(|grad x|_i^2 + eps^2)            total variation
 //! ```
 //!
@@ -32,7 +32,8 @@ pub struct Observed<'a> {
     pub confidence: Plane,
 }
 
-/// A dynamic-SR prior: a predicted HR plane and its per-pixel weight.
+/// A quadratic prior: a predicted HR plane and its per-pixel weight (the
+/// dynamic-SR prediction, or the single-frame interpolation as an anchor).
 pub struct Prior {
     pub x: Plane,
     pub weight: Plane,
@@ -57,7 +58,7 @@ pub struct Settings {
 pub struct Problem<'a> {
     pub obs: &'a Observation,
     pub frames: Vec<Observed<'a>>,
-    pub prior: Option<Prior>,
+    pub priors: Vec<Prior>,
 }
 
 const CHUNK: usize = 1 << 14;
@@ -169,7 +170,7 @@ impl Problem<'_> {
             let ax = self.forward(k, x);
             add_into(&mut acc, &self.backward(k, &mul(&ax, ck)));
         }
-        if let Some(p) = &self.prior {
+        for p in &self.priors {
             add_into(&mut acc, &mul(x, &p.weight));
         }
         acc
@@ -181,7 +182,7 @@ impl Problem<'_> {
         for (k, ck) in c.iter().enumerate() {
             add_into(&mut acc, &self.backward(k, &mul(self.frames[k].y, ck)));
         }
-        if let Some(p) = &self.prior {
+        for p in &self.priors {
             add_into(&mut acc, &mul(&p.x, &p.weight));
         }
         acc
@@ -298,7 +299,7 @@ mod tests {
                 warp: None,
                 confidence: Plane::filled(16, 12, 1.0),
             }],
-            prior: None,
+            priors: Vec::new(),
         };
         let s = Settings {
             outer: 1,
