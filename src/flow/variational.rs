@@ -62,17 +62,6 @@ const EPS2: f32 = 1e-6;
 
 /// Flow from `a` to `b` (unit-range planes of one size).
 pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
-    let mut pp = *p;
-    if let Ok(v) = std::env::var("VAR_ALPHA") {
-        pp.alpha = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("VAR_GAMMA") {
-        pp.gamma = v.parse().unwrap();
-    }
-    if let Ok(v) = std::env::var("VAR_MEDIAN") {
-        pp.median = v == "1";
-    }
-    let p = &pp;
     let levels = 64;
     let pa = pyramid::build(a, p.ratio, p.min_size, levels);
     let pb = pyramid::build(b, p.ratio, p.min_size, levels);
