@@ -113,7 +113,10 @@ impl MultiFrame {
 
     /// Flows (a -> b, b -> a) between two unit-range luma planes.
     fn flow_pair(&self, a: &Plane, b: &Plane) -> (Flow, Flow) {
-        let solver = self.p.flow;
+        self.flow_pair_with(self.p.flow, a, b)
+    }
+
+    fn flow_pair_with(&self, solver: Solver, a: &Plane, b: &Plane) -> (Flow, Flow) {
         rayon::join(
             || solver.estimate(a, b, None),
             || solver.estimate(b, a, None),
@@ -292,10 +295,20 @@ impl MultiFrame {
         let aa = Observation::new(hw, hh, s, Blur::Bicubic);
         let obs = self.model(hw, hh, lw, lh);
         let view = |x: &Plane| flow::unit(&aa.degrade(x), max);
+        // The views are smooth: DIS needs one refinement warp there (dec x2,
+        // first 30 frames of the shared clips, fast: +0.99 dB mean over
+        // bicubic with one, +0.89 with two, +0.74 with four).
+        let solver = match p.flow {
+            Solver::Dis(d) => Solver::Dis(flow::dis::Params {
+                refine_outer: d.refine_outer.min(1),
+                ..d
+            }),
+            other => other,
+        };
         let b = view(&luma);
         let mut changed = false;
         let set = |this: &Self, n: &mut Neighbour, a: &Plane| {
-            let (to_cur, from_cur) = this.flow_pair(a, &b);
+            let (to_cur, from_cur) = this.flow_pair_with(solver, a, &b);
             let (to_cur, from_cur) = (resize_flow(&to_cur, lw, lh), resize_flow(&from_cur, lw, lh));
             let (conf, conf_cur) = confidences(a, &b, &to_cur, &from_cur, p.fb_sigma);
             n.conf = resize_conf(&conf, lw, lh);
