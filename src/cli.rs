@@ -185,16 +185,16 @@ pub struct SrArgs {
     #[arg(long, value_name = "N")]
     pub cg: Option<usize>,
     /// Total-variation weight (0 turns the TV prior off). Default 0.5
-    /// (0.05 with --blur none).
-    #[arg(long, value_name = "LAMBDA")]
+    /// (0.1 with --blur none).
+    #[arg(long, value_name = "LAMBDA", value_parser = parse_weight)]
     pub tv: Option<f32>,
     /// Scale (8-bit codes) of the robust data weight; 0 makes the data term
     /// plain least squares. Default 6 (12 with --blur none).
-    #[arg(long, value_name = "DELTA")]
+    #[arg(long, value_name = "DELTA", value_parser = parse_weight)]
     pub robust: Option<f32>,
     /// Weight of the dynamic-SR prior (the previous HR output warped onto
-    /// the current frame); 0 turns it off. Default 0.05 (0.2 with --blur none).
-    #[arg(long, value_name = "WEIGHT")]
+    /// the current frame); 0 turns it off. Default 0.05 (0.25 with --blur none).
+    #[arg(long, value_name = "WEIGHT", value_parser = parse_weight)]
     pub dynamic: Option<f32>,
     /// Use only the current LR frame in the data term (single-frame
     /// back-projection; the dynamic prior still applies).
@@ -213,14 +213,22 @@ pub struct SrArgs {
     /// Re-registration: measure the motion again between antialiased views
     /// of HR estimates (the previous output, the current estimate, N times a
     /// prediction of the next frame) and solve again; 0 turns it off.
-    /// Default 1 (fast) or 2 with --blur none, else 0.
+    /// Default with --blur none: 1 (fast), 2 (balanced), 3 (quality); else 0.
     #[arg(long, value_name = "N")]
     pub register: Option<usize>,
     /// Weight of a prior towards the single-frame interpolation, for pixels
     /// no frame constrains (0 turns it off). Default 0.03 with --blur none,
     /// else 0.
-    #[arg(long, value_name = "WEIGHT")]
+    #[arg(long, value_name = "WEIGHT", value_parser = parse_weight)]
     pub anchor: Option<f32>,
+}
+
+/// A weight: a finite number, zero or more.
+fn parse_weight(s: &str) -> std::result::Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a weight (a number, 0 or more)")),
+    }
 }
 
 fn parse_blur(s: &str) -> std::result::Result<Blur, String> {

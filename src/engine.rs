@@ -124,7 +124,7 @@ impl Config {
             // The LR frames alias, so their flow is biased: re-registration
             // from HR estimates measured +0.34 dB (dec x2, fast, first 30
             // frames of each shared clip, mean; +0.96 on carphone). With
-            // better motion a stronger dynamic prior pays (0.05 -> 0.2), less
+            // better motion a stronger dynamic prior pays (0.05 -> 0.25), less
             // TV and a light anchor to bicubic keep static regions near
             // bicubic's level (vtest), and a wider robust scale keeps more of
             // the neighbours: these four together +0.15 dB. Passes of the

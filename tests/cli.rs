@@ -258,6 +258,21 @@ fn usage_errors() {
 }
 
 #[test]
+fn weights_must_be_finite_and_not_negative() {
+    let tiny = root().join("tests/data/tiny.y4m");
+    for flag in ["--tv=nan", "--anchor=-1", "--dynamic=inf", "--robust=x"] {
+        let o = bin()
+            .args([flag, tiny.to_str().unwrap(), "-"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{flag} accepted");
+        assert!(err.contains("is not a weight"), "{flag}: {err}");
+        assert!(o.stdout.is_empty(), "{flag}: output written");
+    }
+}
+
+#[test]
 fn thread_count_does_not_change_output() {
     let input = sample(3).to_bytes();
     let one = run(&["-q", "-t", "1", "-", "-"], &input);

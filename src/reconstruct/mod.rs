@@ -91,6 +91,8 @@ pub struct MultiFrame {
     /// The previous HR output.
     prev_hr: Option<Frame>,
     models: HashMap<(usize, usize, usize, usize), Observation>,
+    /// The antialiasing model of re-registration's views, per HR size.
+    views: HashMap<(usize, usize), Observation>,
 }
 
 impl MultiFrame {
@@ -100,6 +102,7 @@ impl MultiFrame {
             next_pair: None,
             prev_hr: None,
             models: HashMap::new(),
+            views: HashMap::new(),
         }
     }
 
@@ -292,7 +295,11 @@ impl MultiFrame {
         let grid = p.blur.grid();
         let (lw, lh) = (cur.width, cur.height);
         let (hw, hh) = (luma.width(), luma.height());
-        let aa = Observation::new(hw, hh, s, Blur::Bicubic);
+        let aa = self
+            .views
+            .entry((hw, hh))
+            .or_insert_with(|| Observation::new(hw, hh, s, Blur::Bicubic))
+            .clone();
         let obs = self.model(hw, hh, lw, lh);
         let view = |x: &Plane| flow::unit(&aa.degrade(x), max);
         // The views are smooth: DIS needs one refinement warp there (dec x2,
