@@ -5,7 +5,9 @@
 //! whole stream of the same number of frames at the scaled size.
 #![no_main]
 
-use std::io::{Cursor, Write};
+mod shared;
+
+use std::io::Cursor;
 use std::sync::{Arc, Mutex};
 
 use flowsr::engine::{Config, Engine, Preset};
@@ -15,18 +17,7 @@ use flowsr::io::{Sink, Source};
 use flowsr::window::Pop;
 use flowsr::{Chroma, Limits, PixelFormat};
 use libfuzzer_sys::fuzz_target;
-
-struct Shared(Arc<Mutex<Vec<u8>>>);
-
-impl Write for Shared {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(b);
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
+use shared::Shared;
 
 fuzz_target!(|data: &[u8]| {
     if data.len() < 7 {

@@ -3,31 +3,22 @@
 //! them again gives the same stream (samples clamped to the depth's range).
 #![no_main]
 
-use std::io::{Cursor, Write};
+mod shared;
+
+use std::io::Cursor;
 use std::sync::{Arc, Mutex};
 
 use flowsr::io::y4m::{Y4mReader, Y4mWriter};
 use flowsr::io::{Sink, Source};
 use flowsr::{Frame, Limits};
 use libfuzzer_sys::fuzz_target;
+use shared::Shared;
 
 /// Small limits so a header cannot ask for a frame too big to fuzz quickly.
 const LIMITS: Limits = Limits {
     max_input_pixels: 1 << 16,
     max_output_pixels: 1 << 18,
 };
-
-struct Shared(Arc<Mutex<Vec<u8>>>);
-
-impl Write for Shared {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        self.0.lock().unwrap().extend_from_slice(b);
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-}
 
 fn read_all(bytes: Vec<u8>) -> Option<(Y4mReader, Vec<Frame>, bool)> {
     let mut r = Y4mReader::new(Box::new(Cursor::new(bytes)), LIMITS).ok()?;
