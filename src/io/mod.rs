@@ -137,6 +137,20 @@ impl StreamInfo {
 pub trait Source: Send {
     fn info(&self) -> &StreamInfo;
     fn read_frame(&mut self) -> Result<Option<Frame>>;
+
+    /// Moves past the next `frames` frames without returning them (the
+    /// start of `--start`), and returns how many were passed: fewer only if
+    /// the stream ended first. Frames read after it keep their place in the
+    /// stream (`meta.index`, pts). The default reads and drops them; a source
+    /// that can seek (a Y4M file, a container with an index) overrides it.
+    fn skip(&mut self, frames: u64) -> Result<u64> {
+        for done in 0..frames {
+            if self.read_frame()?.is_none() {
+                return Ok(done);
+            }
+        }
+        Ok(frames)
+    }
 }
 
 /// Where frames go. `finish` flushes; a sink dropped without it may be incomplete.
