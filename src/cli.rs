@@ -7,10 +7,11 @@ use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 
 use flowsr::engine::{Config, Engine, FlowChoice, Preset, Tuning};
 use flowsr::interp::{self, Method};
+use flowsr::io::trim::{Start, Trim};
 use flowsr::io::{self, StreamInfo};
 use flowsr::observe::Blur;
 use flowsr::pipeline::{self, Options};
@@ -65,8 +66,8 @@ pub struct EvalArgs {
     /// Also write a side-by-side crop (truth | Lanczos | flowsr) as PNG here.
     #[arg(long)]
     pub png: Option<String>,
-    /// Worker threads (0: one per core).
-    #[arg(short, long, default_value_t = 0)]
+    /// Worker threads (0: one per core; at most 256).
+    #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
     /// Overrides for the presets, as upscaling flags in one argument, e.g.
     /// --tune "--flow dis --dynamic 0" (the model follows --degrade).
@@ -100,9 +101,17 @@ pub struct UpscaleArgs {
     /// Force single-frame interpolation with this method.
     #[arg(long, value_enum)]
     pub interp: Option<InterpArg>,
-    /// Worker threads for the processing stage (0: one per core).
-    #[arg(short, long, default_value_t = 0)]
+    /// Worker threads for the processing stage (0: one per core; at most 256).
+    #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
+    /// Stop after N frames (as ffmpeg's -frames:v).
+    #[arg(long, value_name = "N", value_parser = parse_frames)]
+    pub frames: Option<u64>,
+    /// Start at this frame number (250), time in seconds (10s, 2.5s) or
+    /// time as [HH:]MM:SS[.ms] (01:30); the frames before it are skipped,
+    /// seeking where the input allows.
+    #[arg(long, value_name = "WHEN")]
+    pub start: Option<Start>,
     /// No progress or summary on stderr (errors are still printed).
     #[arg(short, long)]
     pub quiet: bool,
@@ -112,19 +121,47 @@ pub struct UpscaleArgs {
     // Video file outputs (feature `ffmpeg`); used by `open_io`.
     /// Video encoder by FFmpeg name (libx264, libx265, ffv1, ...); default:
     /// libx264 for .mp4/.mkv/.mov, else the container's usual codec.
-    #[arg(long, value_name = "NAME", help_heading = "Video files")]
+    #[arg(long, value_name = "NAME", help_heading = "Video files", hide = NO_FFMPEG)]
     pub codec: Option<String>,
     /// Constant rate factor (libx264/libx265 default: 18).
-    #[arg(long, value_name = "N", help_heading = "Video files")]
+    #[arg(long, value_name = "N", help_heading = "Video files", hide = NO_FFMPEG)]
     pub crf: Option<u32>,
     /// Encoder option, repeatable: `-x preset=slow -x tune=film` (the
     /// encoder's preset; --preset is flowsr's own).
     #[arg(short = 'x', value_name = "KEY=VALUE", value_parser = parse_key_value,
-          help_heading = "Video files")]
+          help_heading = "Video files", hide = NO_FFMPEG)]
     pub encoder_options: Vec<(String, String)>,
     /// Do not copy audio, subtitles, chapters and metadata from the input.
-    #[arg(long, help_heading = "Video files")]
+    #[arg(long, help_heading = "Video files", hide = NO_FFMPEG)]
     pub no_copy_streams: bool,
+}
+
+/// True when this binary was built without video file support: the
+/// options for video file outputs are then left out of `--help` (given
+/// anyway, they fail with a message saying how to get it).
+const NO_FFMPEG: bool = !cfg!(feature = "ffmpeg");
+
+/// The most worker threads `--threads` accepts: far more than any machine
+/// flowsr runs on has cores, far fewer than exhaust the system's.
+pub const MAX_THREADS: usize = 256;
+
+/// Parses `--threads`: 0 (one per core) to [`MAX_THREADS`].
+fn parse_threads(s: &str) -> std::result::Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n <= MAX_THREADS => Ok(n),
+        Ok(_) => Err(format!(
+            "{s} threads is more than the {MAX_THREADS} allowed (0 means one per core)"
+        )),
+        Err(_) => Err(format!("{s:?} is not a thread count (0 to {MAX_THREADS})")),
+    }
+}
+
+/// Parses `--frames`: one frame or more.
+fn parse_frames(s: &str) -> std::result::Result<u64, String> {
+    match s.parse::<u64>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!("{s:?} is not a frame count (1 or more)")),
+    }
 }
 
 /// Parses `-x KEY=VALUE`.
@@ -344,17 +381,6 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// True if both paths name the same existing file.
-fn same_file(a: &str, b: &str) -> bool {
-    if a == "-" || b == "-" {
-        return false;
-    }
-    match (Path::new(a).canonicalize(), Path::new(b).canonicalize()) {
-        (Ok(x), Ok(y)) => x == y,
-        _ => false,
-    }
-}
-
 fn upscale(args: &UpscaleArgs) -> Result<()> {
     let (Some(input), Some(output)) = (args.input.as_deref(), args.output.as_deref()) else {
         return Err(Error::InvalidArgument(
@@ -362,11 +388,6 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         ));
     };
     interp::check_scale(args.scale)?;
-    if same_file(input, output) {
-        return Err(Error::InvalidArgument(format!(
-            "{output} is also the input; refusing to overwrite it"
-        )));
-    }
     let limits = Limits::default();
     let config = Config {
         preset: args.preset.into(),
@@ -376,7 +397,21 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         ..Config::new(args.scale)
     };
     let engine = Engine::new(config.strategy()?);
-    let (source, sink) = open_io(args, input, output, limits)?;
+    let (source, mut sink) = open_io(args, input, output, limits)?;
+    let source: Box<dyn io::Source> = if args.start.is_some() || args.frames.is_some() {
+        let start = args.start.unwrap_or(Start::Frame(0));
+        match Trim::new(source, start, args.frames) {
+            Ok(t) => Box::new(t),
+            Err(e) => {
+                // Nothing was written: leave no output behind.
+                let _ = sink.finish();
+                remove_if_empty(output, 0);
+                return Err(e);
+            }
+        }
+    } else {
+        source
+    };
     let in_info = source.info().clone();
     let out_info = in_info.with_size(in_info.width * args.scale, in_info.height * args.scale);
 
@@ -433,8 +468,9 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
     if !args.quiet {
         let secs = stats.elapsed.as_secs_f64();
         eprintln!(
-            "flowsr: {} frames, {}x{} -> {}x{}, {:.2} s ({:.1} fps)",
+            "flowsr: {} frame{}, {}x{} -> {}x{}, {:.2} s ({:.1} fps)",
             stats.frames_written,
+            if stats.frames_written == 1 { "" } else { "s" },
             in_info.width,
             in_info.height,
             out_info.width,
@@ -477,13 +513,15 @@ fn exit_stopped(frames: u64, output: &str) -> ! {
     std::process::exit(EXIT_STOPPED)
 }
 
-/// After a failed run that wrote no frame, removes the Y4M output file (it
-/// holds only a header, which would pass for a valid empty video). Outputs
-/// with frames are kept: they are a valid stream of the frames done. Only a
-/// regular file is removed, never a device such as /dev/full.
+/// After a failed run that wrote no frame, removes the Y4M or video file
+/// output (it holds only a header, which would pass for a valid empty
+/// video; image outputs remove their own first file). Outputs with frames
+/// are kept: they are a valid stream of the frames done. Only a regular
+/// file is removed, never a device such as /dev/full.
 fn remove_if_empty(output: &str, frames_written: u64) {
     let regular = std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file());
-    if frames_written == 0 && regular && io::kind_of(output).ok() == Some(io::Kind::Y4m) {
+    let kind = io::kind_of(output).ok();
+    if frames_written == 0 && regular && matches!(kind, Some(io::Kind::Y4m | io::Kind::Video)) {
         let _ = std::fs::remove_file(output);
     }
 }
@@ -503,13 +541,19 @@ fn make_progress(quiet: bool, info: &StreamInfo) -> ProgressBar {
     if quiet || !std::io::stderr().is_terminal() {
         return ProgressBar::hidden();
     }
+    // Frames per second to one decimal (indicatif's {per_sec} shows four).
+    let fps = |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+        let _ = write!(w, "{:.1} fps", state.per_sec());
+    };
     let bar = match info.frame_count {
         Some(n) => ProgressBar::with_draw_target(Some(n), ProgressDrawTarget::stderr()).with_style(
-            ProgressStyle::with_template("{bar:30} {pos}/{len} frames  {per_sec}  ETA {eta}")
+            ProgressStyle::with_template("{bar:30} {pos}/{len} frames  {fps}  ETA {eta}")
+                .map(|s| s.with_key("fps", fps))
                 .unwrap_or_else(|_| ProgressStyle::default_bar()),
         ),
         None => ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr()).with_style(
-            ProgressStyle::with_template("{spinner} {pos} frames  {per_sec}  {elapsed}")
+            ProgressStyle::with_template("{spinner} {pos} frames  {fps}  {elapsed}")
+                .map(|s| s.with_key("fps", fps))
                 .unwrap_or_else(|_| ProgressStyle::default_spinner()),
         ),
     };
@@ -564,6 +608,10 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
         first.height,
         args.scale,
         protocol.name()
+    );
+    println!(
+        "Y-PSNR: mean over frames of each frame's PSNR, capped at {} dB (libvmaf's cap)",
+        metrics::psnr_cap(first.format.depth)
     );
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)

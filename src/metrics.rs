@@ -21,8 +21,11 @@
 //!   is 10 pixels smaller than the cropped plane each way), the mean of the
 //!   map. A cropped plane smaller than 11x11 has no SSIM: [`ssim`] returns
 //!   `None` and the report shows `-` (no smaller window is substituted).
-//! - **PSNR** of identical planes is `f64::INFINITY`, and a stream mean over
-//!   frames that include one is infinite too (as `compare.py`'s is).
+//! - **PSNR cap**: a frame's PSNR ([`score_frame`], and so every report and
+//!   `flowsr eval` table) is capped at [`psnr_cap`] dB, `6 x depth + 12`
+//!   (60 dB at 8 bits, 72 at 10), as libvmaf caps it. Without a cap one frame
+//!   reproduced exactly (a black frame) makes the mean over a clip infinite.
+//!   The plane primitive [`psnr`] is uncapped: infinite for identical planes.
 //!
 //! [`compare`] pairs two streams frame by frame and returns a [`Report`] of
 //! per-plane means; sizes, formats and frame counts must agree
@@ -195,10 +198,17 @@ pub fn plane_crop(chroma: Chroma, index: usize, crop: usize) -> (usize, usize) {
     (crop.div_ceil(sx), crop.div_ceil(sy))
 }
 
+/// The largest per-frame PSNR reported at `depth` bits: `6 x depth + 12` dB
+/// (libvmaf's cap: 60 dB at 8 bits). An error below one code in a thousand
+/// pixels is already past it, so the cap changes no score of a real upscale.
+pub fn psnr_cap(depth: u8) -> f64 {
+    6.0 * depth as f64 + 12.0
+}
+
 /// PSNR and SSIM of one plane.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlaneScore {
-    /// dB; infinite for identical planes.
+    /// dB, at most [`psnr_cap`] of the depth.
     pub psnr: f64,
     /// `None` when the cropped plane is smaller than the 11x11 window.
     pub ssim: Option<f64>,
@@ -257,7 +267,7 @@ pub fn score_frame(reference: &Frame, test: &Frame, crop: usize) -> Result<Frame
             )));
         }
         planes.push(PlaneScore {
-            psnr: psnr_xy(a, b, peak, cx, cy),
+            psnr: psnr_xy(a, b, peak, cx, cy).min(psnr_cap(format.depth)),
             ssim: ssim_xy(a, b, peak, cx, cy),
         });
     }
@@ -332,7 +342,7 @@ impl Accumulator {
 pub struct PlaneMean {
     /// "Y", "U" or "V".
     pub name: &'static str,
-    /// Mean PSNR in dB over frames (infinite if any frame is identical).
+    /// Mean PSNR in dB over frames, each frame's capped at [`psnr_cap`].
     pub psnr: f64,
     /// Mean SSIM over frames; `None` if the plane is too small for SSIM.
     pub ssim: Option<f64>,
@@ -796,7 +806,7 @@ mod tests {
         });
         let s = score_frame(&a, &b, 3).unwrap();
         assert_eq!(s.planes.len(), 3);
-        assert!(s.planes.iter().all(|p| p.psnr == f64::INFINITY));
+        assert!(s.planes.iter().all(|p| p.psnr == psnr_cap(8)));
         assert!(score_frame(&a, &b, 2).unwrap().planes[1].psnr.is_finite());
         assert_eq!(s.planes[0].ssim, Some(1.0));
         // 15x15 chroma less 2x2 crop is 11x11: one SSIM window.
@@ -816,6 +826,30 @@ mod tests {
         assert!((s.planes[0].psnr - want).abs() < 1e-12);
         let pk = 1023.0;
         assert_eq!(s.planes[0].ssim, ssim(&a.planes[0], &b.planes[0], pk, 1));
+    }
+
+    #[test]
+    fn frame_psnr_is_capped_like_libvmaf() {
+        assert_eq!(psnr_cap(8), 60.0);
+        assert_eq!(psnr_cap(10), 72.0);
+        let a = frame(Chroma::C420, 8, 32, 32, pattern);
+        let black = frame(Chroma::C420, 8, 32, 32, |_, _, _| 0.0);
+        let mut b = a.clone();
+        // One code off in one pixel of 1024: 90.2 dB uncapped.
+        b.planes[0].data_mut()[100] += 1.0;
+        let s = score_frame(&a, &b, 0).unwrap();
+        assert_eq!(s.planes[0].psnr, 60.0);
+        assert_eq!(s.planes[1].psnr, 60.0);
+        // A clip with an exact frame keeps a finite, meaningful mean.
+        let mut c = a.clone();
+        c.planes[0].data_mut().iter_mut().for_each(|v| *v += 4.0);
+        let r = compare_frames([Ok(black.clone()), Ok(a.clone())], [Ok(black), Ok(c)], 0).unwrap();
+        let want = (60.0 + 10.0 * (255.0f64 * 255.0 / 16.0).log10()) / 2.0;
+        assert!((r.luma().unwrap().psnr - want).abs() < 1e-9, "{r}");
+        // Ten bits: the cap follows the depth.
+        let a10 = frame(Chroma::Mono, 10, 16, 16, |_, x, y| (x * 40 + y) as f32);
+        let s = score_frame(&a10, &a10, 0).unwrap();
+        assert_eq!(s.planes[0].psnr, 72.0);
     }
 
     #[test]

@@ -246,7 +246,7 @@ fn usage_errors() {
         (vec![tiny, "out.xyz"], unknown_type()),
         (vec!["/nonexistent/in.y4m", "-"], "cannot open"),
         (vec![tiny, "/nonexistent/dir/out.y4m"], "cannot create"),
-        (vec![tiny, tiny], "also the input"),
+        (vec![tiny, tiny], "it is an input"),
     ] {
         let o = bin().args(&args).output().unwrap();
         assert_clean_failure(&o, want);
@@ -279,4 +279,168 @@ fn thread_count_does_not_change_output() {
     let four = run(&["-q", "-t", "4", "-", "-"], &input);
     assert!(one.status.success() && four.status.success());
     assert_eq!(one.stdout, four.stdout);
+}
+
+/// Bytes of every file, to show nothing was touched.
+fn snapshot(paths: &[std::path::PathBuf]) -> Vec<Vec<u8>> {
+    paths.iter().map(|p| std::fs::read(p).unwrap()).collect()
+}
+
+#[test]
+fn links_to_the_input_are_refused_before_anything_is_written() {
+    let dir = temp_dir("links");
+    let input = dir.join("in.y4m");
+    std::fs::copy(root().join("tests/data/tiny.y4m"), &input).unwrap();
+    let hard = dir.join("hard.y4m");
+    std::fs::hard_link(&input, &hard).unwrap();
+    let soft = dir.join("soft.y4m");
+    std::os::unix::fs::symlink(&input, &soft).unwrap();
+    let dotted = dir.join(".").join("in.y4m");
+    let before = snapshot(std::slice::from_ref(&input));
+    for (i, o) in [
+        (&hard, &input),
+        (&input, &hard),
+        (&input, &soft),
+        (&soft, &hard),
+        (&input, &dotted),
+    ] {
+        let out = bin()
+            .args(["--interp", "lanczos"])
+            .arg(i)
+            .arg(o)
+            .output()
+            .unwrap();
+        assert_clean_failure(&out, "refusing to overwrite");
+        assert_eq!(
+            snapshot(std::slice::from_ref(&input)),
+            before,
+            "{i:?} -> {o:?}"
+        );
+    }
+    // A different file of the same name elsewhere is fine.
+    let other = dir.join("sub");
+    std::fs::create_dir(&other).unwrap();
+    let out = bin()
+        .args(["-q", "--interp", "lanczos"])
+        .arg(&input)
+        .arg(other.join("in.y4m"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+}
+
+#[test]
+fn thread_counts_beyond_the_limit_are_usage_errors() {
+    let tiny = root().join("tests/data/tiny.y4m");
+    let tiny = tiny.to_str().unwrap();
+    for t in ["257", "99999", "x"] {
+        let o = bin().args(["-t", t, tiny, "-"]).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "-t {t}: {}", stderr(&o));
+        assert!(stderr(&o).contains("--threads"), "{}", stderr(&o));
+        assert!(o.stdout.is_empty());
+        let o = bin().args(["eval", "-t", t, tiny]).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "eval -t {t}: {}", stderr(&o));
+    }
+    let o = bin()
+        .args(["-q", "-t", "256", "--interp", "bicubic", tiny, "-"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn start_and_frames_select_part_of_the_input() {
+    let input = sample(12);
+    let bytes = input.to_bytes();
+    let all = run(&["-q", "--interp", "lanczos", "-", "-"], &bytes);
+    assert!(all.status.success(), "{}", stderr(&all));
+    let fb = frame_bytes(352, 288, 176, 144, 1);
+    let all = parse(&all.stdout, fb);
+    assert_eq!(all.frames.len(), 12);
+    // By frame number, on a pipe (read and dropped) and on a file (skipped
+    // without decoding): the same frames as the whole run's.
+    let dir = temp_dir("trim");
+    let file = dir.join("in.y4m");
+    std::fs::write(&file, &bytes).unwrap();
+    let f = file.to_str().unwrap();
+    for args in [
+        vec!["--start", "3", "--frames", "4", "-"],
+        vec!["--start", "3", "--frames", "4", f],
+    ] {
+        let mut a = vec!["-q", "--interp", "lanczos"];
+        a.extend(&args);
+        a.push("-");
+        let o = run(&a, &bytes);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        let got = parse(&o.stdout, fb);
+        assert_eq!(got.frames, all.frames[3..7], "{args:?}");
+    }
+    // By time: the sample is 30000/1001 fps, so 0.2 s is frame 6 (5.994 up).
+    let o = run(
+        &["-q", "--interp", "lanczos", "--start", "0.2s", f, "-"],
+        &[],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(parse(&o.stdout, fb).frames, all.frames[6..]);
+    // The multi-frame path sees only the selected frames: two runs agree.
+    let a = run(&["-q", "--preset", "fast", "--frames", "3", f, "-"], &[]);
+    let b = run(
+        &["-q", "--preset", "fast", "--frames", "3", "-", "-"],
+        &bytes,
+    );
+    assert!(a.status.success() && b.status.success());
+    assert_eq!(parse(&a.stdout, fb).frames.len(), 3);
+    assert_eq!(a.stdout, b.stdout);
+    // A start at or past the end is an error and leaves no output file.
+    let out = dir.join("out.y4m");
+    for start in ["12", "50", "10s"] {
+        let o = bin()
+            .args(["--start", start, f, out.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert_clean_failure(&o, "past the end");
+        assert!(!out.exists(), "--start {start} left {out:?}");
+    }
+    for bad in [
+        vec!["--frames", "0"],
+        vec!["--start", "1.5"],
+        vec!["--start", "-3"],
+    ] {
+        let mut a = bad.clone();
+        a.extend([f, "-"]);
+        let o = bin().args(&a).output().unwrap();
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn an_empty_pipe_names_the_upstream_command() {
+    let o = run(&["-", "-"], &[]);
+    assert_clean_failure(&o, "standard input is empty");
+    assert!(stderr(&o).contains("produced no output"), "{}", stderr(&o));
+}
+
+#[test]
+fn help_lists_video_file_options_only_when_they_work() {
+    let o = bin().arg("--help").output().unwrap();
+    let help = String::from_utf8_lossy(&o.stdout);
+    for flag in [
+        "--codec",
+        "--crf",
+        "--no-copy-streams",
+        "--frames",
+        "--start",
+    ] {
+        let shown = help.contains(flag);
+        let want =
+            cfg!(feature = "ffmpeg") || !["--codec", "--crf", "--no-copy-streams"].contains(&flag);
+        assert_eq!(shown, want, "{flag} in --help:\n{help}");
+    }
+}
+
+#[test]
+fn one_frame_is_one_frame() {
+    let o = run(&["--interp", "bicubic", "-", "-"], &sample(1).to_bytes());
+    assert!(o.status.success());
+    assert!(stderr(&o).contains("flowsr: 1 frame, "), "{}", stderr(&o));
 }

@@ -77,7 +77,76 @@ fn metrics_command() {
         .unwrap_or_else(|| panic!("no psnr_y in {text}"));
     assert!((psnr - 48.13).abs() < 0.2, "{text}");
     assert!(text.contains("frames=3"), "{text}");
-    assert!(text.contains("U      inf"), "{text}");
+    // Identical chroma: capped at 60 dB as libvmaf does, never `inf`.
+    assert!(text.contains("U      60.000"), "{text}");
+    assert!(!text.contains("inf"), "{text}");
     let mism = bin().arg("metrics").arg(&a).arg(&c).output().unwrap();
     assert_clean_failure(&mism, "frame count differs");
+}
+
+#[test]
+fn a_pattern_written_over_its_own_input_is_refused() {
+    let dir = temp_dir("inplace");
+    let tiny = root().join("tests/data/tiny.y4m");
+    let pattern = dir.join("%05d.png");
+    let out = bin().arg("-q").arg(&tiny).arg(&pattern).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let files: Vec<_> = (1..=3).map(|k| dir.join(format!("{k:05}.png"))).collect();
+    let before: Vec<_> = files.iter().map(|p| std::fs::read(p).unwrap()).collect();
+    let p = pattern.to_str().unwrap();
+    // The same pattern, another spelling of it, and a pattern whose files
+    // include a hard link to one input.
+    let other = dir.join("other");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::hard_link(&files[1], other.join("out_2.png")).unwrap();
+    let spelled = format!("{}/./%05d.png", dir.display());
+    let linked = format!("{}/out_%d.png", other.display());
+    for output in [p, spelled.as_str(), linked.as_str()] {
+        let o = bin()
+            .args(["--interp", "lanczos", p, output])
+            .output()
+            .unwrap();
+        assert_clean_failure(&o, "refusing to overwrite");
+        let after: Vec<_> = files.iter().map(|p| std::fs::read(p).unwrap()).collect();
+        assert!(after == before, "{output}: inputs changed");
+    }
+    // A single still written onto itself.
+    let o = bin()
+        .args(["--interp", "lanczos"])
+        .arg(&files[0])
+        .arg(&files[0])
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, "refusing to overwrite");
+    assert_eq!(std::fs::read(&files[0]).unwrap(), before[0]);
+}
+
+#[test]
+fn eval_scores_stay_finite_when_a_frame_is_reproduced_exactly() {
+    let dir = temp_dir("evalcap");
+    let clip = dir.join("black.y4m");
+    let mut s = sample(3);
+    // A black frame: every method reproduces it exactly.
+    for v in s.frames[1].iter_mut() {
+        *v = 16;
+    }
+    std::fs::write(&clip, s.to_bytes()).unwrap();
+    let out = bin()
+        .args(["eval", "--only", "bicubic,lanczos"])
+        .arg(&clip)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("capped at 60 dB"), "{text}");
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("bicubic") || l.starts_with("lanczos"))
+        .collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    for r in rows {
+        let psnr: f64 = r.split_whitespace().nth(1).unwrap().parse().unwrap();
+        // (60 + two real frames near 30 dB) / 3: finite and below the cap.
+        assert!(psnr.is_finite() && psnr > 30.0 && psnr < 60.0, "{r}");
+    }
 }

@@ -9,9 +9,10 @@ use flowsr::io::{ColorInfo, ColorRange, Matrix, StreamInfo, open_sink, open_sour
 use flowsr::{Chroma, Error, Frame, FrameMeta, Limits, PixelFormat, Plane};
 use image::{GrayImage, ImageBuffer, Luma, Rgb, RgbImage, Rgba, RgbaImage};
 
-/// The first frame of this clip is used as a real photo; a smooth synthetic
-/// picture stands in when it is not there.
-const CARPHONE: &str = "/work/shared/data/y4m/carphone_qcif.y4m";
+/// The committed sample clip, whose first frame is used as a real photo.
+fn sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/carphone_qcif_30f.y4m")
+}
 
 const FULL601: ColorInfo = ColorInfo {
     matrix: Matrix::Bt601,
@@ -289,45 +290,25 @@ fn limits_are_checked_before_decoding() {
     ));
 }
 
-/// The first frame of the carphone clip as a 4:2:0 limited-range frame, or a
-/// smooth synthetic one.
+/// The first frame of the committed sample (carphone, 176x144 4:2:0,
+/// limited range) as a real photo.
 fn photo_frame() -> Frame {
     let f420 = PixelFormat::new(Chroma::C420, 8).unwrap();
     let (w, h) = (176, 144);
     let sizes = f420.plane_sizes(w, h);
-    let planes = match fs::read(CARPHONE) {
-        Ok(bytes) => {
-            let header_end = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
-            let frame_start = header_end + b"FRAME\n".len();
-            assert_eq!(&bytes[header_end..frame_start], b"FRAME\n");
-            let mut at = frame_start;
-            sizes
-                .iter()
-                .map(|&(pw, ph)| {
-                    let data = bytes[at..at + pw * ph].iter().map(|&b| b as f32).collect();
-                    at += pw * ph;
-                    Plane::from_vec(pw, ph, data)
-                })
-                .collect()
-        }
-        Err(e) => {
-            eprintln!("{CARPHONE}: {e}; using a synthetic picture");
-            sizes
-                .iter()
-                .enumerate()
-                .map(|(i, &(pw, ph))| {
-                    Plane::from_fn(pw, ph, |x, y| {
-                        let t = (x as f32 * 0.07 + y as f32 * 0.05 + i as f32).sin();
-                        if i == 0 {
-                            128.0 + 90.0 * t
-                        } else {
-                            128.0 + 40.0 * t
-                        }
-                    })
-                })
-                .collect()
-        }
-    };
+    let bytes = fs::read(sample()).unwrap_or_else(|e| panic!("{}: {e}", sample().display()));
+    let header_end = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
+    let frame_start = header_end + b"FRAME\n".len();
+    assert_eq!(&bytes[header_end..frame_start], b"FRAME\n");
+    let mut at = frame_start;
+    let planes = sizes
+        .iter()
+        .map(|&(pw, ph)| {
+            let data = bytes[at..at + pw * ph].iter().map(|&b| b as f32).collect();
+            at += pw * ph;
+            Plane::from_vec(pw, ph, data)
+        })
+        .collect();
     Frame::from_planes(f420, w, h, planes, FrameMeta::default()).unwrap()
 }
 

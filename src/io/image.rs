@@ -203,6 +203,40 @@ impl Pattern {
     }
 }
 
+/// The files an image input path reads: the still itself, or every file
+/// of the sequence's run (what [`ImageSource::open`] would read).
+pub(crate) fn input_files(path: &str) -> Result<Vec<PathBuf>> {
+    Ok(match parse_name(path)? {
+        Name::Plain(p) => vec![p],
+        Name::Pattern(pattern) => {
+            let (first, count) = pattern.find_run()?;
+            (first..first + count).map(|n| pattern.path(n)).collect()
+        }
+    })
+}
+
+/// The existing files an image output path could write: the file itself,
+/// or every file in its directory that the pattern names (output numbers
+/// run from 1 with no bound known in advance, so each match counts).
+pub(crate) fn output_files(path: &str) -> Result<Vec<PathBuf>> {
+    Ok(match parse_name(path)? {
+        Name::Plain(p) => vec![p],
+        Name::Pattern(pattern) => match fs::read_dir(pattern.dir_path()) {
+            // A directory that cannot be listed holds nothing we would write;
+            // creating the first file reports why.
+            Err(_) => Vec::new(),
+            Ok(entries) => entries
+                .filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let name = e.file_name();
+                    let n = pattern.match_name(name.to_str()?)?;
+                    Some(pattern.path(n))
+                })
+                .collect(),
+        },
+    })
+}
+
 /// What a decoded image is, as far as frames are concerned.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct ImageKind {

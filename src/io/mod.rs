@@ -3,6 +3,7 @@
 //! - [`y4m`]: YUV4MPEG2 streams on files, stdin and stdout (`-`).
 //! - [`image`]: still images and numbered image sequences (`frames/%05d.png`).
 //! - [`color`]: RGB <-> YUV conversion for the image formats.
+//! - [`trim`]: part of a stream (`--start`, `--frames`).
 //! - `ffmpeg` (cargo feature `ffmpeg`): any container FFmpeg reads or writes,
 //!   with the other streams copied.
 //!
@@ -16,6 +17,7 @@ pub mod color;
 #[cfg(feature = "ffmpeg")]
 pub mod ffmpeg;
 pub mod image;
+pub mod trim;
 pub mod y4m;
 
 use std::path::Path;
@@ -258,11 +260,83 @@ impl EncodeOptions {
     }
 }
 
+/// A file's identity: device and inode on Unix (so hard links and symbolic
+/// links to one file compare equal), the resolved path elsewhere.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+struct FileId(
+    #[cfg(unix)] (u64, u64),
+    #[cfg(not(unix))] std::path::PathBuf,
+);
+
+impl FileId {
+    /// The identity of the file `path` resolves to, if it exists.
+    fn of(path: &Path) -> Option<FileId> {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::MetadataExt;
+            let m = std::fs::metadata(path).ok()?;
+            Some(FileId((m.dev(), m.ino())))
+        }
+        #[cfg(not(unix))]
+        {
+            path.canonicalize().ok().map(FileId)
+        }
+    }
+}
+
+/// The files an input path reads (empty for stdin).
+fn input_files(path: &str) -> Result<Vec<std::path::PathBuf>> {
+    match kind_of(path)? {
+        _ if path == "-" => Ok(Vec::new()),
+        Kind::Image => image::input_files(path),
+        Kind::Y4m | Kind::Video => Ok(vec![path.into()]),
+    }
+}
+
+/// The existing files an output path would write over (empty for stdout).
+fn output_files(path: &str) -> Result<Vec<std::path::PathBuf>> {
+    match kind_of(path)? {
+        _ if path == "-" => Ok(Vec::new()),
+        Kind::Image => image::output_files(path),
+        Kind::Y4m | Kind::Video => Ok(vec![path.into()]),
+    }
+}
+
+/// Refuses an output that would write over any file the input reads,
+/// compared by identity (a hard link, a symbolic link or another spelling
+/// of the same path is the same file), for every file an image pattern
+/// names. Devices and pipes (`/dev/stdout`) are never refused: writing to
+/// them destroys nothing. [`open_pair`] calls it before it opens anything.
+pub fn check_not_overwriting(input: &str, output: &str) -> Result<()> {
+    let inputs: std::collections::HashMap<FileId, std::path::PathBuf> = input_files(input)?
+        .into_iter()
+        .filter(|p| std::fs::metadata(p).is_ok_and(|m| m.is_file()))
+        .filter_map(|p| Some((FileId::of(&p)?, p)))
+        .collect();
+    for out in output_files(output)? {
+        if let Some(same) = FileId::of(&out).and_then(|id| inputs.get(&id)) {
+            let also = if same == &out {
+                String::new()
+            } else {
+                format!(" (the same file as {})", same.display())
+            };
+            return Err(Error::InvalidArgument(format!(
+                "{} would be written, but it is an input{also}; refusing to overwrite it \
+                 (choose another output name)",
+                out.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Opens an input and an output together. `output_info` maps the input's
 /// description to the output's (the scaler's size); it runs after the input
 /// is open and before the output is created. When both are video files the
 /// input's other streams are copied to the output (see [`EncodeOptions`]).
-/// As with [`open_sink`], an unwritable output fails here, before any work.
+/// As with [`open_sink`], an unwritable output fails here, before any work,
+/// and so does an output that would overwrite an input
+/// ([`check_not_overwriting`]).
 pub fn open_pair(
     input: &str,
     output: &str,
@@ -271,6 +345,7 @@ pub fn open_pair(
     encode: &EncodeOptions,
 ) -> Result<(Box<dyn Source>, Box<dyn Sink>)> {
     let out_kind = kind_of(output)?;
+    check_not_overwriting(input, output)?;
     if out_kind != Kind::Video && encode.sets_encoder() {
         return Err(Error::InvalidArgument(format!(
             "--codec, --crf and -x apply to video file outputs, not to {output}"

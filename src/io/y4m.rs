@@ -23,6 +23,8 @@ const MAGIC: &[u8] = b"YUV4MPEG2";
 /// Longest header or FRAME line accepted, so a stream with no newline
 /// cannot make the reader buffer without end.
 const MAX_LINE: usize = 64 * 1024;
+/// The header error of an input with no bytes at all.
+const EMPTY: &str = "the input is empty";
 
 /// Parses a Y4M `C` tag value (without the `C`) into a pixel format.
 pub fn parse_colorspace(tag: &str) -> Result<PixelFormat> {
@@ -210,6 +212,8 @@ pub struct Y4mReader {
     frame_bytes: usize,
     buf: Vec<u8>,
     next_index: u64,
+    /// Bytes of the header line, newline included.
+    header_len: u64,
 }
 
 impl std::fmt::Debug for Y4mReader {
@@ -258,10 +262,34 @@ impl Y4mReader {
         } else {
             Box::new(File::open(path).map_err(|e| Error::io(format!("cannot open {path}"), e))?)
         };
-        Self::new(input, limits).map_err(|e| match e {
+        // The payload size of a regular file, for the frame count.
+        let file_len = (path != "-")
+            .then(|| std::fs::metadata(path).ok().filter(|m| m.is_file()))
+            .flatten()
+            .map(|m| m.len());
+        let mut reader = Self::new(input, limits).map_err(|e| match e {
             Error::Y4mHeader(m) if path != "-" => Error::Y4mHeader(format!("{path}: {m}")),
+            Error::Y4mHeader(m) if m == EMPTY => Error::Y4mHeader(
+                "standard input is empty: the command piping into flowsr produced no \
+                 output (check its messages; with ffmpeg, \
+                 `-pix_fmt yuv420p -f yuv4mpegpipe -`)"
+                    .into(),
+            ),
             e => e,
-        })
+        })?;
+        if let Some(len) = file_len {
+            reader.info.frame_count = reader.count_frames(len);
+        }
+        Ok(reader)
+    }
+
+    /// The frame count of a file of `len` bytes whose frames all have a bare
+    /// `FRAME` line (what every writer emits); `None` if the size does not
+    /// fit that (frame parameters, or a truncated file, reported when read).
+    fn count_frames(&self, len: u64) -> Option<u64> {
+        let payload = len.checked_sub(self.header_len)?;
+        let per_frame = self.frame_bytes as u64 + 6;
+        (payload % per_frame == 0).then_some(payload / per_frame)
     }
 
     /// Reads the header of a stream from any reader.
@@ -271,7 +299,7 @@ impl Y4mReader {
         let ended = read_line(&mut input, &mut line)
             .map_err(|e| Error::io("cannot read the Y4M header", e))?;
         if line.is_empty() && !ended {
-            return Err(Error::Y4mHeader("the input is empty".into()));
+            return Err(Error::Y4mHeader(EMPTY.into()));
         }
         if !ended && (line.starts_with(MAGIC) || MAGIC.starts_with(&line)) {
             return Err(Error::Y4mHeader(if line.len() > MAX_LINE {
@@ -285,6 +313,7 @@ impl Y4mReader {
             .format
             .frame_bytes(info.width, info.height)
             .expect("checked by parse_header");
+        let header_len = line.len() as u64 + 1;
         let mut buf = Vec::new();
         buf.try_reserve_exact(frame_bytes).map_err(|_| {
             Error::io(
@@ -299,6 +328,7 @@ impl Y4mReader {
             frame_bytes,
             buf,
             next_index: 0,
+            header_len,
         })
     }
 
@@ -341,11 +371,35 @@ impl Source for Y4mReader {
 
     fn read_frame(&mut self) -> Result<Option<Frame>> {
         let index = self.next_index;
+        if !self.read_raw()? {
+            return Ok(None);
+        }
+        Ok(Some(self.unpack(FrameMeta {
+            index,
+            pts: Some(index as i64),
+        })))
+    }
+
+    /// Reads the frames' bytes without converting them to samples.
+    fn skip(&mut self, frames: u64) -> Result<u64> {
+        for done in 0..frames {
+            if !self.read_raw()? {
+                return Ok(done);
+            }
+        }
+        Ok(frames)
+    }
+}
+
+impl Y4mReader {
+    /// Reads the next frame's marker and bytes into `buf`; false at a clean end.
+    fn read_raw(&mut self) -> Result<bool> {
+        let index = self.next_index;
         let mut line = Vec::new();
         let ended = read_line(&mut self.input, &mut line)
             .map_err(|e| Error::io(format!("cannot read frame {index}"), e))?;
         if line.is_empty() && !ended {
-            return Ok(None);
+            return Ok(false);
         }
         if !line.starts_with(b"FRAME") || (line.len() > 5 && line[5] != b' ') {
             if !ended && b"FRAME".starts_with(&line) {
@@ -384,10 +438,7 @@ impl Source for Y4mReader {
             });
         }
         self.next_index += 1;
-        Ok(Some(self.unpack(FrameMeta {
-            index,
-            pts: Some(index as i64),
-        })))
+        Ok(true)
     }
 }
 
@@ -557,6 +608,35 @@ mod tests {
         assert_eq!(frames.len(), 2);
         assert_eq!(frames[1].meta.index, 1);
         assert_eq!(frames[1].planes[2].data(), &[81.0, 91.0, 101.0, 111.0]);
+    }
+
+    #[test]
+    fn a_file_knows_its_frame_count_and_skips_without_decoding() {
+        let mut s = b"YUV4MPEG2 W2 H2 F30:1 C444\n".to_vec();
+        for k in 0..5u8 {
+            s.extend_from_slice(b"FRAME\n");
+            s.extend((0..12).map(|i| i * 10 + k));
+        }
+        let dir = std::env::temp_dir().join(format!("flowsr-y4m-count-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("five.y4m");
+        std::fs::write(&path, &s).unwrap();
+        let p = path.to_str().unwrap();
+        let mut r = Y4mReader::open(p, Limits::default()).unwrap();
+        assert_eq!(r.info().frame_count, Some(5));
+        assert_eq!(r.skip(3).unwrap(), 3);
+        let f = r.read_frame().unwrap().unwrap();
+        assert_eq!((f.meta.index, f.meta.pts), (3, Some(3)));
+        assert_eq!(f.planes[0].data(), &[3.0, 13.0, 23.0, 33.0]);
+        assert_eq!(r.skip(9).unwrap(), 1, "only one frame was left");
+        assert!(r.read_frame().unwrap().is_none());
+        // A truncated file has no count (its last frame is an error when read),
+        // and neither does a pipe.
+        std::fs::write(&path, &s[..s.len() - 1]).unwrap();
+        let r = Y4mReader::open(p, Limits::default()).unwrap();
+        assert_eq!(r.info().frame_count, None);
+        assert_eq!(reader(&s).unwrap().info().frame_count, None);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
