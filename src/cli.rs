@@ -9,7 +9,8 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 
-use flowsr::engine::{Config, Engine, FlowChoice, Preset, Tuning};
+use flowsr::engine::{Config, FlowChoice, Preset, Tuning};
+use flowsr::window::Repeats;
 use flowsr::interp::{self, Method};
 use flowsr::io::trim::{Start, Trim};
 use flowsr::io::{self, StreamInfo};
@@ -60,6 +61,10 @@ pub struct EvalArgs {
     /// Use only the first K frames.
     #[arg(long)]
     pub frames: Option<usize>,
+    /// Show each frame N times (animation on twos is --hold 2; a
+    /// variable-rate source padded to a constant rate has such repeats).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = parse_frames)]
+    pub hold: u64,
     /// Only these methods (comma-separated names from the table).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
@@ -69,6 +74,9 @@ pub struct EvalArgs {
     /// Worker threads (0: one per core; at most 256).
     #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
+    /// Repeated frames rule for every method (see the upscaling --repeats).
+    #[arg(long, value_enum, value_name = "RULE")]
+    pub repeats: Option<RepeatsArg>,
     /// Overrides for the presets, as upscaling flags in one argument, e.g.
     /// --tune "--flow dis --dynamic 0" (the model follows --degrade).
     #[arg(long, value_name = "FLAGS", allow_hyphen_values = true)]
@@ -112,6 +120,15 @@ pub struct UpscaleArgs {
     /// seeking where the input allows.
     #[arg(long, value_name = "WHEN")]
     pub start: Option<Start>,
+    /// Repeated frames (a variable-rate source padded to a constant rate,
+    /// animation on twos): with near (also a repeat re-encoded by a lossy
+    /// codec, within half a code RMS) or exact, the next neighbour of a frame
+    /// is the first later frame that is not a repeat (up to 4 ahead); off
+    /// (the default) takes the next frame. It gains on fast motion and loses
+    /// a little on slow motion (see the README). Output frame count and
+    /// order never change.
+    #[arg(long, value_enum, value_name = "RULE")]
+    pub repeats: Option<RepeatsArg>,
     /// No progress or summary on stderr (errors are still printed).
     #[arg(short, long)]
     pub quiet: bool,
@@ -319,6 +336,23 @@ pub enum FusionArg {
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RepeatsArg {
+    Off,
+    Exact,
+    Near,
+}
+
+impl From<RepeatsArg> for Repeats {
+    fn from(r: RepeatsArg) -> Self {
+        match r {
+            RepeatsArg::Off => Repeats::Off,
+            RepeatsArg::Exact => Repeats::Exact,
+            RepeatsArg::Near => Repeats::Near,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ChromaArg {
     Lanczos,
     Motion,
@@ -394,9 +428,10 @@ fn upscale(args: &UpscaleArgs) -> Result<()> {
         interp: args.interp.map(Method::from),
         blur: args.sr.blur,
         tuning: args.sr.tuning(),
+        repeats: args.repeats.map(Repeats::from),
         ..Config::new(args.scale)
     };
-    let engine = Engine::new(config.strategy()?);
+    let engine = config.engine()?;
     let (source, mut sink) = open_io(args, input, output, limits)?;
     let source: Box<dyn io::Source> = if args.start.is_some() || args.frames.is_some() {
         let start = args.start.unwrap_or(Start::Frame(0));
@@ -588,6 +623,13 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             None => break,
         }
     }
+    if args.hold > 1 {
+        truth = truth
+            .iter()
+            .flat_map(|f| std::iter::repeat_n(f, args.hold as usize))
+            .cloned()
+            .collect();
+    }
     let Some(first) = truth.first() else {
         return Err(Error::InvalidArgument(format!("{}: no frames", args.hr)));
     };
@@ -639,6 +681,7 @@ fn run_eval(args: &EvalArgs) -> Result<()> {
             if e.config.interp.is_none() {
                 e.config.tuning = tuning;
             }
+            e.config.repeats = args.repeats.map(Repeats::from);
             e
         })
         .collect();

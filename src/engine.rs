@@ -12,7 +12,7 @@ use crate::frame::Frame;
 use crate::interp::{self, Grid, Method};
 use crate::observe::Blur;
 use crate::reconstruct::{ChromaMode, Fusion, MultiFrame, Params, Settings};
-use crate::window::{Pop, Triple, Window};
+use crate::window::{Pop, Repeats, Triple, Window};
 
 /// How the current HR frame is made from its window.
 pub trait Reconstruct: Send {
@@ -85,6 +85,14 @@ pub struct Config {
     /// The observation model the input was made with.
     pub blur: Blur,
     pub tuning: Tuning,
+    /// Which repeated frames the window looks past for the next neighbour;
+    /// `None` is [`Repeats::Off`]. Measured on six real clips shown on twos
+    /// (x2 `bi`, fast, 16 frames each): looking past near repeats gained on
+    /// fast motion (carphone +0.10, realshort +0.05 dB) and lost on slow
+    /// motion (castel -0.05, bikes -0.09, vtest -0.02, cube -0.01), where an
+    /// identical neighbour reinforces the data term more than a moving one
+    /// adds: -0.004 dB in the mean, so it is not the default.
+    pub repeats: Option<Repeats>,
 }
 
 impl Config {
@@ -96,6 +104,7 @@ impl Config {
             interp: None,
             blur: Blur::Bicubic,
             tuning: Tuning::default(),
+            repeats: None,
         }
     }
 
@@ -192,6 +201,15 @@ impl Config {
     }
 }
 
+impl Config {
+    /// The engine for this configuration: its [`strategy`](Config::strategy)
+    /// behind a window with its repeat rule.
+    pub fn engine(&self) -> Result<Engine> {
+        let rule = self.repeats.unwrap_or(Repeats::Off);
+        Ok(Engine::with_repeats(self.strategy()?, rule))
+    }
+}
+
 /// The engine: window plus strategy.
 pub struct Engine {
     window: Window,
@@ -199,9 +217,15 @@ pub struct Engine {
 }
 
 impl Engine {
+    /// An engine whose window takes the next frame as the next neighbour.
     pub fn new(strategy: Box<dyn Reconstruct>) -> Self {
+        Self::with_repeats(strategy, Repeats::Off)
+    }
+
+    /// An engine whose window looks past repeats by `rule`.
+    pub fn with_repeats(strategy: Box<dyn Reconstruct>, rule: Repeats) -> Self {
         Engine {
-            window: Window::new(),
+            window: Window::with_repeats(rule),
             strategy,
         }
     }

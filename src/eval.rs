@@ -11,7 +11,7 @@
 
 use std::time::Instant;
 
-use crate::engine::{Config, Engine, Preset};
+use crate::engine::{Config, Preset};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, Plane, quantize};
 use crate::interp::Method;
@@ -153,7 +153,7 @@ pub struct Row {
 
 /// Runs `config` over the LR frames, returning the HR outputs in order.
 pub fn upscale_all(config: &Config, lr: &[Frame]) -> Result<Vec<Frame>> {
-    let mut engine = Engine::new(config.strategy()?);
+    let mut engine = config.engine()?;
     let mut out = Vec::with_capacity(lr.len());
     for f in lr {
         engine.push(f.clone())?;

@@ -21,6 +21,82 @@ pub struct Triple {
     pub next: Option<Arc<Frame>>,
 }
 
+/// Which consecutive frames count as repeats of the one before. A variable
+/// frame rate source through a constant-rate muxer (ffmpeg's Y4M output)
+/// arrives padded with duplicates, and animation drawn on twos holds each
+/// drawing for two frames: the next frame then carries nothing new. A
+/// window that knows repeats gives each frame as its next neighbour the
+/// first later frame that is not a repeat (at most [`MAX_LOOKAHEAD`] ahead).
+/// The previous neighbour stays the frame before, whose output the dynamic
+/// prior reuses (for a repeat, that is a second pass over the same picture).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Repeats {
+    /// The next neighbour is always the next frame.
+    #[default]
+    Off,
+    /// Bit-identical frames are repeats.
+    Exact,
+    /// Frames within [`NEAR_REPEAT_MSE`] of the previous one (a repeat
+    /// re-encoded by a lossy codec) are repeats too.
+    Near,
+}
+
+/// The largest mean squared difference, over all planes in 8-bit codes
+/// (scaled by depth), of a near repeat: half a code RMS, 54 dB. Sensor noise
+/// between two real frames of a still scene is several codes RMS.
+pub const NEAR_REPEAT_MSE: f64 = 0.25;
+
+/// How many frames past the current one the window may hold while it looks
+/// for one that is not a repeat: runs of up to this many repeats (animation
+/// on twos to fours, the padding of a 24 -> 60 fps conversion) are looked
+/// past, and the window's memory stays bounded in a still of any length.
+pub const MAX_LOOKAHEAD: usize = 4;
+
+impl Repeats {
+    /// True if `b` repeats `a` under this rule.
+    pub fn matches(self, a: &Frame, b: &Frame) -> bool {
+        if self == Repeats::Off
+            || (a.width, a.height, a.format) != (b.width, b.height, b.format)
+            || a.planes.len() != b.planes.len()
+        {
+            return false;
+        }
+        let pairs = a.planes.iter().zip(&b.planes);
+        if self == Repeats::Exact {
+            return pairs.into_iter().all(|(p, q)| p.data() == q.data());
+        }
+        let to8 = 255.0 / a.format.max_value() as f64;
+        let total: usize = a.planes.iter().map(|p| p.data().len()).sum();
+        let budget = NEAR_REPEAT_MSE * total as f64 / (to8 * to8);
+        let mut sum = 0.0f64;
+        for (p, q) in pairs {
+            for (rp, rq) in p.data().chunks(4096).zip(q.data().chunks(4096)) {
+                sum += rp
+                    .iter()
+                    .zip(rq)
+                    .map(|(&x, &y)| {
+                        let d = (x - y) as f64;
+                        d * d
+                    })
+                    .sum::<f64>();
+                if sum > budget {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+}
+
+/// A frame waiting in the window.
+#[derive(Debug)]
+struct Entry {
+    frame: Arc<Frame>,
+    /// It repeats the frame pushed before it.
+    repeat: bool,
+}
+
 /// What [`Window::pop`] has.
 #[derive(Debug)]
 pub enum Pop<T> {
@@ -36,14 +112,25 @@ pub enum Pop<T> {
 #[derive(Debug, Default)]
 pub struct Window {
     prev: Option<Arc<Frame>>,
-    /// Frames pushed but not yet emitted as current: at most two.
-    pending: VecDeque<Arc<Frame>>,
+    /// Frames pushed but not yet emitted as current: at most two, or
+    /// `MAX_LOOKAHEAD + 1` while the ones after the first are repeats.
+    pending: VecDeque<Entry>,
     flushed: bool,
+    repeats: Repeats,
 }
 
 impl Window {
+    /// A window whose next neighbour is always the next frame.
     pub fn new() -> Self {
-        Self::default()
+        Self::with_repeats(Repeats::Off)
+    }
+
+    /// A window that looks past repeats by `rule` for the next neighbour.
+    pub fn with_repeats(rule: Repeats) -> Self {
+        Window {
+            repeats: rule,
+            ..Self::default()
+        }
     }
 
     /// Adds the next frame. Pop until `NotYet` after each push; a window
@@ -55,12 +142,21 @@ impl Window {
                 "frame pushed after the end of the stream".into(),
             ));
         }
-        if self.pending.len() >= 2 {
+        if self.next_index().is_some() || self.pending.len() > MAX_LOOKAHEAD {
             return Err(Error::InvalidArgument(
                 "window is full: pop before pushing more".into(),
             ));
         }
-        self.pending.push_back(Arc::new(frame));
+        let last = self
+            .pending
+            .back()
+            .map(|e| &e.frame)
+            .or(self.prev.as_ref());
+        let repeat = last.is_some_and(|l| self.repeats.matches(l, &frame));
+        self.pending.push_back(Entry {
+            frame: Arc::new(frame),
+            repeat,
+        });
         Ok(())
     }
 
@@ -70,14 +166,23 @@ impl Window {
         self.flushed = true;
     }
 
+    /// Where in `pending` the current frame's next neighbour is, once known:
+    /// the first frame after the current one that is not a repeat, or the
+    /// frame right after it when the look-ahead is full of repeats.
+    fn next_index(&self) -> Option<usize> {
+        let found = (1..self.pending.len()).find(|&i| !self.pending[i].repeat);
+        found.or((self.pending.len() > MAX_LOOKAHEAD).then_some(1))
+    }
+
     /// The next triple, if it is complete.
     pub fn pop(&mut self) -> Pop<Triple> {
-        let ready = self.pending.len() >= 2 || (self.flushed && !self.pending.is_empty());
-        if !ready {
-            return if self.flushed { Pop::Done } else { Pop::NotYet };
-        }
-        let cur = self.pending.pop_front().expect("checked non-empty");
-        let next = self.pending.front().cloned();
+        let next = match self.next_index() {
+            Some(i) => Some(self.pending[i].frame.clone()),
+            None if self.flushed && !self.pending.is_empty() => None,
+            None if self.flushed => return Pop::Done,
+            None => return Pop::NotYet,
+        };
+        let cur = self.pending.pop_front().expect("checked non-empty").frame;
         let prev = self.prev.replace(cur.clone());
         Pop::Ready(Triple { prev, cur, next })
     }
@@ -160,6 +265,103 @@ mod tests {
         w.push(frame(2)).unwrap();
         w.flush();
         assert!(w.push(frame(3)).is_err());
+    }
+
+    fn valued(i: u64, v: f32) -> Frame {
+        let mut f = frame(i);
+        f.planes[0].data_mut()[0] = v;
+        f
+    }
+
+    /// Pushes frames with these values, popping eagerly, and returns (prev,
+    /// cur, next) indices of each triple.
+    fn run_values(rule: Repeats, values: &[f32]) -> Vec<(Option<u64>, u64, Option<u64>)> {
+        let mut w = Window::with_repeats(rule);
+        let mut out = Vec::new();
+        let mut drain = |w: &mut Window| {
+            while let Pop::Ready(t) = w.pop() {
+                out.push((
+                    t.prev.map(|f| f.meta.index),
+                    t.cur.meta.index,
+                    t.next.map(|f| f.meta.index),
+                ));
+            }
+        };
+        for (i, &v) in values.iter().enumerate() {
+            w.push(valued(i as u64, v)).unwrap();
+            drain(&mut w);
+        }
+        w.flush();
+        drain(&mut w);
+        out
+    }
+
+    #[test]
+    fn the_next_neighbour_looks_past_repeats() {
+        let vals = [1.0, 1.0, 1.0, 5.0, 5.0, 9.0, 9.0];
+        assert_eq!(
+            run_values(Repeats::Exact, &vals),
+            vec![
+                (None, 0, Some(3)),
+                (Some(0), 1, Some(3)),
+                (Some(1), 2, Some(3)),
+                (Some(2), 3, Some(5)),
+                (Some(3), 4, Some(5)),
+                // Only repeats are left: no neighbour with motion.
+                (Some(4), 5, None),
+                (Some(5), 6, None),
+            ]
+        );
+        // Off: the next frame, as always.
+        let off = run_values(Repeats::Off, &vals);
+        assert!(off.iter().all(|&(_, c, n)| n == (c < 6).then_some(c + 1)));
+        // Exact ignores a one-code change; near takes it as a repeat (one
+        // sample differing by a code is far below half a code RMS).
+        let vals = [1.0, 2.0, 9.0];
+        assert_eq!(run_values(Repeats::Exact, &vals)[0], (None, 0, Some(1)));
+        assert_eq!(run_values(Repeats::Near, &vals)[0], (None, 0, Some(2)));
+    }
+
+    #[test]
+    fn a_long_still_keeps_the_window_bounded() {
+        let still = vec![3.0; 3 * MAX_LOOKAHEAD + 2];
+        let mut w = Window::with_repeats(Repeats::Exact);
+        let mut seen = Vec::new();
+        for (i, &v) in still.iter().enumerate() {
+            w.push(valued(i as u64, v)).unwrap();
+            assert!(w.pending.len() <= MAX_LOOKAHEAD + 1);
+            while let Pop::Ready(t) = w.pop() {
+                seen.push((t.cur.meta.index, t.next.map(|f| f.meta.index)));
+            }
+        }
+        w.flush();
+        while let Pop::Ready(t) = w.pop() {
+            seen.push((t.cur.meta.index, t.next.map(|f| f.meta.index)));
+        }
+        // Every frame once, in order; past the look-ahead the next frame.
+        assert_eq!(seen.len(), still.len());
+        for (k, &(c, n)) in seen.iter().enumerate() {
+            assert_eq!(c, k as u64);
+            if k + MAX_LOOKAHEAD < still.len() {
+                assert_eq!(n, Some(k as u64 + 1));
+            }
+        }
+    }
+
+    #[test]
+    fn near_repeats_are_measured_in_8_bit_codes() {
+        let fmt = PixelFormat::new(Chroma::Mono, 10).unwrap();
+        let a = Frame::new(fmt, 4, 4, FrameMeta::default());
+        let mut b = a.clone();
+        // RMS 0.5 (8-bit) at 10 bits is 2 codes: all 16 samples off by 2.
+        b.planes[0].data_mut().fill(2.0);
+        assert!(Repeats::Near.matches(&a, &b));
+        b.planes[0].data_mut()[0] = 3.0;
+        assert!(!Repeats::Near.matches(&a, &b));
+        assert!(!Repeats::Exact.matches(&a, &b));
+        assert!(Repeats::Exact.matches(&a, &a.clone()));
+        let small = Frame::new(fmt, 2, 2, FrameMeta::default());
+        assert!(!Repeats::Near.matches(&a, &small));
     }
 
     #[test]

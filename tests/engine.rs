@@ -165,3 +165,61 @@ fn re_registration_helps_on_aliased_frames() {
     eprintln!("dec pan: {without:.3} dB without re-registration, {with:.3} with");
     assert!(with > without + 1.0, "{without:.3} -> {with:.3}");
 }
+
+#[test]
+fn repeated_frames_keep_count_and_order_and_neighbours_look_past_them() {
+    use flowsr::eval;
+    use flowsr::observe::Blur;
+    use flowsr::window::Repeats;
+    // Animation on twos: six real frames, each shown twice.
+    let truth: Vec<Frame> = (0..12).map(|i| frame(i / 2, i as u64, false)).collect();
+    let lr: Vec<Frame> = truth
+        .iter()
+        .map(|f| {
+            let mut l = eval::degrade(f, 2, Blur::Bicubic);
+            l.meta = f.meta;
+            l
+        })
+        .collect();
+    let mut scores = Vec::new();
+    let mut outs = Vec::new();
+    for rule in [Repeats::Off, Repeats::Exact, Repeats::Near] {
+        let c = Config {
+            repeats: Some(rule),
+            ..cfg()
+        };
+        let mut e = c.engine().unwrap();
+        let mut out = Vec::new();
+        for f in &lr {
+            e.push(f.clone()).unwrap();
+            while let Pop::Ready(o) = e.pop().unwrap() {
+                out.push(o);
+            }
+        }
+        e.flush();
+        while let Pop::Ready(o) = e.pop().unwrap() {
+            out.push(o);
+        }
+        assert_eq!(out.len(), 12, "{rule:?}");
+        for (i, o) in out.iter().enumerate() {
+            assert_eq!(o.meta, truth[i].meta, "{rule:?}: order and metadata");
+        }
+        scores.push(eval::score(&truth, &out).unwrap().0);
+        outs.push(out);
+    }
+    eprintln!("Y-PSNR off/exact/near: {scores:?}");
+    // Exact repeats: near finds the same ones.
+    assert!(outs[1] == outs[2]);
+    // The first frame of each pair gets a neighbour that moves instead of
+    // its copy, and gains (measured: about +0.1 dB a frame here).
+    let frame_psnr = |o: &Frame, t: &Frame| {
+        let s = flowsr::metrics::score_frame(t, o, 8).unwrap();
+        s.planes[0].psnr
+    };
+    let first_gain: f64 = (0..5)
+        .map(|k| frame_psnr(&outs[1][2 * k], &truth[2 * k]) - frame_psnr(&outs[0][2 * k], &truth[2 * k]))
+        .sum::<f64>()
+        / 5.0;
+    assert!(first_gain > 0.05, "first frames of pairs gain {first_gain:.3} dB");
+    assert!(scores[1] > scores[0], "{scores:?}");
+}

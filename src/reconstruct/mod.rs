@@ -28,6 +28,7 @@ pub mod post;
 pub mod solver;
 
 use std::collections::HashMap;
+use std::sync::Arc;
 
 use crate::error::Result;
 use crate::flow::{self, Flow, Solver, consistency};
@@ -86,8 +87,9 @@ const PHOTO_SIGMA: f32 = 0.06;
 /// The state kept between frames.
 pub struct MultiFrame {
     p: Params,
-    /// (index of frame a, flow a -> a+1, flow a+1 -> a).
-    next_pair: Option<(u64, Flow, Flow)>,
+    /// (frame a, its next neighbour b, flow a -> b, flow b -> a): the
+    /// previous pair of the following frame when that frame is b.
+    next_pair: Option<(Arc<Frame>, Arc<Frame>, Flow, Flow)>,
     /// The previous HR output.
     prev_hr: Option<Frame>,
     models: HashMap<(usize, usize, usize, usize), Observation>,
@@ -191,7 +193,11 @@ impl crate::engine::Reconstruct for MultiFrame {
         // 1. Motion towards each neighbour.
         let mut neighbours = Vec::new();
         let prev_pair = match (&w.prev, self.next_pair.take()) {
-            (Some(prev), Some((idx, a_to_b, b_to_a))) if idx == prev.meta.index => {
+            // The pair measured last time is this one only if its next
+            // neighbour was this frame (not when it looked past a repeat).
+            (Some(prev), Some((a, b, a_to_b, b_to_a)))
+                if Arc::ptr_eq(&a, prev) && Arc::ptr_eq(&b, cur) =>
+            {
                 Some((a_to_b, b_to_a))
             }
             (Some(_), _) if p.neighbours || p.dynamic > 0.0 => {
@@ -222,7 +228,8 @@ impl crate::engine::Reconstruct for MultiFrame {
             if p.neighbours {
                 let next_unit = unit(next);
                 let (from_cur, to_cur) = self.flow_pair(&cur_unit, &next_unit);
-                self.next_pair = Some((cur.meta.index, from_cur.clone(), to_cur.clone()));
+                let (a, b) = (cur.clone(), next.clone());
+                self.next_pair = Some((a, b, from_cur.clone(), to_cur.clone()));
                 let (conf, conf_cur) = conf_pair(&next_unit, &cur_unit, &to_cur, &from_cur);
                 if mean(&conf) >= p.cut {
                     neighbours.push(Neighbour {
