@@ -448,3 +448,313 @@ fn bad_inputs_and_outputs_fail_clearly() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("KEY=VALUE"));
 }
+
+/// Frames ffprobe decodes from the video stream.
+fn decoded_frames(file: &Path) -> usize {
+    let mut c = Command::new("ffprobe");
+    let o = c
+        .args(["-v", "error", "-select_streams", "v:0", "-count_frames"])
+        .args([
+            "-show_entries",
+            "stream=nb_read_frames",
+            "-of",
+            "compact=p=0:nk=1",
+        ])
+        .arg(file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    String::from_utf8(o.stdout).unwrap().trim().parse().unwrap()
+}
+
+/// The first `n` sample frames in `pix_fmt`, as Y4M or (for .mkv) FFV1.
+fn sample_as(dir: &Path, pix_fmt: &str, ext: &str, n: usize) -> PathBuf {
+    let out = dir.join(format!("{pix_fmt}.{ext}"));
+    let frames = n.to_string();
+    let sample = sample_path();
+    let mut args = vec!["-i", s(&sample), "-frames:v", &frames];
+    args.extend(["-pix_fmt", pix_fmt, "-strict", "-1"]);
+    if ext == "mkv" {
+        args.extend(["-c:v", "ffv1"]);
+    }
+    args.push(s(&out));
+    ffmpeg(&args);
+    out
+}
+
+#[test]
+fn formats_the_encoder_lacks_are_converted_for_every_frame() {
+    // mpeg4 takes yuv420p only: every other layout the readers produce is
+    // converted, frame after frame, into a whole readable file.
+    let dir = temp_dir("ff-nearest");
+    let layouts = [
+        "gray",
+        "yuv420p",
+        "yuv422p",
+        "yuv444p",
+        "gray10le",
+        "yuv420p10le",
+        "yuv422p10le",
+        "yuv444p10le",
+    ];
+    for pix_fmt in layouts {
+        for (ext, out_ext) in [("y4m", "avi"), ("mkv", "mkv")] {
+            if ext == "mkv" && !matches!(pix_fmt, "gray" | "yuv444p" | "yuv420p10le") {
+                continue;
+            }
+            let input = sample_as(&dir, pix_fmt, ext, 6);
+            let out = dir.join(format!("{pix_fmt}-{ext}.{out_ext}"));
+            let o = bin()
+                .args(["--interp", "lanczos", "--codec", "mpeg4"])
+                .args([s(&input), s(&out)])
+                .output()
+                .unwrap();
+            assert_ok(&o);
+            let err = stderr(&o);
+            if pix_fmt != "yuv420p" {
+                assert!(err.contains("encoding as YUV420P"), "{pix_fmt}: {err}");
+            }
+            assert_eq!(decoded_frames(&out), 6, "{pix_fmt} {ext}: {err}");
+            assert_eq!(
+                probe(&out, Some("v"), "stream=pix_fmt,width,height"),
+                "352|288|yuv420p\n",
+                "{pix_fmt} {ext}"
+            );
+        }
+    }
+}
+
+#[test]
+fn mpeg4_gets_a_time_base_it_accepts() {
+    // MPEG-PS has 90 kHz timestamps; MPEG-4 Part 2 counts at most 65535
+    // ticks a second. The AVI gets one index entry per frame.
+    let dir = temp_dir("ff-tb");
+    let input = dir.join("in.mpeg");
+    ffmpeg(&[
+        "-i",
+        s(&sample_path()),
+        "-frames:v",
+        "10",
+        "-c:v",
+        "mpeg1video",
+        s(&input),
+    ]);
+    assert_eq!(probe(&input, Some("v"), "stream=time_base"), "1/90000\n");
+    let out = dir.join("out.avi");
+    assert_ok(&flowsr(&["--interp", "lanczos", s(&input), s(&out)]));
+    assert_eq!(
+        probe(&out, Some("v"), "stream=codec_name,time_base"),
+        "mpeg4|1001/30000\n"
+    );
+    assert_eq!(decoded_frames(&out), 10);
+    // The pts are kept, so the AVI starts with empty entries for the
+    // input's start time (MPEG-PS streams start at about 0.5 s).
+    let start: f64 = probe(&input, Some("v"), "stream=start_time")
+        .trim()
+        .parse()
+        .unwrap();
+    let lead = (start * 30000.0 / 1001.0).round() as usize;
+    let entries: usize = probe(&out, Some("v"), "stream=nb_frames")
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(
+        entries <= lead + 11,
+        "{entries} index entries for 10 frames from {start} s"
+    );
+    let t: Vec<f64> = frame_times(&out)
+        .iter()
+        .map(|x| x.parse().unwrap())
+        .collect();
+    // (The AVI muxer puts the first frame at entry 0 whatever its pts, so
+    // the frame intervals are checked from the second frame.)
+    assert_eq!(t.len(), 10);
+    for w in t[1..].windows(2) {
+        assert!((w[1] - w[0] - 1001.0 / 30000.0).abs() < 1e-6, "{t:?}");
+    }
+
+    // A failed open names only the options the user gave.
+    let o = flowsr(&["-x", "bf=-100", s(&input), s(&dir.join("o.mp4"))]);
+    assert_clean_failure(&o, "cannot open the libx264 encoder");
+    assert!(
+        stderr(&o).contains("check the -x options"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!stderr(&o).contains("--crf"), "{}", stderr(&o));
+    assert!(!dir.join("o.mp4").exists(), "no file left");
+}
+
+#[test]
+fn variable_rate_avi_is_not_damaged() {
+    // Every third frame kept: the AVI index holds empty entries for the
+    // others, so it states 28 frames for 10. ffmpeg decodes all 10 without
+    // error, and so does flowsr.
+    let dir = temp_dir("ff-vfr-avi");
+    let input = dir.join("vfr.avi");
+    ffmpeg(&[
+        "-i",
+        s(&sample_path()),
+        "-vf",
+        "select='not(mod(n\\,3))'",
+        "-fps_mode",
+        "passthrough",
+        "-c:v",
+        "mpeg4",
+        s(&input),
+    ]);
+    assert_eq!(probe(&input, Some("v"), "stream=nb_frames"), "28\n");
+    assert_eq!(decoded_frames(&input), 10);
+    let out = dir.join("out.mkv");
+    let o = flowsr(&["--interp", "lanczos", "--codec", "ffv1", s(&input), s(&out)]);
+    assert_ok(&o);
+    assert_eq!(stderr(&o), "", "silent");
+    let t = frame_times(&out);
+    assert_eq!(t.len(), 10);
+    assert_eq!(t[1], "0.100000", "{t:?}");
+}
+
+#[test]
+fn interrupted_run_keeps_the_copied_audio() {
+    // A fragmented mp4 stores each fragment's video before its audio, and
+    // the demuxer reads up to a second of video ahead of the audio: a run
+    // stopped early had read little or no audio.
+    let dir = temp_dir("ff-sigint");
+    let input = dir.join("in.mp4");
+    ffmpeg(&[
+        "-stream_loop",
+        "19",
+        "-i",
+        s(&sample_path()),
+        "-f",
+        "lavfi",
+        "-i",
+        "sine=frequency=440:duration=20",
+        "-map",
+        "0:v",
+        "-map",
+        "1:a",
+        "-c:v",
+        "libx264",
+        "-preset",
+        "ultrafast",
+        "-g",
+        "600",
+        "-c:a",
+        "aac",
+        "-shortest",
+        "-movflags",
+        "frag_keyframe+empty_moov",
+        s(&input),
+    ]);
+    let out = dir.join("out.mp4");
+    // Full SR (a few frames a second here): stopped after a few seconds,
+    // far from the end.
+    let child = bin()
+        .args(["-q", "--codec", "mpeg4"])
+        .args([s(&input), s(&out)])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while !out.exists() {
+        assert!(t0.elapsed().as_secs() < 60, "no output");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    // SAFETY: signals the child this test started.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
+    assert!(stderr(&o).contains("stopped by a signal"));
+
+    assert_eq!(probe(&out, None, "stream=codec_type"), "video\naudio\n");
+    let n = frame_times(&out).len();
+    assert!(n > 0 && n < 600, "{n} frames");
+    let video = n as f64 * 1001.0 / 30000.0;
+    let audio: f64 = probe(&out, Some("a"), "stream=duration")
+        .trim()
+        .parse()
+        .unwrap();
+    assert!(
+        (audio - video).abs() < 0.4,
+        "audio {audio} s for video {video} s"
+    );
+}
+
+#[test]
+fn encoder_options_are_checked() {
+    let dir = temp_dir("ff-opts");
+    let input = sample_as(&dir, "yuv420p", "y4m", 3);
+    let out = dir.join("out.mp4");
+    let o = flowsr(&[
+        "-x",
+        "preset=ultrafast",
+        "-x",
+        "nosuchkey=1",
+        s(&input),
+        s(&out),
+    ]);
+    assert_clean_failure(&o, "no option \"nosuchkey\"");
+    assert!(!stderr(&o).contains("preset"), "{}", stderr(&o));
+    let o = flowsr(&["--crf", "99", s(&input), s(&out)]);
+    assert_clean_failure(&o, "--crf 99 is out of range for libx264 (0..=51)");
+    let o = flowsr(&["--crf", "20", "--codec", "mpeg4", s(&input), s(&out)]);
+    assert_clean_failure(&o, "--crf: the mpeg4 encoder has no CRF");
+    let o = flowsr(&["--codec", "nosuch", s(&input), s(&out)]);
+    assert_clean_failure(&o, "no encoder named");
+    assert!(!out.exists(), "a refused encoder leaves no file");
+    // In range, and a generic codec option, are fine.
+    assert_ok(&flowsr(&[
+        "--interp",
+        "lanczos",
+        "--crf",
+        "30",
+        "-x",
+        "preset=ultrafast",
+        "-x",
+        "g=2",
+        s(&input),
+        s(&out),
+    ]));
+    assert_eq!(decoded_frames(&out), 3);
+}
+
+#[test]
+fn skip_seeks_and_keeps_pts_and_pictures() {
+    use flowsr::io::Source;
+    use flowsr::io::ffmpeg::FfmpegSource;
+    let dir = temp_dir("ff-skip");
+    let input = dir.join("gop4.mp4");
+    ffmpeg(&[
+        "-i",
+        s(&sample_path()),
+        "-c:v",
+        "libx264",
+        "-preset",
+        "ultrafast",
+        "-g",
+        "4",
+        s(&input),
+    ]);
+    let open = || FfmpegSource::open(s(&input), flowsr::Limits::default()).unwrap();
+    let mut read = open();
+    let mut eleventh = None;
+    for _ in 0..11 {
+        eleventh = read.read_frame().unwrap();
+    }
+    let eleventh = eleventh.unwrap();
+    let mut skipped = open();
+    assert_eq!(skipped.skip(10).unwrap(), 10);
+    let f = skipped.read_frame().unwrap().unwrap();
+    assert_eq!(f.meta, eleventh.meta, "index and pts");
+    assert_eq!(f.planes, eleventh.planes, "picture");
+    // The frames after it follow as they would.
+    let next = read.read_frame().unwrap().unwrap();
+    assert_eq!(skipped.read_frame().unwrap().unwrap(), next);
+    // Skips add up, and stop at the end.
+    assert_eq!(skipped.skip(5).unwrap(), 5);
+    assert_eq!(skipped.read_frame().unwrap().unwrap().meta.index, 17);
+    assert_eq!(skipped.skip(100).unwrap(), 12);
+    assert!(skipped.read_frame().unwrap().is_none());
+}

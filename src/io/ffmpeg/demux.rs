@@ -9,7 +9,15 @@
 //! Damage: every frame that can be decoded is returned; a read error, a
 //! decode error or fewer frames than the container states makes the
 //! source end with an error after them (the CLI then says how many frames
-//! were written and exits non-zero).
+//! were written and exits non-zero). Fewer frames are fine when the last
+//! one reaches the stream's stated end: an AVI index counts the frames a
+//! variable-rate stream drops (empty entries, which the demuxer skips).
+//!
+//! Skipping (`--start`): [`Source::skip`] seeks to the keyframe at or before
+//! the target's time (frame `n` is at the stream's start plus `n` frame
+//! durations), then decodes and drops the frames before it; frames keep
+//! their pts, and `meta.index` counts from the time. Without a frame rate
+//! or a seekable input it reads and drops.
 
 use std::sync::Arc;
 
@@ -20,19 +28,31 @@ use ff::util::frame::video::Video as AvFrame;
 use ffmpeg_next as ff;
 
 use super::convert::{av_format, flowsr_format, is_direct, to_frame};
-use super::{CopyRoute, SharedMuxer, av_error, init, matrix_code, primaries_code, transfer_code};
+use super::{
+    CopyRoute, RestOfInput, SharedMuxer, av_error, init, matrix_code, primaries_code,
+    transfer_code, write_copied,
+};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, FrameMeta, Limits};
 use crate::io::{ColorInfo, ColorRange, Matrix, Source, StreamInfo, VideoTags};
 
 /// Decodes the best video stream of a file.
 pub struct FfmpegSource {
-    input: ff::format::context::Input,
+    /// `None` only once handed to the muxer, as the source is dropped.
+    input: Option<ff::format::context::Input>,
     path: String,
     decoder: ff::decoder::Video,
     stream: usize,
     /// Ticks of one frame in the time base (for synthesised pts).
     frame_ticks: i64,
+    time_base: ff::Rational,
+    rate: Option<ff::Rational>,
+    /// The stream's first pts (0 if not stated).
+    start_ts: i64,
+    /// The stream's start plus its stated duration, in the time base.
+    stated_end: Option<i64>,
+    /// A frame decoded by `skip`, returned by the next read.
+    pending: Option<Frame>,
     info: StreamInfo,
     av_target: Pixel,
     scaler: Option<Scaler>,
@@ -77,6 +97,10 @@ impl FfmpegSource {
             .into_iter()
             .find(|r| rational(*r).is_some());
         let frames = stream.frames();
+        let start_ts = Some(stream.start_time())
+            .filter(|&t| t != ff::ffi::AV_NOPTS_VALUE)
+            .unwrap_or(0);
+        let stated_end = (stream.duration() > 0).then(|| start_ts + stream.duration());
         let mut ctx =
             ff::codec::context::Context::from_parameters(stream.parameters()).map_err(|e| {
                 av_error(
@@ -158,11 +182,16 @@ impl FfmpegSource {
         };
         let routes = vec![None; input.nb_streams() as usize];
         Ok(FfmpegSource {
-            input,
+            input: Some(input),
             path: path.to_string(),
             decoder,
             stream: index,
             frame_ticks,
+            time_base,
+            rate: rate.filter(|r| rational(*r).is_some()),
+            start_ts,
+            stated_end,
+            pending: None,
             av_target: av_format(format)?,
             info,
             scaler: None,
@@ -179,8 +208,8 @@ impl FfmpegSource {
     }
 
     /// The demuxer, for a sink that copies its streams and chapters.
-    pub(crate) fn input(&self) -> (&ff::format::context::Input, usize) {
-        (&self.input, self.stream)
+    pub(crate) fn input(&self) -> Option<(&ff::format::context::Input, usize)> {
+        self.input.as_ref().map(|i| (i, self.stream))
     }
 
     /// Sends the packets of the routed streams to `muxer` from now on.
@@ -190,35 +219,22 @@ impl FfmpegSource {
                 *slot = Some(r);
             }
         }
+        muxer.lock().source_attached = true;
         self.muxer = Some(muxer);
     }
 
-    fn copy_packet(&mut self, mut packet: ff::Packet) -> Result<()> {
+    fn copy_packet(&mut self, packet: ff::Packet) -> Result<()> {
         let (Some(route), Some(muxer)) = (
             self.routes.get(packet.stream()).copied().flatten(),
             self.muxer.as_ref(),
         ) else {
             return Ok(());
         };
-        packet.rescale_ts(route.in_tb, route.out_tb);
-        packet.set_stream(route.out_index);
-        packet.set_position(-1);
         let mut m = muxer.lock();
         if m.finished {
             return Ok(());
         }
-        match packet.write_interleaved(&mut m.octx) {
-            Ok(()) => Ok(()),
-            // Zero-size packets carry nothing to copy.
-            Err(ff::Error::InvalidData) if packet.size() == 0 => Ok(()),
-            Err(e) => Err(av_error(
-                format!(
-                    "cannot write a copied packet of input stream {}",
-                    route.out_index
-                ),
-                e,
-            )),
-        }
+        write_copied(&mut m.octx, route, packet)
     }
 
     fn make_frame(&mut self) -> Result<Frame> {
@@ -279,8 +295,15 @@ impl FfmpegSource {
 
     fn finish_error(&self) -> Option<Error> {
         let mut why = self.damage.clone();
+        // The frames decoded reach the stated end: the missing ones were
+        // never there (an AVI index's empty entries).
+        let reaches_end = match (self.stated_end, self.last_pts) {
+            (Some(end), Some(last)) => last + self.frame_ticks >= end,
+            _ => false,
+        };
         if let Some(n) = self.info.frame_count
             && self.next_index < n
+            && !reaches_end
         {
             why.push(format!("the container states {n} frames"));
         }
@@ -299,24 +322,16 @@ impl FfmpegSource {
     }
 }
 
-impl Source for FfmpegSource {
-    fn info(&self) -> &StreamInfo {
-        &self.info
-    }
-
-    fn read_frame(&mut self) -> Result<Option<Frame>> {
-        if self.done {
-            return Ok(None);
-        }
+impl FfmpegSource {
+    /// Decodes the next picture into `self.decoded`. False at the end of
+    /// the input (then `done` is set).
+    fn decode_next(&mut self) -> Result<bool> {
         loop {
             match self.decoder.receive_frame(&mut self.decoded) {
-                Ok(()) => return self.make_frame().map(Some),
+                Ok(()) => return Ok(true),
                 Err(ff::Error::Eof) => {
                     self.done = true;
-                    return match self.finish_error() {
-                        Some(e) => Err(e),
-                        None => Ok(None),
-                    };
+                    return Ok(false);
                 }
                 Err(ff::Error::Other { errno }) if errno == ff::util::error::EAGAIN => {}
                 Err(e) => {
@@ -329,10 +344,14 @@ impl Source for FfmpegSource {
             if self.sent_eof {
                 // The decoder wants input after EOF: nothing more will come.
                 self.done = true;
-                return self.finish_error().map_or(Ok(None), Err);
+                return Ok(false);
             }
+            let Some(input) = self.input.as_mut() else {
+                self.done = true;
+                return Ok(false);
+            };
             let mut packet = ff::Packet::empty();
-            match packet.read(&mut self.input) {
+            match packet.read(input) {
                 Ok(()) => {
                     if packet.stream() == self.stream {
                         if let Err(e) = self.decoder.send_packet(&packet) {
@@ -359,6 +378,166 @@ impl Source for FfmpegSource {
                 }
             }
         }
+    }
+
+    /// The time of frame `n` by the frame rate, in the time base.
+    fn frame_ts(&self, n: u64) -> Option<i64> {
+        let r = self.rate?;
+        let tb = self.time_base;
+        let num = n as i128 * tb.denominator() as i128 * r.denominator() as i128;
+        let den = tb.numerator() as i128 * r.numerator() as i128;
+        if den <= 0 {
+            return None;
+        }
+        i64::try_from(self.start_ts as i128 + (num + den / 2) / den).ok()
+    }
+
+    /// The frame number of time `ts` by the frame rate (rounded).
+    fn index_at(&self, ts: i64) -> Option<u64> {
+        let r = self.rate?;
+        let tb = self.time_base;
+        let num =
+            (ts as i128 - self.start_ts as i128) * tb.numerator() as i128 * r.numerator() as i128;
+        let den = tb.denominator() as i128 * r.denominator() as i128;
+        if den <= 0 {
+            return None;
+        }
+        u64::try_from((num + den / 2).max(0) / den).ok()
+    }
+
+    /// True if the input can seek (a file, not a pipe).
+    fn seekable(&self) -> bool {
+        self.input.as_ref().is_some_and(|i| {
+            // SAFETY: reads the seekable flag of the context's AVIOContext,
+            // which lives as long as the context; null for formats that do
+            // their own I/O.
+            unsafe {
+                let pb = (*i.as_ptr()).pb;
+                !pb.is_null() && (*pb).seekable & ff::ffi::AVIO_SEEKABLE_NORMAL != 0
+            }
+        })
+    }
+
+    /// Seeks to frame `next_index + frames` (see the module docs). `None`
+    /// if this input cannot seek there; then nothing was read.
+    fn seek_skip(&mut self, frames: u64) -> Result<Option<u64>> {
+        let from = self.next_index;
+        let target_index = from.saturating_add(frames);
+        let (Some(target), Some(before)) = (
+            self.frame_ts(target_index),
+            self.frame_ts(target_index.saturating_sub(1)),
+        ) else {
+            return Ok(None);
+        };
+        if self.done || self.sent_eof || !self.seekable() {
+            return Ok(None);
+        }
+        let Some(input) = self.input.as_mut() else {
+            return Ok(None);
+        };
+        // SAFETY: seeks the context this source owns, in its video
+        // stream's time base.
+        let ret = unsafe {
+            ff::ffi::av_seek_frame(
+                input.as_mut_ptr(),
+                self.stream as i32,
+                target,
+                ff::ffi::AVSEEK_FLAG_BACKWARD,
+            )
+        };
+        if ret < 0 {
+            return Ok(None);
+        }
+        self.decoder.flush();
+        // Frames from half a frame before the target on are kept.
+        let keep_from = target - (target - before) / 2;
+        let mut last_seen = None;
+        while self.decode_next()? {
+            match self.decoded.timestamp() {
+                Some(p) if p < keep_from => last_seen = Some(p),
+                p => {
+                    let at = p.and_then(|p| self.index_at(p)).unwrap_or(target_index);
+                    self.next_index = at.max(from);
+                    self.last_pts = None;
+                    let frame = self.make_frame()?;
+                    let passed = frame.meta.index - from;
+                    self.pending = Some(frame);
+                    return Ok(Some(passed));
+                }
+            }
+        }
+        // The input ended before the target.
+        if let Some(last) = last_seen {
+            self.last_pts = Some(last);
+            self.next_index = self
+                .index_at(last)
+                .map_or(from, |i| (i + 1).max(from))
+                .min(target_index);
+        }
+        match self.finish_error() {
+            Some(e) => Err(e),
+            None => Ok(Some(self.next_index - from)),
+        }
+    }
+}
+
+impl Source for FfmpegSource {
+    fn info(&self) -> &StreamInfo {
+        &self.info
+    }
+
+    fn read_frame(&mut self) -> Result<Option<Frame>> {
+        if let Some(f) = self.pending.take() {
+            return Ok(Some(f));
+        }
+        if self.done {
+            return Ok(None);
+        }
+        if self.decode_next()? {
+            return self.make_frame().map(Some);
+        }
+        self.finish_error().map_or(Ok(None), Err)
+    }
+
+    fn skip(&mut self, frames: u64) -> Result<u64> {
+        let mut passed = 0;
+        if frames > 0 && self.pending.take().is_some() {
+            passed = 1;
+        }
+        if frames == passed {
+            return Ok(passed);
+        }
+        if let Some(n) = self.seek_skip(frames - passed)? {
+            return Ok(passed + n);
+        }
+        for done in passed..frames {
+            if self.read_frame()?.is_none() {
+                return Ok(done);
+            }
+        }
+        Ok(frames)
+    }
+}
+
+impl Drop for FfmpegSource {
+    /// Hands an input not read to its end to the muxer, whose sink copies
+    /// the rest of the copied streams as it finishes (see the module docs
+    /// of [`super`]).
+    fn drop(&mut self) {
+        let Some(muxer) = self.muxer.take() else {
+            return;
+        };
+        let rest = match self.input.take() {
+            Some(input) if !self.sent_eof && self.routes.iter().any(Option::is_some) => {
+                Some(RestOfInput {
+                    input,
+                    video: self.stream,
+                    routes: std::mem::take(&mut self.routes),
+                })
+            }
+            _ => None,
+        };
+        muxer.release(rest);
     }
 }
 

@@ -18,12 +18,20 @@
 //! of the same time arrive, and bounds itself (`max_interleave_delta`, 10 s
 //! of media). A bounded channel in between would be no better: it could
 //! fill while the pipeline waits for video, and deadlock.
+//!
+//! A source dropped before the end of its input (a run stopped by a signal)
+//! hands its demuxer to the muxer, and the sink, when it finishes, copies
+//! the rest of the copied streams' packets up to the end of the last video
+//! frame it wrote. Without that, a file whose audio is stored after its
+//! video (up to a second later in mp4, by design in fragmented mp4) would
+//! lose the audio of the frames written, or all of it.
 
 pub mod convert;
 pub mod demux;
 pub mod mux;
 
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::Duration;
 
 use ff::color::{Primaries, Space, TransferCharacteristic};
 use ffmpeg_next as ff;
@@ -62,13 +70,32 @@ pub(crate) fn av_error(context: impl Into<String>, e: ff::Error) -> Error {
 /// are copied, the source (every other packet).
 pub struct SharedMuxer {
     inner: Mutex<MuxState>,
+    /// Signalled when the source lets go of the muxer.
+    released: Condvar,
 }
 
 pub(crate) struct MuxState {
     pub octx: ff::format::context::Output,
     /// Set once the trailer is written; later packets are dropped.
     pub finished: bool,
+    /// True while a source copying streams into this muxer is alive.
+    pub source_attached: bool,
+    /// The demuxer of a source dropped before its input's end.
+    pub rest: Option<RestOfInput>,
 }
+
+/// The input a source left unread, with what to copy from it.
+pub(crate) struct RestOfInput {
+    pub input: ff::format::context::Input,
+    /// The decoded video stream (read past, not copied).
+    pub video: usize,
+    /// Copied streams: input stream index -> route.
+    pub routes: Vec<Option<CopyRoute>>,
+}
+
+/// How long a finishing sink waits for a stopped source to let go of its
+/// input (a source blocked for good is left behind after it).
+const SOURCE_WAIT: Duration = Duration::from_secs(5);
 
 impl SharedMuxer {
     fn new(octx: ff::format::context::Output) -> Arc<Self> {
@@ -76,7 +103,10 @@ impl SharedMuxer {
             inner: Mutex::new(MuxState {
                 octx,
                 finished: false,
+                source_attached: false,
+                rest: None,
             }),
+            released: Condvar::new(),
         })
     }
 
@@ -84,6 +114,103 @@ impl SharedMuxer {
         // A panic while holding the lock leaves the muxer usable for an
         // error path; keep going with the data.
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The lock, once no source is attached (or after [`SOURCE_WAIT`]).
+    pub(crate) fn wait_for_source(&self) -> MutexGuard<'_, MuxState> {
+        let guard = self.lock();
+        match self
+            .released
+            .wait_timeout_while(guard, SOURCE_WAIT, |m| m.source_attached)
+        {
+            Ok((g, _)) => g,
+            Err(p) => p.into_inner().0,
+        }
+    }
+
+    /// Called by a source as it is dropped: hands over `rest` (if the input
+    /// was not read to its end) and wakes a sink waiting to finish.
+    pub(crate) fn release(&self, rest: Option<RestOfInput>) {
+        let mut m = self.lock();
+        if !m.finished {
+            m.rest = rest;
+        }
+        m.source_attached = false;
+        drop(m);
+        self.released.notify_all();
+    }
+}
+
+impl MuxState {
+    /// Copies the packets of the copied streams that a dropped source left
+    /// unread, up to `end` (in `end_tb`): until every audio stream reached
+    /// it and some packet did, or the input ends. Sparse streams
+    /// (subtitles, data) do not hold it up.
+    pub(crate) fn copy_rest(&mut self, end: i64, end_tb: ff::Rational) -> Result<()> {
+        let Some(mut rest) = self.rest.take() else {
+            return Ok(());
+        };
+        let video_tb = rest.input.stream(rest.video).map(|s| s.time_base());
+        let mut waiting: Vec<bool> = rest
+            .routes
+            .iter()
+            .map(|r| r.is_some_and(|r| r.audio))
+            .collect();
+        let mut passed_end = false;
+        while !passed_end || waiting.contains(&true) {
+            let mut packet = ff::Packet::empty();
+            // The end of the input, or damage: nothing more to copy.
+            if packet.read(&mut rest.input).is_err() {
+                break;
+            }
+            let i = packet.stream();
+            let route = rest.routes.get(i).copied().flatten();
+            let tb = match route {
+                Some(r) => r.in_tb,
+                None if i == rest.video => match video_tb {
+                    Some(tb) => tb,
+                    None => continue,
+                },
+                None => continue,
+            };
+            let at_end = packet.dts().or(packet.pts()).is_some_and(|t| {
+                // SAFETY: a pure function of its four arguments.
+                unsafe { ff::ffi::av_compare_ts(t, tb.into(), end, end_tb.into()) >= 0 }
+            });
+            passed_end |= at_end;
+            let Some(route) = route else { continue };
+            if at_end {
+                if let Some(w) = waiting.get_mut(i) {
+                    *w = false;
+                }
+                continue;
+            }
+            write_copied(&mut self.octx, route, packet)?;
+        }
+        Ok(())
+    }
+}
+
+/// Writes a packet of a copied stream, rescaled, to the output.
+pub(crate) fn write_copied(
+    octx: &mut ff::format::context::Output,
+    route: CopyRoute,
+    mut packet: ff::Packet,
+) -> Result<()> {
+    packet.rescale_ts(route.in_tb, route.out_tb);
+    packet.set_stream(route.out_index);
+    packet.set_position(-1);
+    match packet.write_interleaved(octx) {
+        Ok(()) => Ok(()),
+        // Zero-size packets carry nothing to copy.
+        Err(ff::Error::InvalidData) if packet.size() == 0 => Ok(()),
+        Err(e) => Err(av_error(
+            format!(
+                "cannot write a copied packet of input stream {}",
+                route.out_index
+            ),
+            e,
+        )),
     }
 }
 
@@ -93,6 +220,8 @@ pub(crate) struct CopyRoute {
     pub out_index: usize,
     pub in_tb: ff::Rational,
     pub out_tb: ff::Rational,
+    /// An audio stream (continuous, unlike subtitles).
+    pub audio: bool,
 }
 
 /// Opens a file input and a file output, copying the input's other streams.
@@ -105,7 +234,7 @@ pub fn open_pair(
 ) -> Result<(Box<dyn Source>, Box<dyn Sink>)> {
     let mut source = FfmpegSource::open(input, limits)?;
     let out_info = output_info(source.info())?;
-    let copy_from = encode.copy_streams.then(|| source.input());
+    let copy_from = encode.copy_streams.then(|| source.input()).flatten();
     let (sink, routes) = FfmpegSink::create_with(output, &out_info, encode, copy_from)?;
     if !routes.is_empty() {
         source.copy_to(sink.muxer(), routes);

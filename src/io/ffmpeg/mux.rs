@@ -12,15 +12,26 @@
 //!   pads or crops silently.
 //! - Timestamps: the encoder's time base is the input's, and each frame's
 //!   pts is the input frame's, so the output keeps the input's (also
-//!   variable) frame timing. After `write_header`, which may change the
+//!   variable) frame timing. An encoder that cannot take the input's time
+//!   base (MPEG-4 Part 2 counts at most 65535 ticks a second; MPEG-ts and
+//!   -ps inputs have 90000) gets the frame rate's, as ffmpeg uses, and the
+//!   pts are rescaled to it. After `write_header`, which may change the
 //!   streams' time bases, packets are rescaled to what the muxer chose.
 //!   Frames without an input time base (Y4M input) are numbered at the
 //!   stated frame rate (25 fps if none).
+//! - Options: `--crf` is checked against the encoder's own range, and an
+//!   option the encoder does not take (a `-x` typo) is an error naming it.
+//!   The encoder opens before the file is created, so a refused setting
+//!   leaves no file; a file whose header cannot be written is removed.
+//! - Finishing: before the trailer, the copied streams' packets up to the
+//!   end of the last frame written are copied (see the parent module), so a
+//!   run stopped early keeps its audio.
 //! - Colour primaries, transfer, matrix and range, the frame rate and the
 //!   sample aspect ratio are copied from the input's [`VideoTags`].
 
 use std::sync::Arc;
 
+use ff::Rescale;
 use ff::format::Pixel;
 use ff::media::Type;
 use ff::software::scaling;
@@ -47,12 +58,14 @@ pub struct FfmpegSink {
     out_index: usize,
     enc_tb: ff::Rational,
     out_tb: ff::Rational,
-    /// True if frames' pts are in `enc_tb` (the input had a time base).
-    use_pts: bool,
+    /// The time base of the frames' pts, if they have one (not Y4M input).
+    in_tb: Option<ff::Rational>,
+    /// Ticks of one frame in `enc_tb` (at least 1).
+    frame_ticks: i64,
+    /// The last pts sent to the encoder, in `enc_tb`.
     last_pts: Option<i64>,
     enc_format: Pixel,
     scaler: Option<Scaler>,
-    converted: AvFrame,
     colour: (
         ff::color::Primaries,
         ff::color::TransferCharacteristic,
@@ -117,6 +130,177 @@ fn rational(r: Option<(i32, i32)>) -> Option<ff::Rational> {
     r.map(|(n, d)| ff::Rational::new(n, d))
 }
 
+/// The muxer FFmpeg picks for `path` by its name (what
+/// `ff::format::output` picks), found without creating the file.
+fn guess_format(path: &str) -> Result<ff::format::Output> {
+    let name = std::ffi::CString::new(path)
+        .map_err(|_| Error::InvalidArgument(format!("{path:?}: a path cannot hold a NUL byte")))?;
+    // SAFETY: av_guess_format reads the NUL-terminated name and returns a
+    // pointer into FFmpeg's static table of muxers, or null.
+    let format =
+        unsafe { ff::ffi::av_guess_format(std::ptr::null(), name.as_ptr(), std::ptr::null()) };
+    if format.is_null() {
+        return Err(Error::Unsupported(format!(
+            "{path}: FFmpeg knows no container for this file name's extension"
+        )));
+    }
+    // SAFETY: a non-null muxer from FFmpeg's static table, which the
+    // wrapper only reads.
+    Ok(unsafe { ff::format::Output::wrap(format as *mut _) })
+}
+
+/// The highest CRF of encoders whose "crf" option states no useful maximum
+/// (libx264 and libx265 declare FLT_MAX and clamp to 51 silently).
+fn crf_library_max(name: &str) -> Option<f64> {
+    matches!(name, "libx264" | "libx264rgb" | "libx265").then_some(51.0)
+}
+
+/// Checks `--crf` against the range of the encoder's "crf" option.
+fn check_crf(codec: ff::Codec, crf: u32) -> Result<()> {
+    let name = codec.name().to_string();
+    let key = c"crf";
+    // SAFETY: `codec` is one of FFmpeg's static encoders; its priv_class,
+    // when there is one, is static too. AV_OPT_SEARCH_FAKE_OBJ makes
+    // av_opt_find take a pointer to the AVClass pointer instead of an
+    // object, and it only reads the class's option table.
+    let option = unsafe {
+        let class = (*codec.as_ptr()).priv_class;
+        if class.is_null() {
+            std::ptr::null()
+        } else {
+            let mut class_ptr = class;
+            ff::ffi::av_opt_find(
+                (&mut class_ptr as *mut *const ff::ffi::AVClass).cast(),
+                key.as_ptr(),
+                std::ptr::null(),
+                0,
+                ff::ffi::AV_OPT_SEARCH_FAKE_OBJ,
+            )
+        }
+    };
+    if option.is_null() {
+        return Err(Error::InvalidArgument(format!(
+            "--crf: the {name} encoder has no CRF (constant rate factor) option"
+        )));
+    }
+    // SAFETY: non-null, into the static option table.
+    let (min, mut max) = unsafe { ((*option).min, (*option).max) };
+    if max >= f32::MAX as f64 {
+        max = crf_library_max(&name).unwrap_or(max);
+    }
+    let min = min.max(0.0);
+    if (crf as f64) < min || crf as f64 > max {
+        return Err(Error::InvalidArgument(format!(
+            "--crf {crf} is out of range for {name} ({min}..={max})"
+        )));
+    }
+    Ok(())
+}
+
+/// 1/frame rate (ffmpeg's encoder time base), 1/25 without a rate.
+fn rate_time_base(rate: Option<ff::Rational>) -> ff::Rational {
+    rate.map_or(ff::Rational::new(1, 25), |r| r.invert().reduce())
+}
+
+/// The encoder's time base: the input's, so that the output keeps its
+/// (also variable) timing, unless the codec cannot take it; then, and
+/// without an input time base, the frame rate's.
+fn encoder_time_base(
+    codec: ff::codec::Id,
+    input: Option<ff::Rational>,
+    rate: Option<ff::Rational>,
+) -> ff::Rational {
+    match input {
+        // MPEG-4 Part 2 counts time in 16 bits.
+        Some(tb) if codec == ff::codec::Id::MPEG4 && tb.denominator() > 65535 => match rate {
+            Some(_) => rate_time_base(rate),
+            None => tb.reduce_with_limit(65535).unwrap_or_else(|r| r),
+        },
+        Some(tb) => tb,
+        None => rate_time_base(rate),
+    }
+}
+
+/// What the encoder is opened with.
+struct EncoderSetup {
+    codec: ff::Codec,
+    width: u32,
+    height: u32,
+    format: Pixel,
+    rate: Option<ff::Rational>,
+    sample_aspect: Option<ff::Rational>,
+    colour: (
+        ff::color::Primaries,
+        ff::color::TransferCharacteristic,
+        ff::color::Space,
+        ff::color::Range,
+    ),
+    global_header: bool,
+    options: Vec<(String, String)>,
+}
+
+impl EncoderSetup {
+    /// Opens the encoder with time base `tb`. Returns it and the option
+    /// keys it did not take.
+    fn open(
+        &self,
+        tb: ff::Rational,
+    ) -> std::result::Result<(ff::encoder::Video, Vec<String>), ff::Error> {
+        let mut enc = ff::codec::context::Context::new_with_codec(self.codec)
+            .encoder()
+            .video()?;
+        enc.set_width(self.width);
+        enc.set_height(self.height);
+        enc.set_format(self.format);
+        enc.set_time_base(tb);
+        enc.set_frame_rate(self.rate);
+        if let Some(sar) = self.sample_aspect {
+            enc.set_aspect_ratio(sar);
+        }
+        enc.set_color_primaries(self.colour.0);
+        enc.set_color_transfer_characteristic(self.colour.1);
+        enc.set_colorspace(self.colour.2);
+        enc.set_color_range(self.colour.3);
+        if self.global_header {
+            enc.set_flags(ff::codec::Flags::GLOBAL_HEADER);
+        }
+        let mut opts = ff::Dictionary::new();
+        for (k, v) in &self.options {
+            opts.set(k, v);
+        }
+        // ffmpeg-next's open_with drops the dictionary avcodec_open2 leaves
+        // the options it did not take in; open it here to read them.
+        // SAFETY: `enc` owns a context allocated for `self.codec`; the
+        // dictionary is disowned to FFmpeg for the call and owned again
+        // after it (avcodec_open2 replaces it with the leftovers).
+        let (res, left) = unsafe {
+            let mut raw = opts.disown();
+            let res = ff::ffi::avcodec_open2(enc.as_mut_ptr(), self.codec.as_ptr(), &mut raw);
+            (res, ff::Dictionary::own(raw))
+        };
+        if res < 0 {
+            return Err(ff::Error::from(res));
+        }
+        let unused = left.iter().map(|(k, _)| k.to_string()).collect();
+        Ok((ff::codec::encoder::video::Encoder(enc), unused))
+    }
+}
+
+/// The error for options the encoder did not take (ffmpeg's "Option ... not
+/// found"), naming where they came from.
+fn unused_options_error(codec: &str, unused: &[String], encode: &EncodeOptions) -> Error {
+    if encode.crf.is_some() && unused.iter().any(|k| k == "crf") {
+        return Error::InvalidArgument(format!(
+            "--crf: the {codec} encoder has no CRF (constant rate factor) option"
+        ));
+    }
+    let names: Vec<String> = unused.iter().map(|k| format!("{k:?}")).collect();
+    Error::InvalidArgument(format!(
+        "-x: the {codec} encoder has no option {} (`ffmpeg -h encoder={codec}` lists them)",
+        names.join(", ")
+    ))
+}
+
 impl FfmpegSink {
     /// Creates `path` for the stream `info` with no copied streams.
     pub fn create(path: &str, info: &StreamInfo, encode: &EncodeOptions) -> Result<Self> {
@@ -127,10 +311,12 @@ impl FfmpegSink {
         self.muxer.clone()
     }
 
-    /// Creates `path`, opens the encoder, adds the streams of `copy_from`
-    /// (the input and its video stream's index) that the container can hold,
-    /// its chapters and metadata, and writes the header. Returns the sink and
-    /// the routes of the copied streams (input index, route).
+    /// Opens the encoder, then creates `path`, adds the streams of
+    /// `copy_from` (the input and its video stream's index) that the
+    /// container can hold, its chapters and metadata, and writes the header.
+    /// Returns the sink and the routes of the copied streams (input index,
+    /// route). Nothing is created when the encoder cannot open, and a file
+    /// this created is removed if a later step fails.
     pub(crate) fn create_with(
         path: &str,
         info: &StreamInfo,
@@ -138,13 +324,8 @@ impl FfmpegSink {
         copy_from: Option<(&ff::format::context::Input, usize)>,
     ) -> Result<(Self, Vec<(usize, CopyRoute)>)> {
         init()?;
-        let mut octx = ff::format::output(path).map_err(|e| match e {
-            ff::Error::Other { errno } if errno == libc_einval() => Error::Unsupported(format!(
-                "{path}: FFmpeg knows no container for this file name's extension"
-            )),
-            e => av_error(format!("cannot create {path}"), e),
-        })?;
-        let container = octx.format().name().to_string();
+        let format = guess_format(path)?;
+        let container = format.name().to_string();
         let codec = match encode.codec.as_deref().or(default_codec_name(&container)) {
             Some(name) => ff::encoder::find_by_name(name).ok_or_else(|| {
                 Error::Unsupported(format!(
@@ -152,7 +333,7 @@ impl FfmpegSink {
                 ))
             })?,
             None => {
-                let id = octx.format().codec(path, Type::Video);
+                let id = format.codec(path, Type::Video);
                 ff::encoder::find(id).ok_or_else(|| {
                     Error::Unsupported(format!(
                         "{path}: no video encoder for the {container} container; name one with --codec"
@@ -181,14 +362,14 @@ impl FfmpegSink {
                  and height; use an even --scale, or --codec ffv1 (any size)"
             )));
         }
+        if let Some(crf) = encode.crf {
+            check_crf(codec, crf)?;
+        }
 
-        let use_pts = info.tags.time_base.is_some();
+        let in_tb = rational(info.tags.time_base);
         let rate = info
             .frame_rate
             .map(|(n, d)| ff::Rational::new(n as i32, d as i32));
-        let enc_tb = rational(info.tags.time_base)
-            .or(rate.map(|r| r.invert()))
-            .unwrap_or(ff::Rational::new(1, 25));
         let colour = (
             info.tags
                 .primaries
@@ -209,180 +390,90 @@ impl FfmpegSink {
                 _ => ff::color::Range::Unspecified,
             },
         );
-
-        let mut enc = ff::codec::context::Context::new_with_codec(codec)
-            .encoder()
-            .video()
-            .map_err(|e| av_error(format!("cannot set up {codec_name}"), e))?;
-        enc.set_width(w);
-        enc.set_height(h);
-        enc.set_format(enc_format);
-        enc.set_time_base(enc_tb);
-        enc.set_frame_rate(rate);
-        if let Some((n, d)) = info.tags.sample_aspect {
-            enc.set_aspect_ratio(ff::Rational::new(n, d));
-        }
-        enc.set_color_primaries(colour.0);
-        enc.set_color_transfer_characteristic(colour.1);
-        enc.set_colorspace(colour.2);
-        enc.set_color_range(colour.3);
-        if octx
-            .format()
-            .flags()
-            .contains(ff::format::Flags::GLOBAL_HEADER)
-        {
-            enc.set_flags(ff::codec::Flags::GLOBAL_HEADER);
-        }
-        let mut opts = ff::Dictionary::new();
+        let mut opts = Vec::new();
         if let Some(crf) = encode.crf {
-            opts.set("crf", &crf.to_string());
+            opts.push(("crf".to_string(), crf.to_string()));
         } else if is_crf_codec(&codec_name) {
-            opts.set("crf", &DEFAULT_CRF.to_string());
+            opts.push(("crf".to_string(), DEFAULT_CRF.to_string()));
         }
         if is_crf_codec(&codec_name) {
-            opts.set("preset", DEFAULT_PRESET);
+            opts.push(("preset".to_string(), DEFAULT_PRESET.to_string()));
         }
-        for (k, v) in &encode.options {
-            opts.set(k, v);
-        }
-        let encoder = enc.open_with(opts).map_err(|e| {
+        opts.extend(encode.options.iter().cloned());
+        let setup = EncoderSetup {
+            codec,
+            width: w,
+            height: h,
+            format: enc_format,
+            rate,
+            sample_aspect: rational(info.tags.sample_aspect),
+            colour,
+            global_header: format.flags().contains(ff::format::Flags::GLOBAL_HEADER),
+            options: opts,
+        };
+        let opened = setup.open(encoder_time_base(codec.id(), in_tb, rate));
+        let (encoder, unused) = opened.map_err(|e| {
+            let mut given = Vec::new();
+            if encode.crf.is_some() {
+                given.push("--crf");
+            }
+            if !encode.options.is_empty() {
+                given.push("-x");
+            }
+            let hint = if given.is_empty() {
+                String::new()
+            } else {
+                format!(" (check the {} options)", given.join(" and "))
+            };
             av_error(
-                format!(
-                    "cannot open the {codec_name} encoder for {w}x{h} {enc_format:?} \
-                     (check --crf and -x options)"
-                ),
+                format!("cannot open the {codec_name} encoder for {w}x{h} {enc_format:?}{hint}"),
                 e,
             )
         })?;
+        if !unused.is_empty() {
+            return Err(unused_options_error(&codec_name, &unused, encode));
+        }
+        let enc_tb = encoder.time_base();
 
-        // Streams in the input's order, the video where it was.
-        let mut out_index = 0;
-        let mut routes = Vec::new();
-        let add_video = |octx: &mut ff::format::context::Output,
-                         meta: Option<ff::Dictionary>|
-         -> Result<usize> {
-            let mut ost = octx
-                .add_stream(codec)
-                .map_err(|e| av_error(format!("{path}: cannot add the video stream"), e))?;
-            ost.set_parameters(&encoder);
-            ost.set_time_base(enc_tb);
-            if let Some(r) = rate {
-                ost.set_avg_frame_rate(r);
+        let mut octx = ff::format::output(path).map_err(|e| match e {
+            ff::Error::Other { errno } if errno == libc_einval() => Error::Unsupported(format!(
+                "{path}: FFmpeg knows no container for this file name's extension"
+            )),
+            e => av_error(format!("cannot create {path}"), e),
+        })?;
+        match add_streams(&mut octx, path, codec, &encoder, enc_tb, rate, copy_from) {
+            Ok((out_index, routes)) => {
+                let out_tb = octx
+                    .stream(out_index)
+                    .map(|s| s.time_base())
+                    .unwrap_or(enc_tb);
+                let sink = FfmpegSink {
+                    muxer: SharedMuxer::new(octx),
+                    enc_tb,
+                    in_tb,
+                    frame_ticks: rate.map_or(1, |r| 1i64.rescale(r.invert(), enc_tb).max(1)),
+                    encoder,
+                    path: path.to_string(),
+                    info: info.clone(),
+                    out_index,
+                    out_tb,
+                    last_pts: None,
+                    enc_format,
+                    scaler: None,
+                    colour,
+                    finished: false,
+                };
+                Ok((sink, routes))
             }
-            if let Some(m) = meta {
-                ost.set_metadata(m);
-            }
-            Ok(ost.index())
-        };
-        match copy_from {
-            None => out_index = add_video(&mut octx, None)?,
-            Some((ictx, video)) => {
-                for ist in ictx.streams() {
-                    let i = ist.index();
-                    if i == video {
-                        let mut meta = ist.metadata().to_owned();
-                        // Describes the old encode, not ours.
-                        for k in [
-                            "encoder",
-                            "BPS",
-                            "DURATION",
-                            "NUMBER_OF_FRAMES",
-                            "NUMBER_OF_BYTES",
-                        ] {
-                            if meta.get(k).is_some() {
-                                meta = strip(meta, k);
-                            }
-                        }
-                        out_index = add_video(&mut octx, Some(meta))?;
-                        continue;
-                    }
-                    let par = ist.parameters();
-                    if !matches!(
-                        par.medium(),
-                        Type::Audio | Type::Subtitle | Type::Data | Type::Attachment
-                    ) {
-                        continue;
-                    }
-                    // SAFETY: `octx.format()` wraps the muxer's static
-                    // AVOutputFormat; the query reads it and nothing else.
-                    let fits = unsafe {
-                        ff::ffi::avformat_query_codec(
-                            octx.format().as_ptr(),
-                            par.id().into(),
-                            ff::ffi::FF_COMPLIANCE_NORMAL,
-                        )
-                    };
-                    if fits == 0 || (fits < 0 && par.medium() == Type::Data) {
-                        eprintln!(
-                            "flowsr: warning: the {container} container cannot hold input stream \
-                             {i} ({:?} {:?}); it is not copied",
-                            par.medium(),
-                            par.id()
-                        );
-                        continue;
-                    }
-                    let mut ost = octx
-                        .add_stream(ff::encoder::find(ff::codec::Id::None))
-                        .map_err(|e| av_error(format!("{path}: cannot add stream {i}"), e))?;
-                    ost.set_parameters(par);
-                    ost.set_time_base(ist.time_base());
-                    ost.set_metadata(ist.metadata().to_owned());
-                    let disposition = ist.disposition().bits();
-                    // SAFETY: `ost` points at a stream the muxer owns; the
-                    // codec tag and disposition are plain integers. A zero
-                    // tag lets the muxer pick its own for the codec.
-                    unsafe {
-                        (*(*ost.as_mut_ptr()).codecpar).codec_tag = 0;
-                        (*ost.as_mut_ptr()).disposition = disposition;
-                    }
-                    routes.push((
-                        i,
-                        CopyRoute {
-                            out_index: ost.index(),
-                            in_tb: ist.time_base(),
-                            out_tb: ist.time_base(),
-                        },
-                    ));
+            Err(e) => {
+                // Close the file, then remove it: it holds no video.
+                drop(octx);
+                if std::fs::symlink_metadata(path).is_ok_and(|m| m.is_file()) {
+                    let _ = std::fs::remove_file(path);
                 }
-                octx.set_metadata(ictx.metadata().to_owned());
-                for ch in ictx.chapters() {
-                    let title = ch.metadata().get("title").unwrap_or("").to_string();
-                    let mut out = octx
-                        .add_chapter(ch.id(), ch.time_base(), ch.start(), ch.end(), &title)
-                        .map_err(|e| av_error(format!("{path}: cannot add a chapter"), e))?;
-                    for (k, v) in ch.metadata().iter() {
-                        out.set_metadata(k, v);
-                    }
-                }
+                Err(e)
             }
         }
-        octx.write_header()
-            .map_err(|e| av_error(format!("cannot write the header of {path}"), e))?;
-        // write_header may have changed the time bases.
-        let tb_of = |octx: &ff::format::context::Output, i: usize| {
-            octx.stream(i).map(|s| s.time_base()).unwrap_or(enc_tb)
-        };
-        let out_tb = tb_of(&octx, out_index);
-        for (_, r) in routes.iter_mut() {
-            r.out_tb = tb_of(&octx, r.out_index);
-        }
-        let sink = FfmpegSink {
-            muxer: SharedMuxer::new(octx),
-            enc_tb: encoder.time_base(),
-            encoder,
-            path: path.to_string(),
-            info: info.clone(),
-            out_index,
-            out_tb,
-            use_pts,
-            last_pts: None,
-            enc_format,
-            scaler: None,
-            converted: AvFrame::empty(),
-            colour,
-            finished: false,
-        };
-        Ok((sink, routes))
     }
 
     fn drain(&mut self) -> Result<()> {
@@ -407,6 +498,129 @@ impl FfmpegSink {
     }
 }
 
+/// Adds the video stream and the copied ones to `octx` and writes the
+/// header. Returns the video's output index and the copy routes.
+fn add_streams(
+    octx: &mut ff::format::context::Output,
+    path: &str,
+    codec: ff::Codec,
+    encoder: &ff::encoder::Video,
+    enc_tb: ff::Rational,
+    rate: Option<ff::Rational>,
+    copy_from: Option<(&ff::format::context::Input, usize)>,
+) -> Result<(usize, Vec<(usize, CopyRoute)>)> {
+    let container = octx.format().name().to_string();
+    // Streams in the input's order, the video where it was.
+    let mut out_index = 0;
+    let mut routes = Vec::new();
+    let add_video =
+        |octx: &mut ff::format::context::Output, meta: Option<ff::Dictionary>| -> Result<usize> {
+            let mut ost = octx
+                .add_stream(codec)
+                .map_err(|e| av_error(format!("{path}: cannot add the video stream"), e))?;
+            ost.set_parameters(encoder);
+            ost.set_time_base(enc_tb);
+            if let Some(r) = rate {
+                ost.set_avg_frame_rate(r);
+            }
+            if let Some(m) = meta {
+                ost.set_metadata(m);
+            }
+            Ok(ost.index())
+        };
+    match copy_from {
+        None => out_index = add_video(octx, None)?,
+        Some((ictx, video)) => {
+            for ist in ictx.streams() {
+                let i = ist.index();
+                if i == video {
+                    let mut meta = ist.metadata().to_owned();
+                    // Describes the old encode, not ours.
+                    for k in [
+                        "encoder",
+                        "BPS",
+                        "DURATION",
+                        "NUMBER_OF_FRAMES",
+                        "NUMBER_OF_BYTES",
+                    ] {
+                        if meta.get(k).is_some() {
+                            meta = strip(meta, k);
+                        }
+                    }
+                    out_index = add_video(octx, Some(meta))?;
+                    continue;
+                }
+                let par = ist.parameters();
+                if !matches!(
+                    par.medium(),
+                    Type::Audio | Type::Subtitle | Type::Data | Type::Attachment
+                ) {
+                    continue;
+                }
+                // SAFETY: `octx.format()` wraps the muxer's static
+                // AVOutputFormat; the query reads it and nothing else.
+                let fits = unsafe {
+                    ff::ffi::avformat_query_codec(
+                        octx.format().as_ptr(),
+                        par.id().into(),
+                        ff::ffi::FF_COMPLIANCE_NORMAL,
+                    )
+                };
+                if fits == 0 || (fits < 0 && par.medium() == Type::Data) {
+                    eprintln!(
+                        "flowsr: warning: the {container} container cannot hold input stream \
+                             {i} ({:?} {:?}); it is not copied",
+                        par.medium(),
+                        par.id()
+                    );
+                    continue;
+                }
+                let audio = par.medium() == Type::Audio;
+                let mut ost = octx
+                    .add_stream(ff::encoder::find(ff::codec::Id::None))
+                    .map_err(|e| av_error(format!("{path}: cannot add stream {i}"), e))?;
+                ost.set_parameters(par);
+                ost.set_time_base(ist.time_base());
+                ost.set_metadata(ist.metadata().to_owned());
+                let disposition = ist.disposition().bits();
+                // SAFETY: `ost` points at a stream the muxer owns; the
+                // codec tag and disposition are plain integers. A zero
+                // tag lets the muxer pick its own for the codec.
+                unsafe {
+                    (*(*ost.as_mut_ptr()).codecpar).codec_tag = 0;
+                    (*ost.as_mut_ptr()).disposition = disposition;
+                }
+                routes.push((
+                    i,
+                    CopyRoute {
+                        out_index: ost.index(),
+                        in_tb: ist.time_base(),
+                        out_tb: ist.time_base(),
+                        audio,
+                    },
+                ));
+            }
+            octx.set_metadata(ictx.metadata().to_owned());
+            for ch in ictx.chapters() {
+                let title = ch.metadata().get("title").unwrap_or("").to_string();
+                let mut out = octx
+                    .add_chapter(ch.id(), ch.time_base(), ch.start(), ch.end(), &title)
+                    .map_err(|e| av_error(format!("{path}: cannot add a chapter"), e))?;
+                for (k, v) in ch.metadata().iter() {
+                    out.set_metadata(k, v);
+                }
+            }
+        }
+    }
+    octx.write_header()
+        .map_err(|e| av_error(format!("cannot write the header of {path}"), e))?;
+    // write_header may have changed the time bases.
+    for (_, r) in routes.iter_mut() {
+        r.out_tb = octx.stream(r.out_index).map_or(r.in_tb, |s| s.time_base());
+    }
+    Ok((out_index, routes))
+}
+
 fn strip(meta: ff::Dictionary<'static>, key: &str) -> ff::Dictionary<'static> {
     let mut out = ff::Dictionary::new();
     for (k, v) in meta.iter() {
@@ -425,12 +639,13 @@ impl Sink for FfmpegSink {
     fn write_frame(&mut self, frame: &Frame) -> Result<()> {
         self.info.check_frame(frame)?;
         let mut av = from_frame(frame)?;
-        let pts = match frame.meta.pts {
-            Some(p) if self.use_pts => p,
-            _ => frame.meta.index as i64,
+        let pts = match (frame.meta.pts, self.in_tb) {
+            (Some(p), Some(tb)) => p.rescale(tb, self.enc_tb),
+            _ => frame.meta.index as i64 * self.frame_ticks,
         };
         // Encoders need increasing pts; the sources guarantee them, this
-        // keeps a misbehaving one from failing the encode.
+        // keeps a misbehaving one (or a coarser time base) from failing the
+        // encode.
         let pts = match self.last_pts {
             Some(l) if pts <= l => l + 1,
             _ => pts,
@@ -450,11 +665,15 @@ impl Sink for FfmpegSink {
                 .map_err(|e| av_error(format!("cannot convert to {:?}", self.enc_format), e))?;
                 self.scaler = Some(Scaler(s));
             }
+            // A new frame each time: the encoder may still hold the last
+            // one (a reference, for B-frames), and swscale refuses an output
+            // frame of another format.
+            let mut converted = AvFrame::empty();
             if let Some(s) = self.scaler.as_mut() {
-                s.0.run(&av, &mut self.converted)
+                s.0.run(&av, &mut converted)
                     .map_err(|e| av_error(format!("cannot convert to {:?}", self.enc_format), e))?;
             }
-            std::mem::swap(&mut av, &mut self.converted);
+            av = converted;
         }
         av.set_pts(Some(pts));
         av.set_color_primaries(self.colour.0);
@@ -479,7 +698,12 @@ impl Sink for FfmpegSink {
             .send_eof()
             .map_err(|e| av_error(format!("{}: cannot flush the encoder", self.path), e))?;
         self.drain()?;
-        let mut m = self.muxer.lock();
+        // The copied streams up to the end of the last frame written, if the
+        // source stopped before reading them (a stop, or audio stored after
+        // its video).
+        let end = self.last_pts.map_or(0, |p| p + self.frame_ticks);
+        let mut m = self.muxer.wait_for_source();
+        m.copy_rest(end, self.enc_tb)?;
         m.finished = true;
         m.octx
             .write_trailer()
