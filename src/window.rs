@@ -147,11 +147,7 @@ impl Window {
                 "window is full: pop before pushing more".into(),
             ));
         }
-        let last = self
-            .pending
-            .back()
-            .map(|e| &e.frame)
-            .or(self.prev.as_ref());
+        let last = self.pending.back().map(|e| &e.frame).or(self.prev.as_ref());
         let repeat = last.is_some_and(|l| self.repeats.matches(l, &frame));
         self.pending.push_back(Entry {
             frame: Arc::new(frame),
@@ -315,11 +311,12 @@ mod tests {
         // Off: the next frame, as always.
         let off = run_values(Repeats::Off, &vals);
         assert!(off.iter().all(|&(_, c, n)| n == (c < 6).then_some(c + 1)));
-        // Exact ignores a one-code change; near takes it as a repeat (one
-        // sample differing by a code is far below half a code RMS).
-        let vals = [1.0, 2.0, 9.0];
+        // Exact ignores a change of 0.4 codes; near takes it as a repeat
+        // (below half a code RMS), but not a change of one code.
+        let vals = [1.0, 1.4, 9.0];
         assert_eq!(run_values(Repeats::Exact, &vals)[0], (None, 0, Some(1)));
         assert_eq!(run_values(Repeats::Near, &vals)[0], (None, 0, Some(2)));
+        assert_eq!(run_values(Repeats::Near, &[1.0, 2.0])[0], (None, 0, Some(1)));
     }
 
     #[test]

@@ -416,7 +416,7 @@ fn start_and_frames_select_part_of_the_input() {
 #[test]
 fn an_empty_pipe_names_the_upstream_command() {
     let o = run(&["-", "-"], &[]);
-    assert_clean_failure(&o, "standard input is empty");
+    assert_clean_failure(&o, "nothing came on standard input");
     assert!(stderr(&o).contains("produced no output"), "{}", stderr(&o));
 }
 

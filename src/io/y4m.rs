@@ -270,9 +270,9 @@ impl Y4mReader {
         let mut reader = Self::new(input, limits).map_err(|e| match e {
             Error::Y4mHeader(m) if path != "-" => Error::Y4mHeader(format!("{path}: {m}")),
             Error::Y4mHeader(m) if m == EMPTY => Error::Y4mHeader(
-                "standard input is empty: the command piping into flowsr produced no \
-                 output (check its messages; with ffmpeg, \
-                 `-pix_fmt yuv420p -f yuv4mpegpipe -`)"
+                "the input is empty: nothing came on standard input, so the command \
+                 piping into flowsr produced no output (check its messages; with \
+                 ffmpeg, `-pix_fmt yuv420p -f yuv4mpegpipe -`)"
                     .into(),
             ),
             e => e,
