@@ -316,7 +316,10 @@ mod tests {
         let vals = [1.0, 1.4, 9.0];
         assert_eq!(run_values(Repeats::Exact, &vals)[0], (None, 0, Some(1)));
         assert_eq!(run_values(Repeats::Near, &vals)[0], (None, 0, Some(2)));
-        assert_eq!(run_values(Repeats::Near, &[1.0, 2.0])[0], (None, 0, Some(1)));
+        assert_eq!(
+            run_values(Repeats::Near, &[1.0, 2.0])[0],
+            (None, 0, Some(1))
+        );
     }
 
     #[test]
