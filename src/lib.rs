@@ -58,7 +58,9 @@ pub mod io;
 pub mod metrics;
 pub mod observe;
 pub mod pipeline;
+pub mod presets;
 pub mod reconstruct;
+pub mod strategy;
 pub mod warp;
 pub mod window;
 

@@ -30,13 +30,17 @@ impl std::str::FromStr for Fusion {
     }
 }
 
-/// Scale (codes at 8 bit) of the robust fusion's similarity weight.
-const ROBUST_SIGMA: f32 = 8.0;
-
 /// Fuses `cur` with `others` (estimate, confidence in `[0, 1]`); the
-/// current frame always has weight 1. `peak` is the depth's largest code.
-pub fn fuse(cur: &Plane, others: &[(Plane, Plane)], mode: Fusion, peak: f32) -> Plane {
-    let sigma = ROBUST_SIGMA * peak / 255.0;
+/// current frame always has weight 1. `peak` is the depth's largest code;
+/// `robust_sigma` (codes at 8 bit) scales the robust similarity weight.
+pub fn fuse(
+    cur: &Plane,
+    others: &[(Plane, Plane)],
+    mode: Fusion,
+    peak: f32,
+    robust_sigma: f32,
+) -> Plane {
+    let sigma = robust_sigma * peak / 255.0;
     let k = 1.0 / (2.0 * sigma * sigma);
     Plane::from_fn(cur.width(), cur.height(), |x, y| {
         let c = cur.get(x, y);
@@ -89,6 +93,7 @@ mod tests {
                 &[(truth.clone(), ones.clone()), (truth.clone(), ones.clone())],
                 mode,
                 255.0,
+                8.0,
             );
             assert_eq!(f, truth, "{mode:?}");
         }
@@ -101,9 +106,9 @@ mod tests {
         let ghost = Plane::filled(1, 1, 200.0);
         let one = Plane::filled(1, 1, 1.0);
         let others = [(ok, one.clone()), (ghost, one.clone())];
-        let mean = fuse(&cur, &others, Fusion::Mean, 255.0).get(0, 0);
-        let median = fuse(&cur, &others, Fusion::Median, 255.0).get(0, 0);
-        let robust = fuse(&cur, &others, Fusion::Robust, 255.0).get(0, 0);
+        let mean = fuse(&cur, &others, Fusion::Mean, 255.0, 8.0).get(0, 0);
+        let median = fuse(&cur, &others, Fusion::Median, 255.0, 8.0).get(0, 0);
+        let robust = fuse(&cur, &others, Fusion::Robust, 255.0, 8.0).get(0, 0);
         assert!((mean - 134.666).abs() < 0.01);
         assert_eq!(median, 104.0);
         assert!(robust > 100.0 && robust < 104.0, "{robust}");
@@ -114,6 +119,7 @@ mod tests {
             &[(Plane::filled(1, 1, 7.0), zero)],
             Fusion::Mean,
             255.0,
+            8.0,
         );
         assert_eq!(f.get(0, 0), 100.0);
     }

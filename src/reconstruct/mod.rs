@@ -65,6 +65,13 @@ pub struct Params {
     pub dynamic: f32,
     /// Forward-backward tolerance (LR pixels) of the flow confidence.
     pub fb_sigma: f32,
+    /// Tolerance (unit range) of the photometric check in the flow
+    /// confidence.
+    pub photo_sigma: f32,
+    /// Scale (codes at 8 bit) of the robust fusion's similarity weight.
+    pub fusion_sigma: f32,
+    /// The flow solver of re-registration's antialiased views.
+    pub register_flow: Solver,
     /// A neighbour whose mean confidence falls below this is a scene cut.
     pub cut: f32,
     pub chroma: ChromaMode,
@@ -79,10 +86,6 @@ pub struct Params {
     /// Weight of the anchor to the single-frame interpolation (0: off).
     pub anchor: f32,
 }
-
-/// Tolerance of the photometric check in the flow confidence (unit range:
-/// about 15 codes at 8 bit, above the aliasing a correct match leaves).
-const PHOTO_SIGMA: f32 = 0.06;
 
 /// The state kept between frames.
 pub struct MultiFrame {
@@ -136,16 +139,11 @@ fn mean(p: &Plane) -> f32 {
 }
 
 /// Confidences of the flows `a -> b` (on `a`'s grid) and `b -> a` (on `b`'s).
-fn confidences(
-    a: &Plane,
-    b: &Plane,
-    a_to_b: &Flow,
-    b_to_a: &Flow,
-    fb_sigma: f32,
-) -> (Plane, Plane) {
+fn confidences(a: &Plane, b: &Plane, a_to_b: &Flow, b_to_a: &Flow, p: &Params) -> (Plane, Plane) {
+    let (fb, photo) = (p.fb_sigma, p.photo_sigma);
     (
-        consistency::confidence_photometric(a_to_b, b_to_a, a, b, fb_sigma, PHOTO_SIGMA),
-        consistency::confidence_photometric(b_to_a, a_to_b, b, a, fb_sigma, PHOTO_SIGMA),
+        consistency::confidence_photometric(a_to_b, b_to_a, a, b, fb, photo),
+        consistency::confidence_photometric(b_to_a, a_to_b, b, a, fb, photo),
     )
 }
 
@@ -180,7 +178,7 @@ fn resize_flow(f: &Flow, w: usize, h: usize) -> Flow {
     }
 }
 
-impl crate::engine::Reconstruct for MultiFrame {
+impl crate::strategy::Reconstruct for MultiFrame {
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
         let cur = &w.cur;
         let p = self.p;
@@ -206,7 +204,7 @@ impl crate::engine::Reconstruct for MultiFrame {
             _ => None,
         };
         let conf_pair = |a: &Plane, b: &Plane, a_to_b: &Flow, b_to_a: &Flow| {
-            confidences(a, b, a_to_b, b_to_a, p.fb_sigma)
+            confidences(a, b, a_to_b, b_to_a, &p)
         };
         if let (Some(prev), Some(pu), Some((to_cur, from_cur))) = (&w.prev, &prev_unit, prev_pair) {
             let (conf, conf_cur) = conf_pair(pu, &cur_unit, &to_cur, &from_cur);
@@ -309,22 +307,13 @@ impl MultiFrame {
             .clone();
         let obs = self.model(hw, hh, lw, lh);
         let view = |x: &Plane| flow::unit(&aa.degrade(x), max);
-        // The views are smooth: DIS needs one refinement warp there (dec x2,
-        // first 30 frames of the shared clips, fast: +0.99 dB mean over
-        // bicubic with one, +0.89 with two, +0.74 with four).
-        let solver = match p.flow {
-            Solver::Dis(d) => Solver::Dis(flow::dis::Params {
-                refine_outer: d.refine_outer.min(1),
-                ..d
-            }),
-            other => other,
-        };
+        let solver = p.register_flow;
         let b = view(&luma);
         let mut changed = false;
         let set = |this: &Self, n: &mut Neighbour, a: &Plane| {
             let (to_cur, from_cur) = this.flow_pair_with(solver, a, &b);
             let (to_cur, from_cur) = (resize_flow(&to_cur, lw, lh), resize_flow(&from_cur, lw, lh));
-            let (conf, conf_cur) = confidences(a, &b, &to_cur, &from_cur, p.fb_sigma);
+            let (conf, conf_cur) = confidences(a, &b, &to_cur, &from_cur, &p);
             n.conf = resize_conf(&conf, lw, lh);
             n.conf_cur = resize_conf(&conf_cur, lw, lh);
             n.to_cur = to_cur;
@@ -446,7 +435,7 @@ impl MultiFrame {
                         (back.apply(&interp(&n.frame.planes[pi])), c)
                     })
                     .collect();
-                fusion::fuse(&interp(y_cur), &others, mode, max)
+                fusion::fuse(&interp(y_cur), &others, mode, max, p.fusion_sigma)
             }
             (None, None) => interp(y_cur),
         };

@@ -1,0 +1,137 @@
+//! Every preset and tuned constant, each with the measurement that chose it.
+//!
+//! The reconstruction ([`crate::reconstruct`]) takes plain [`Params`] and
+//! knows no presets; this module maps a [`Preset`], the observation model
+//! and the user's [`Tuning`] overrides to them. A new constant belongs here,
+//! beside the figures that justify it.
+
+use crate::flow::{Solver, dis, variational};
+use crate::observe::Blur;
+use crate::reconstruct::{ChromaMode, Fusion, Params, Settings};
+
+/// Quality/speed trade-off chosen on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Preset {
+    Fast,
+    Balanced,
+    Quality,
+}
+
+/// Which flow solver a preset or the user picks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FlowChoice {
+    Variational,
+    Dis,
+}
+
+/// Overrides of single knobs of a preset; `None` keeps the preset's value.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Tuning {
+    pub flow: Option<FlowChoice>,
+    /// `Some(None)` disables fusion (start from the interpolated frame).
+    pub fusion: Option<Option<Fusion>>,
+    pub outer: Option<usize>,
+    pub cg: Option<usize>,
+    pub tv: Option<f32>,
+    pub robust: Option<f32>,
+    pub dynamic: Option<f32>,
+    pub neighbours: Option<bool>,
+    pub chroma: Option<ChromaMode>,
+    /// `Some(None)` turns deblurring off.
+    pub deblur: Option<Option<f32>>,
+    pub denoise: Option<Option<usize>>,
+    /// Re-registration passes of the next frame (0 turns re-registration off).
+    pub register: Option<usize>,
+    pub anchor: Option<f32>,
+}
+
+/// The multi-frame parameters of the preset, with the overrides applied.
+///
+/// All presets use DIS flow: on the shared clips (x2 `bi`, 10 frames)
+/// it matched or beat the variational solver in the reconstruction
+/// (vtest: 32.67 against 32.22 dB; its pedestrians are small, and the
+/// variational solver's median filtering and smoothness blur their
+/// motion) at a third of the time. `quality` refines each DIS level
+/// longer and solves longer; `--flow variational` is one flag away.
+pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Params {
+    let (mut outer, mut cg, mut refine) = match preset {
+        Preset::Fast => (2, 4, 2),
+        Preset::Balanced => (3, 5, 2),
+        Preset::Quality => (4, 8, 4),
+    };
+    // (tv, anchor, dynamic, robust, re-registration passes of the next frame)
+    let (mut tv, mut anchor, mut dynamic, mut robust, mut register) = (0.5, 0.0, 0.05, 6.0, 0);
+    if blur == Blur::None {
+        // Without blur the current frame pins its own samples exactly and
+        // longer solves only fit the neighbours' misregistration (dec,
+        // x2: quality's 4x8 lost 0.4 dB to fast's 2x4 on the shared clips),
+        // and so did longer flow refinement (4 warps: -0.15 dB).
+        (outer, cg, refine) = (outer.min(2), cg.min(4), refine.min(2));
+        // The LR frames alias, so their flow is biased: re-registration
+        // from HR estimates measured +0.34 dB (dec x2, fast, first 30
+        // frames of each shared clip, mean; +0.96 on carphone). With
+        // better motion a stronger dynamic prior pays (0.05 -> 0.25), less
+        // TV and a light anchor to bicubic keep static regions near
+        // bicubic's level (vtest), and a wider robust scale keeps more of
+        // the neighbours: these four together +0.15 dB. Passes of the
+        // next frame: 3 measured +0.02 dB over 1.
+        (tv, anchor, dynamic, robust) = (0.1, 0.03, 0.25, 12.0);
+        register = match preset {
+            Preset::Fast => 1,
+            Preset::Balanced => 2,
+            Preset::Quality => 3,
+        };
+    }
+    let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
+        FlowChoice::Variational => Solver::Variational(variational::Params::default()),
+        FlowChoice::Dis => Solver::Dis(dis::Params {
+            refine_outer: refine,
+            ..dis::Params::default()
+        }),
+    };
+    Params {
+        scale,
+        blur,
+        flow,
+        fusion: t.fusion.unwrap_or(Some(Fusion::Robust)),
+        solver: Settings {
+            outer: t.outer.unwrap_or(outer),
+            cg: t.cg.unwrap_or(cg),
+            tv: t.tv.unwrap_or(tv),
+            tv_eps: 1.0,
+            robust: t.robust.unwrap_or(robust),
+        },
+        neighbours: t.neighbours.unwrap_or(true),
+        dynamic: t.dynamic.unwrap_or(dynamic),
+        fb_sigma: 0.5,
+        // The photometric check of the flow confidence: about 15 codes at
+        // 8 bit, above the aliasing a correct match leaves.
+        photo_sigma: 0.06,
+        // The robust fusion's similarity scale, 8 codes at 8 bit (from the
+        // fusion's first version; the solver that follows sets the result).
+        fusion_sigma: 8.0,
+        // The views are smooth: DIS needs one refinement warp there (dec x2,
+        // first 30 frames of the shared clips, fast: +0.99 dB mean over
+        // bicubic with one, +0.89 with two, +0.74 with four).
+        register_flow: match flow {
+            Solver::Dis(d) => Solver::Dis(dis::Params {
+                refine_outer: d.refine_outer.min(1),
+                ..d
+            }),
+            other => other,
+        },
+        cut: 0.2,
+        // Motion-compensated chroma measured better (carphone, bi x2,
+        // balanced: U +0.19, V +0.65 dB over Lanczos) at about 1.5x the
+        // time, so the quality preset pays for it.
+        chroma: t.chroma.unwrap_or(if preset == Preset::Quality {
+            ChromaMode::Motion
+        } else {
+            ChromaMode::Lanczos
+        }),
+        deblur: t.deblur.unwrap_or(None),
+        denoise: t.denoise.unwrap_or(None),
+        register: Some(t.register.unwrap_or(register)).filter(|&n| n > 0),
+        anchor: t.anchor.unwrap_or(anchor),
+    }
+}
