@@ -6,8 +6,8 @@
 //! - [`wiener_deblur`] / [`Wiener`]: Wiener deconvolution with that
 //!   (separable) PSF, by FFT, with mirrored borders.
 //! - [`median_denoise`]: a (2r+1) x (2r+1) median filter.
-//! - [`parse_deblur`], [`parse_denoise`]: the CLI's `wiener[:K]` and
-//!   `median[:R]` option values.
+//! - [`DEFAULT_K`], [`DEFAULT_MEDIAN_RADIUS`], [`MAX_MEDIAN_RADIUS`]: the
+//!   defaults and bounds the CLI's `wiener[:K]` and `median[:R]` use.
 //!
 //! Samples are `f32` codes; outputs are not clamped (writers clamp).
 
@@ -18,7 +18,6 @@ use rayon::prelude::*;
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
-use crate::error::{Error, Result};
 use crate::frame::Plane;
 use crate::interp::kernel::keys;
 use crate::observe::Blur;
@@ -523,41 +522,6 @@ fn median_row(p: &Plane, y: usize, r: usize, out: &mut [f32], buf: &mut MedianRo
     }
 }
 
-/// Parses a deblur option: `wiener` (K = [`DEFAULT_K`]) or `wiener:K` with
-/// `0 < K <= 1`; returns K.
-pub fn parse_deblur(s: &str) -> Result<f32> {
-    let bad = || {
-        Error::InvalidArgument(format!(
-            "deblur {s:?}: expected wiener or wiener:K with 0 < K <= 1 (e.g. wiener:0.01)"
-        ))
-    };
-    match s {
-        "wiener" => Ok(DEFAULT_K),
-        _ => match s.strip_prefix("wiener:").map(str::parse::<f32>) {
-            Some(Ok(k)) if k > 0.0 && k <= 1.0 => Ok(k),
-            _ => Err(bad()),
-        },
-    }
-}
-
-/// Parses a denoise option: `median` (radius [`DEFAULT_MEDIAN_RADIUS`]) or
-/// `median:R` with `1 <= R <= 5`; returns the radius.
-pub fn parse_denoise(s: &str) -> Result<usize> {
-    let bad = || {
-        Error::InvalidArgument(format!(
-            "denoise {s:?}: expected median or median:R with R from 1 to {MAX_MEDIAN_RADIUS} \
-             (a (2R+1)x(2R+1) window)"
-        ))
-    };
-    match s {
-        "median" => Ok(DEFAULT_MEDIAN_RADIUS),
-        _ => match s.strip_prefix("median:").map(str::parse::<usize>) {
-            Some(Ok(r)) if (1..=MAX_MEDIAN_RADIUS).contains(&r) => Ok(r),
-            _ => Err(bad()),
-        },
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -894,52 +858,5 @@ mod tests {
         }
         assert_eq!(psf(Blur::Bicubic, 1), vec![1.0]);
         assert_eq!(psf(Blur::Box, 1), vec![1.0]);
-    }
-
-    #[test]
-    fn parse_deblur_cases() {
-        assert_eq!(parse_deblur("wiener").unwrap(), DEFAULT_K);
-        assert_eq!(parse_deblur("wiener:0.05").unwrap(), 0.05);
-        assert_eq!(parse_deblur("wiener:1").unwrap(), 1.0);
-        for bad in [
-            "",
-            "wiener:",
-            "wiener:0",
-            "wiener:-0.1",
-            "wiener:2",
-            "wiener:x",
-            "wiener:NaN",
-            "wiener:inf",
-            "Wiener",
-            "median",
-            "wiener0.1",
-        ] {
-            let e = parse_deblur(bad).unwrap_err();
-            assert!(matches!(e, Error::InvalidArgument(_)), "{bad}");
-            assert!(e.to_string().contains(&format!("{bad:?}")), "{bad}: {e}");
-        }
-    }
-
-    #[test]
-    fn parse_denoise_cases() {
-        assert_eq!(parse_denoise("median").unwrap(), 1);
-        assert_eq!(parse_denoise("median:1").unwrap(), 1);
-        assert_eq!(parse_denoise("median:5").unwrap(), 5);
-        for bad in [
-            "",
-            "median:",
-            "median:0",
-            "median:6",
-            "median:-1",
-            "median:1.5",
-            "median:x",
-            "Median",
-            "wiener",
-            "median1",
-        ] {
-            let e = parse_denoise(bad).unwrap_err();
-            assert!(matches!(e, Error::InvalidArgument(_)), "{bad}");
-            assert!(e.to_string().contains(&format!("{bad:?}")), "{bad}: {e}");
-        }
     }
 }

@@ -1,23 +1,16 @@
-//! The command line (binary only): argument parsing, progress, commands.
-
-use std::io::IsTerminal;
-use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-use std::time::Duration;
+//! The command line's arguments (clap): every flag and how it parses, and
+//! the conversions into the library's types.
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 
-use flowsr::engine::{Config, FlowChoice, Preset, Tuning};
-use flowsr::interp::{self, Method};
-use flowsr::io::trim::{Start, Trim};
-use flowsr::io::{self, StreamInfo};
+use flowsr::engine::{FlowChoice, Preset, Tuning};
+use flowsr::interp::Method;
+use flowsr::io::trim::Start;
 use flowsr::observe::Blur;
-use flowsr::pipeline::{self, Options};
+use flowsr::reconstruct::post::{DEFAULT_K, DEFAULT_MEDIAN_RADIUS, MAX_MEDIAN_RADIUS};
 use flowsr::reconstruct::{ChromaMode, Fusion};
 use flowsr::window::Repeats;
-use flowsr::{Error, Limits, Result, metrics};
+use flowsr::{Error, Result};
 
 /// Streaming video super-resolution.
 ///
@@ -189,28 +182,6 @@ fn parse_key_value(s: &str) -> std::result::Result<(String, String), String> {
     }
 }
 
-/// Opens the input and the output (the output before any work, so an
-/// unwritable path fails at once), with the video file options.
-fn open_io(
-    args: &UpscaleArgs,
-    input: &str,
-    output: &str,
-    limits: Limits,
-) -> Result<(Box<dyn io::Source>, Box<dyn io::Sink>)> {
-    let encode = io::EncodeOptions {
-        codec: args.codec.clone(),
-        crf: args.crf,
-        options: args.encoder_options.clone(),
-        copy_streams: !args.no_copy_streams,
-    };
-    let scale = args.scale;
-    let output_info = move |info: &StreamInfo| -> Result<StreamInfo> {
-        limits.check_output(info.width as u64, info.height as u64, scale as u64)?;
-        Ok(info.with_size(info.width * scale, info.height * scale))
-    };
-    io::open_pair(input, output, limits, &output_info, &encode)
-}
-
 /// The multi-frame SR knobs; each overrides the preset's value.
 #[derive(Args, Debug, Clone)]
 #[command(next_help_heading = "Super-resolution")]
@@ -259,10 +230,10 @@ pub struct SrArgs {
     pub chroma: Option<ChromaArg>,
     /// Wiener deconvolution of the result by the model's blur:
     /// wiener or wiener:K (noise-to-signal ratio, default 0.01).
-    #[arg(long, value_name = "wiener[:K]", value_parser = flowsr::reconstruct::post::parse_deblur)]
+    #[arg(long, value_name = "wiener[:K]", value_parser = parse_deblur)]
     pub deblur: Option<f32>,
     /// Median denoising of the result: median or median:R (radius 1..=5).
-    #[arg(long, value_name = "median[:R]", value_parser = flowsr::reconstruct::post::parse_denoise)]
+    #[arg(long, value_name = "median[:R]", value_parser = parse_denoise)]
     pub denoise: Option<usize>,
     /// Re-registration: measure the motion again between antialiased views
     /// of HR estimates (the previous output, the current estimate, N times a
@@ -406,345 +377,89 @@ impl From<InterpArg> for Method {
     }
 }
 
-/// Runs the parsed command line.
-pub fn run(cli: Cli) -> Result<()> {
-    match cli.command {
-        Some(Command::Metrics(m)) => run_metrics(&m),
-        Some(Command::Eval(e)) => run_eval(&e),
-        None => upscale(&cli.upscale),
-    }
-}
-
-fn upscale(args: &UpscaleArgs) -> Result<()> {
-    let (Some(input), Some(output)) = (args.input.as_deref(), args.output.as_deref()) else {
-        return Err(Error::InvalidArgument(
-            "an input and an output are needed".into(),
-        ));
+/// Parses a deblur option: `wiener` (K = [`DEFAULT_K`]) or `wiener:K` with
+/// `0 < K <= 1`; returns K.
+pub fn parse_deblur(s: &str) -> Result<f32> {
+    let bad = || {
+        Error::InvalidArgument(format!(
+            "deblur {s:?}: expected wiener or wiener:K with 0 < K <= 1 (e.g. wiener:0.01)"
+        ))
     };
-    interp::check_scale(args.scale)?;
-    let limits = Limits::default();
-    let config = Config {
-        preset: args.preset.into(),
-        interp: args.interp.map(Method::from),
-        blur: args.sr.blur,
-        tuning: args.sr.tuning(),
-        repeats: args.repeats.map(Repeats::from),
-        ..Config::new(args.scale)
-    };
-    let engine = config.engine()?;
-    let (source, mut sink) = open_io(args, input, output, limits)?;
-    let source: Box<dyn io::Source> = if args.start.is_some() || args.frames.is_some() {
-        let start = args.start.unwrap_or(Start::Frame(0));
-        match Trim::new(source, start, args.frames) {
-            Ok(t) => Box::new(t),
-            Err(e) => {
-                // Nothing was written: leave no output behind.
-                let _ = sink.finish();
-                remove_if_empty(output, 0);
-                return Err(e);
-            }
-        }
-    } else {
-        source
-    };
-    let in_info = source.info().clone();
-    let out_info = in_info.with_size(in_info.width * args.scale, in_info.height * args.scale);
-
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
-        .thread_name(|i| format!("flowsr-worker-{i}"))
-        .build()
-        .map_err(|e| {
-            Error::InvalidArgument(format!("cannot start {} threads: {e}", args.threads))
-        })?;
-    let progress = make_progress(args.quiet, &in_info);
-    let stop = stop_on_signals()?;
-    let outcome = pipeline::run(
-        source,
-        sink,
-        engine,
-        Options {
-            capacity: 2,
-            pool: Some(Arc::new(pool)),
-            stop: Some(stop),
+    match s {
+        "wiener" => Ok(DEFAULT_K),
+        _ => match s.strip_prefix("wiener:").map(str::parse::<f32>) {
+            Some(Ok(k)) if k > 0.0 && k <= 1.0 => Ok(k),
+            _ => Err(bad()),
         },
-        &mut |_| progress.inc(1),
-    );
-    progress.finish_and_clear();
-    let stats = outcome.stats;
-    if outcome.stopped && outcome.error.is_none() {
-        exit_stopped(stats.frames_written, output);
     }
-    match outcome.error {
-        None => {}
-        // The reader of our output went away: that is its choice, not an error.
-        Some(e) if e.is_broken_pipe() => return Ok(()),
-        Some(e) => {
-            remove_if_empty(output, stats.frames_written);
-            return Err(Error::InvalidArgument(format!(
-                "{}{}",
-                one_line(&e),
-                if stats.frames_written > 0 {
-                    format!(
-                        " ({} frames before it were written to {})",
-                        stats.frames_written,
-                        if output == "-" {
-                            "standard output"
-                        } else {
-                            output
-                        }
-                    )
-                } else {
-                    String::new()
-                }
-            )));
+}
+
+/// Parses a denoise option: `median` (radius [`DEFAULT_MEDIAN_RADIUS`]) or
+/// `median:R` with `1 <= R <= 5`; returns the radius.
+pub fn parse_denoise(s: &str) -> Result<usize> {
+    let bad = || {
+        Error::InvalidArgument(format!(
+            "denoise {s:?}: expected median or median:R with R from 1 to {MAX_MEDIAN_RADIUS} \
+             (a (2R+1)x(2R+1) window)"
+        ))
+    };
+    match s {
+        "median" => Ok(DEFAULT_MEDIAN_RADIUS),
+        _ => match s.strip_prefix("median:").map(str::parse::<usize>) {
+            Some(Ok(r)) if (1..=MAX_MEDIAN_RADIUS).contains(&r) => Ok(r),
+            _ => Err(bad()),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_deblur_cases() {
+        assert_eq!(parse_deblur("wiener").unwrap(), DEFAULT_K);
+        assert_eq!(parse_deblur("wiener:0.05").unwrap(), 0.05);
+        assert_eq!(parse_deblur("wiener:1").unwrap(), 1.0);
+        for bad in [
+            "",
+            "wiener:",
+            "wiener:0",
+            "wiener:-0.1",
+            "wiener:2",
+            "wiener:x",
+            "wiener:NaN",
+            "wiener:inf",
+            "Wiener",
+            "median",
+            "wiener0.1",
+        ] {
+            let e = parse_deblur(bad).unwrap_err();
+            assert!(matches!(e, Error::InvalidArgument(_)), "{bad}");
+            assert!(e.to_string().contains(&format!("{bad:?}")), "{bad}: {e}");
         }
     }
-    if !args.quiet {
-        let secs = stats.elapsed.as_secs_f64();
-        eprintln!(
-            "flowsr: {} frame{}, {}x{} -> {}x{}, {:.2} s ({:.1} fps)",
-            stats.frames_written,
-            if stats.frames_written == 1 { "" } else { "s" },
-            in_info.width,
-            in_info.height,
-            out_info.width,
-            out_info.height,
-            secs,
-            stats.frames_written as f64 / secs.max(1e-9)
-        );
-    }
-    Ok(())
-}
 
-/// The exit status after SIGINT or SIGTERM (128 + 2, as shells report ^C).
-const EXIT_STOPPED: i32 = 130;
-
-/// A flag set by the first SIGINT or SIGTERM; a second one exits at once
-/// with [`EXIT_STOPPED`], whatever is in flight.
-fn stop_on_signals() -> Result<Arc<AtomicBool>> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM] {
-        // The order matters: the exit is armed only once the flag is set.
-        signal_hook::flag::register_conditional_shutdown(sig, EXIT_STOPPED, stop.clone())
-            .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
-            .map_err(|e| Error::io("cannot install the signal handlers", e))?;
-    }
-    Ok(stop)
-}
-
-/// Ends a run stopped by a signal: the frames done were written and the
-/// output finished, so it is a valid stream of them.
-fn exit_stopped(frames: u64, output: &str) -> ! {
-    eprintln!(
-        "flowsr: stopped by a signal; {frames} frames were written to {}",
-        if output == "-" {
-            "standard output"
-        } else {
-            output
-        }
-    );
-    std::process::exit(EXIT_STOPPED)
-}
-
-/// After a failed run that wrote no frame, removes the Y4M or video file
-/// output (it holds only a header, which would pass for a valid empty
-/// video; image outputs remove their own first file). Outputs with frames
-/// are kept: they are a valid stream of the frames done. Only a regular
-/// file is removed, never a device such as /dev/full.
-fn remove_if_empty(output: &str, frames_written: u64) {
-    let regular = std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file());
-    let kind = io::kind_of(output).ok();
-    if frames_written == 0 && regular && matches!(kind, Some(io::Kind::Y4m | io::Kind::Video)) {
-        let _ = std::fs::remove_file(output);
-    }
-}
-
-/// An error and its `source()` chain on one line: `what: why: why`.
-pub fn one_line(e: &dyn std::error::Error) -> String {
-    let mut msg = e.to_string();
-    let mut cause = e.source();
-    while let Some(c) = cause {
-        msg.push_str(&format!(": {c}"));
-        cause = c.source();
-    }
-    msg
-}
-
-fn make_progress(quiet: bool, info: &StreamInfo) -> ProgressBar {
-    if quiet || !std::io::stderr().is_terminal() {
-        return ProgressBar::hidden();
-    }
-    // Frames per second to one decimal (indicatif's {per_sec} shows four).
-    let fps = |state: &ProgressState, w: &mut dyn std::fmt::Write| {
-        let _ = write!(w, "{:.1} fps", state.per_sec());
-    };
-    let bar = match info.frame_count {
-        Some(n) => ProgressBar::with_draw_target(Some(n), ProgressDrawTarget::stderr()).with_style(
-            ProgressStyle::with_template("{bar:30} {pos}/{len} frames  {fps}  ETA {eta}")
-                .map(|s| s.with_key("fps", fps))
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        ),
-        None => ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr()).with_style(
-            ProgressStyle::with_template("{spinner} {pos} frames  {fps}  {elapsed}")
-                .map(|s| s.with_key("fps", fps))
-                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-        ),
-    };
-    bar.enable_steady_tick(Duration::from_millis(250));
-    bar
-}
-
-fn run_metrics(args: &MetricsArgs) -> Result<()> {
-    let limits = Limits::default();
-    let mut reference = io::open_source(&args.reference, limits)?;
-    let mut test = io::open_source(&args.test, limits)?;
-    let report = metrics::compare(reference.as_mut(), test.as_mut(), args.crop)?;
-    println!("{report}");
-    Ok(())
-}
-
-fn run_eval(args: &EvalArgs) -> Result<()> {
-    use flowsr::eval::{self, Protocol};
-    use std::io::Write as _;
-
-    interp::check_scale(args.scale)?;
-    let protocol = match args.degrade {
-        DegradeArg::Bi => Protocol::Bi,
-        DegradeArg::Bd => Protocol::Bd,
-        DegradeArg::Dec => Protocol::Dec,
-    };
-    let mut source = io::open_source(&args.hr, Limits::default())?;
-    let mut truth = Vec::new();
-    while args.frames.is_none_or(|k| truth.len() < k) {
-        match source.read_frame()? {
-            Some(f) => truth.push(eval::crop_to_multiple(&f, args.scale)),
-            None => break,
+    #[test]
+    fn parse_denoise_cases() {
+        assert_eq!(parse_denoise("median").unwrap(), 1);
+        assert_eq!(parse_denoise("median:1").unwrap(), 1);
+        assert_eq!(parse_denoise("median:5").unwrap(), 5);
+        for bad in [
+            "",
+            "median:",
+            "median:0",
+            "median:6",
+            "median:-1",
+            "median:1.5",
+            "median:x",
+            "Median",
+            "wiener",
+            "median1",
+        ] {
+            let e = parse_denoise(bad).unwrap_err();
+            assert!(matches!(e, Error::InvalidArgument(_)), "{bad}");
+            assert!(e.to_string().contains(&format!("{bad:?}")), "{bad}: {e}");
         }
     }
-    if args.hold > 1 {
-        truth = truth
-            .iter()
-            .flat_map(|f| std::iter::repeat_n(f, args.hold as usize))
-            .cloned()
-            .collect();
-    }
-    let Some(first) = truth.first() else {
-        return Err(Error::InvalidArgument(format!("{}: no frames", args.hr)));
-    };
-    let blur = protocol.blur(args.scale);
-    let lr: Vec<_> = truth
-        .iter()
-        .map(|f| eval::degrade(f, args.scale, blur))
-        .collect();
-    println!(
-        "{}: {} frames, {}x{} -> {}x{} -> {}x{}, x{} {} ({blur})",
-        args.hr,
-        truth.len(),
-        first.width,
-        first.height,
-        lr[0].width,
-        lr[0].height,
-        first.width,
-        first.height,
-        args.scale,
-        protocol.name()
-    );
-    println!(
-        "Y-PSNR: mean over frames of each frame's PSNR, capped at {} dB (libvmaf's cap)",
-        metrics::psnr_cap(first.format.depth)
-    );
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
-        .build()
-        .map_err(|e| Error::InvalidArgument(format!("cannot start threads: {e}")))?;
-    let tuning = match &args.tune {
-        Some(t) => {
-            #[derive(Parser)]
-            struct Tune {
-                #[command(flatten)]
-                sr: SrArgs,
-            }
-            let words = std::iter::once("tune").chain(t.split_whitespace());
-            Tune::try_parse_from(words)
-                .map_err(|e| Error::InvalidArgument(format!("--tune: {e}")))?
-                .sr
-                .tuning()
-        }
-        None => Tuning::default(),
-    };
-    let entries: Vec<_> = eval::default_entries(args.scale, protocol)
-        .into_iter()
-        .filter(|e| args.only.is_empty() || args.only.contains(&e.name))
-        .map(|mut e| {
-            if e.config.interp.is_none() {
-                e.config.tuning = tuning;
-            }
-            e.config.repeats = args.repeats.map(Repeats::from);
-            e
-        })
-        .collect();
-    let mut rows = Vec::new();
-    let mut panels: Vec<(String, Vec<flowsr::Frame>)> = Vec::new();
-    println!("{}", eval::table(&[]).trim_end());
-    for entry in &entries {
-        let (row, out) = pool.install(|| eval::run_entry(entry, &truth, &lr))?;
-        println!(
-            "{}",
-            eval::table(std::slice::from_ref(&row))
-                .lines()
-                .nth(1)
-                .unwrap_or("")
-        );
-        let _ = std::io::stdout().flush();
-        if args.png.is_some() && (entry.name == "lanczos" || entry.config.interp.is_none()) {
-            panels.push((entry.name.clone(), out));
-        }
-        rows.push(row);
-    }
-    if let Some(dir) = &args.png {
-        write_panels(dir, &truth, &panels, &rows)?;
-    }
-    Ok(())
-}
-
-/// truth | Lanczos | best preset, a 160x120 crop of the middle frame, as PNG.
-fn write_panels(
-    dir: &str,
-    truth: &[flowsr::Frame],
-    panels: &[(String, Vec<flowsr::Frame>)],
-    rows: &[flowsr::eval::Row],
-) -> Result<()> {
-    let k = truth.len() / 2;
-    let lanczos = panels.iter().find(|p| p.0 == "lanczos");
-    let best = panels.iter().filter(|p| p.0 != "lanczos").max_by(|a, b| {
-        let score = |n: &str| rows.iter().find(|r| r.name == n).map_or(0.0, |r| r.psnr_y);
-        score(&a.0).total_cmp(&score(&b.0))
-    });
-    let mut frames = vec![&truth[k]];
-    frames.extend(lanczos.map(|p| &p.1[k]));
-    frames.extend(best.map(|p| &p.1[k]));
-    let (w, h) = (160.min(truth[k].width), 120.min(truth[k].height));
-    let (x0, y0) = ((truth[k].width - w) / 2, (truth[k].height - h) / 2);
-    let plane = flowsr::eval::side_by_side(&frames, x0, y0, w, h);
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("cannot create {dir}"), e))?;
-    let path = Path::new(dir).join(format!(
-        "side_by_side_{}.png",
-        best.map_or("none", |p| p.0.as_str())
-    ));
-    let bytes: Vec<u8> = plane
-        .data()
-        .iter()
-        .map(|&v| flowsr::frame::quantize(v, 255.0) as u8)
-        .collect();
-    image::GrayImage::from_raw(plane.width() as u32, plane.height() as u32, bytes)
-        .ok_or_else(|| Error::InvalidArgument("panel size".into()))?
-        .save(&path)
-        .map_err(|e| Error::Image {
-            path: path.clone(),
-            source: e,
-        })?;
-    eprintln!("flowsr: wrote {}", path.display());
-    Ok(())
 }

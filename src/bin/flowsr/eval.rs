@@ -1,0 +1,156 @@
+//! `flowsr eval`: the EVAL.md protocol on a real clip, one table row per
+//! method, and an optional side-by-side PNG.
+
+use std::path::Path;
+
+use clap::Parser;
+
+use flowsr::engine::Tuning;
+use flowsr::window::Repeats;
+use flowsr::{Error, Limits, Result, interp, io, metrics};
+
+use crate::args::{DegradeArg, EvalArgs, SrArgs};
+
+pub fn run(args: &EvalArgs) -> Result<()> {
+    use flowsr::eval::{self, Protocol};
+    use std::io::Write as _;
+
+    interp::check_scale(args.scale)?;
+    let protocol = match args.degrade {
+        DegradeArg::Bi => Protocol::Bi,
+        DegradeArg::Bd => Protocol::Bd,
+        DegradeArg::Dec => Protocol::Dec,
+    };
+    let mut source = io::open_source(&args.hr, Limits::default())?;
+    let mut truth = Vec::new();
+    while args.frames.is_none_or(|k| truth.len() < k) {
+        match source.read_frame()? {
+            Some(f) => truth.push(eval::crop_to_multiple(&f, args.scale)),
+            None => break,
+        }
+    }
+    if args.hold > 1 {
+        truth = truth
+            .iter()
+            .flat_map(|f| std::iter::repeat_n(f, args.hold as usize))
+            .cloned()
+            .collect();
+    }
+    let Some(first) = truth.first() else {
+        return Err(Error::InvalidArgument(format!("{}: no frames", args.hr)));
+    };
+    let blur = protocol.blur(args.scale);
+    let lr: Vec<_> = truth
+        .iter()
+        .map(|f| eval::degrade(f, args.scale, blur))
+        .collect();
+    println!(
+        "{}: {} frames, {}x{} -> {}x{} -> {}x{}, x{} {} ({blur})",
+        args.hr,
+        truth.len(),
+        first.width,
+        first.height,
+        lr[0].width,
+        lr[0].height,
+        first.width,
+        first.height,
+        args.scale,
+        protocol.name()
+    );
+    println!(
+        "Y-PSNR: mean over frames of each frame's PSNR, capped at {} dB (libvmaf's cap)",
+        metrics::psnr_cap(first.format.depth)
+    );
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .map_err(|e| Error::InvalidArgument(format!("cannot start threads: {e}")))?;
+    let tuning = match &args.tune {
+        Some(t) => {
+            #[derive(Parser)]
+            struct Tune {
+                #[command(flatten)]
+                sr: SrArgs,
+            }
+            let words = std::iter::once("tune").chain(t.split_whitespace());
+            Tune::try_parse_from(words)
+                .map_err(|e| Error::InvalidArgument(format!("--tune: {e}")))?
+                .sr
+                .tuning()
+        }
+        None => Tuning::default(),
+    };
+    let entries: Vec<_> = eval::default_entries(args.scale, protocol)
+        .into_iter()
+        .filter(|e| args.only.is_empty() || args.only.contains(&e.name))
+        .map(|mut e| {
+            if e.config.interp.is_none() {
+                e.config.tuning = tuning;
+            }
+            e.config.repeats = args.repeats.map(Repeats::from);
+            e
+        })
+        .collect();
+    let mut rows = Vec::new();
+    let mut panels: Vec<(String, Vec<flowsr::Frame>)> = Vec::new();
+    println!("{}", eval::table(&[]).trim_end());
+    for entry in &entries {
+        let (row, out) = pool.install(|| eval::run_entry(entry, &truth, &lr))?;
+        println!(
+            "{}",
+            eval::table(std::slice::from_ref(&row))
+                .lines()
+                .nth(1)
+                .unwrap_or("")
+        );
+        let _ = std::io::stdout().flush();
+        if args.png.is_some() && (entry.name == "lanczos" || entry.config.interp.is_none()) {
+            panels.push((entry.name.clone(), out));
+        }
+        rows.push(row);
+    }
+    if let Some(dir) = &args.png {
+        write_panels(dir, &truth, &panels, &rows)?;
+    }
+    Ok(())
+}
+
+/// truth | Lanczos | best preset, a 160x120 crop of the middle frame, as PNG.
+fn write_panels(
+    dir: &str,
+    truth: &[flowsr::Frame],
+    panels: &[(String, Vec<flowsr::Frame>)],
+    rows: &[flowsr::eval::Row],
+) -> Result<()> {
+    let k = truth.len() / 2;
+    let lanczos = panels.iter().find(|p| p.0 == "lanczos");
+    let best = panels.iter().filter(|p| p.0 != "lanczos").max_by(|a, b| {
+        let score = |n: &str| rows.iter().find(|r| r.name == n).map_or(0.0, |r| r.psnr_y);
+        score(&a.0).total_cmp(&score(&b.0))
+    });
+    let mut frames = vec![&truth[k]];
+    frames.extend(lanczos.map(|p| &p.1[k]));
+    frames.extend(best.map(|p| &p.1[k]));
+    let (w, h) = (160.min(truth[k].width), 120.min(truth[k].height));
+    let (x0, y0) = ((truth[k].width - w) / 2, (truth[k].height - h) / 2);
+    let plane = flowsr::eval::side_by_side(&frames, x0, y0, w, h);
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(format!("cannot create {dir}"), e))?;
+    let path = Path::new(dir).join(format!(
+        "side_by_side_{}.png",
+        best.map_or("none", |p| p.0.as_str())
+    ));
+    let bytes: Vec<u8> = plane
+        .data()
+        .iter()
+        .map(|&v| flowsr::frame::quantize(v, 255.0) as u8)
+        .collect();
+    image::GrayImage::from_raw(plane.width() as u32, plane.height() as u32, bytes)
+        .ok_or_else(|| Error::InvalidArgument("panel size".into()))?
+        .save(&path)
+        .map_err(|e| Error::Image {
+            path: path.clone(),
+            source: e,
+        })?;
+    eprintln!("flowsr: wrote {}", path.display());
+    Ok(())
+}

@@ -1,0 +1,185 @@
+//! The upscaling command: open both ends, run the pipeline with progress
+//! and signals, and report what was written.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use flowsr::engine::Config;
+use flowsr::interp::{self, Method};
+use flowsr::io::trim::{Start, Trim};
+use flowsr::io::{self, StreamInfo};
+use flowsr::pipeline::{self, Options};
+use flowsr::window::Repeats;
+use flowsr::{Error, Limits, Result};
+
+use crate::args::UpscaleArgs;
+use crate::one_line;
+use crate::progress::make_progress;
+
+/// Opens the input and the output (the output before any work, so an
+/// unwritable path fails at once), with the video file options.
+fn open_io(
+    args: &UpscaleArgs,
+    input: &str,
+    output: &str,
+    limits: Limits,
+) -> Result<(Box<dyn io::Source>, Box<dyn io::Sink>)> {
+    let encode = io::EncodeOptions {
+        codec: args.codec.clone(),
+        crf: args.crf,
+        options: args.encoder_options.clone(),
+        copy_streams: !args.no_copy_streams,
+    };
+    let scale = args.scale;
+    let output_info = move |info: &StreamInfo| -> Result<StreamInfo> {
+        limits.check_output(info.width as u64, info.height as u64, scale as u64)?;
+        Ok(info.with_size(info.width * scale, info.height * scale))
+    };
+    io::open_pair(input, output, limits, &output_info, &encode)
+}
+
+pub fn run(args: &UpscaleArgs) -> Result<()> {
+    let (Some(input), Some(output)) = (args.input.as_deref(), args.output.as_deref()) else {
+        return Err(Error::InvalidArgument(
+            "an input and an output are needed".into(),
+        ));
+    };
+    interp::check_scale(args.scale)?;
+    let limits = Limits::default();
+    let config = Config {
+        preset: args.preset.into(),
+        interp: args.interp.map(Method::from),
+        blur: args.sr.blur,
+        tuning: args.sr.tuning(),
+        repeats: args.repeats.map(Repeats::from),
+        ..Config::new(args.scale)
+    };
+    let engine = config.engine()?;
+    let (source, mut sink) = open_io(args, input, output, limits)?;
+    let source: Box<dyn io::Source> = if args.start.is_some() || args.frames.is_some() {
+        let start = args.start.unwrap_or(Start::Frame(0));
+        match Trim::new(source, start, args.frames) {
+            Ok(t) => Box::new(t),
+            Err(e) => {
+                // Nothing was written: leave no output behind.
+                let _ = sink.finish();
+                remove_if_empty(output, 0);
+                return Err(e);
+            }
+        }
+    } else {
+        source
+    };
+    let in_info = source.info().clone();
+    let out_info = in_info.with_size(in_info.width * args.scale, in_info.height * args.scale);
+
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .thread_name(|i| format!("flowsr-worker-{i}"))
+        .build()
+        .map_err(|e| {
+            Error::InvalidArgument(format!("cannot start {} threads: {e}", args.threads))
+        })?;
+    let progress = make_progress(args.quiet, &in_info);
+    let stop = stop_on_signals()?;
+    let outcome = pipeline::run(
+        source,
+        sink,
+        engine,
+        Options {
+            capacity: 2,
+            pool: Some(Arc::new(pool)),
+            stop: Some(stop),
+        },
+        &mut |_| progress.inc(1),
+    );
+    progress.finish_and_clear();
+    let stats = outcome.stats;
+    if outcome.stopped && outcome.error.is_none() {
+        exit_stopped(stats.frames_written, output);
+    }
+    match outcome.error {
+        None => {}
+        // The reader of our output went away: that is its choice, not an error.
+        Some(e) if e.is_broken_pipe() => return Ok(()),
+        Some(e) => {
+            remove_if_empty(output, stats.frames_written);
+            return Err(Error::InvalidArgument(format!(
+                "{}{}",
+                one_line(&e),
+                if stats.frames_written > 0 {
+                    format!(
+                        " ({} frames before it were written to {})",
+                        stats.frames_written,
+                        if output == "-" {
+                            "standard output"
+                        } else {
+                            output
+                        }
+                    )
+                } else {
+                    String::new()
+                }
+            )));
+        }
+    }
+    if !args.quiet {
+        let secs = stats.elapsed.as_secs_f64();
+        eprintln!(
+            "flowsr: {} frame{}, {}x{} -> {}x{}, {:.2} s ({:.1} fps)",
+            stats.frames_written,
+            if stats.frames_written == 1 { "" } else { "s" },
+            in_info.width,
+            in_info.height,
+            out_info.width,
+            out_info.height,
+            secs,
+            stats.frames_written as f64 / secs.max(1e-9)
+        );
+    }
+    Ok(())
+}
+
+/// The exit status after SIGINT or SIGTERM (128 + 2, as shells report ^C).
+const EXIT_STOPPED: i32 = 130;
+
+/// A flag set by the first SIGINT or SIGTERM; a second one exits at once
+/// with [`EXIT_STOPPED`], whatever is in flight.
+fn stop_on_signals() -> Result<Arc<AtomicBool>> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        // The order matters: the exit is armed only once the flag is set.
+        signal_hook::flag::register_conditional_shutdown(sig, EXIT_STOPPED, stop.clone())
+            .and_then(|_| signal_hook::flag::register(sig, stop.clone()))
+            .map_err(|e| Error::io("cannot install the signal handlers", e))?;
+    }
+    Ok(stop)
+}
+
+/// Ends a run stopped by a signal: the frames done were written and the
+/// output finished, so it is a valid stream of them.
+fn exit_stopped(frames: u64, output: &str) -> ! {
+    eprintln!(
+        "flowsr: stopped by a signal; {frames} frames were written to {}",
+        if output == "-" {
+            "standard output"
+        } else {
+            output
+        }
+    );
+    std::process::exit(EXIT_STOPPED)
+}
+
+/// After a failed run that wrote no frame, removes the Y4M or video file
+/// output (it holds only a header, which would pass for a valid empty
+/// video; image outputs remove their own first file). Outputs with frames
+/// are kept: they are a valid stream of the frames done. Only a regular
+/// file is removed, never a device such as /dev/full.
+fn remove_if_empty(output: &str, frames_written: u64) {
+    let regular = std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file());
+    let kind = io::kind_of(output).ok();
+    if frames_written == 0 && regular && matches!(kind, Some(io::Kind::Y4m | io::Kind::Video)) {
+        let _ = std::fs::remove_file(output);
+    }
+}
