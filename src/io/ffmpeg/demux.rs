@@ -18,6 +18,12 @@
 //! durations), then decodes and drops the frames before it; frames keep
 //! their pts, and `meta.index` counts from the time. Without a frame rate
 //! or a seekable input it reads and drops.
+//!
+//! A skip before the first frame makes the first frame delivered after it
+//! the output's origin: the source records that frame's pts in the shared
+//! muxer's state (for the sink) and from then on drops the copied packets
+//! before it and shifts the others; the packets it reads while it skips
+//! are held until then (see "A start" in the docs of [`super`]).
 
 use std::sync::Arc;
 
@@ -29,12 +35,23 @@ use ffmpeg_next as ff;
 
 use super::convert::{av_format, flowsr_format, is_direct, to_frame};
 use super::{
-    CopyRoute, RestOfInput, SharedMuxer, av_error, init, matrix_code, primaries_code,
+    CopyRoute, Origin, RestOfInput, SharedMuxer, av_error, init, matrix_code, primaries_code,
     transfer_code, write_copied,
 };
 use crate::error::{Error, Result};
 use crate::frame::{Frame, FrameMeta, Limits};
 use crate::io::{ColorInfo, ColorRange, Matrix, Source, StreamInfo, VideoTags};
+
+/// The copied packets and a start (`--start`; see the module docs).
+enum Rebase {
+    /// No skip before the first frame: packets are copied as they are.
+    Off,
+    /// Skipped; the origin is the next frame delivered. The copied packets
+    /// read until then wait here.
+    Holding(Vec<ff::Packet>),
+    /// The origin, in the video stream's time base.
+    At(i64),
+}
 
 /// Decodes the best video stream of a file.
 pub struct FfmpegSource {
@@ -63,6 +80,10 @@ pub struct FfmpegSource {
     /// Copied streams: input stream index -> route.
     routes: Vec<Option<CopyRoute>>,
     muxer: Option<Arc<SharedMuxer>>,
+    /// True once a frame was delivered by `read_frame`.
+    started: bool,
+    /// Where the copied packets stand with respect to a start.
+    rebase: Rebase,
     sent_eof: bool,
     done: bool,
     damage: Vec<String>,
@@ -201,6 +222,8 @@ impl FfmpegSource {
             last_pts: None,
             routes,
             muxer: None,
+            started: false,
+            rebase: Rebase::Off,
             sent_eof: false,
             done: false,
             damage: Vec::new(),
@@ -230,11 +253,75 @@ impl FfmpegSource {
         ) else {
             return Ok(());
         };
+        let packet = match &mut self.rebase {
+            Rebase::Off => packet,
+            Rebase::Holding(held) => {
+                held.push(packet);
+                return Ok(());
+            }
+            Rebase::At(ts) => {
+                let origin = Origin {
+                    ts: *ts,
+                    tb: self.time_base,
+                };
+                match origin.rebase(packet, route.in_tb) {
+                    Some(p) => p,
+                    None => return Ok(()),
+                }
+            }
+        };
         let mut m = muxer.lock();
         if m.finished {
             return Ok(());
         }
         write_copied(&mut m.octx, route, packet)
+    }
+
+    /// While skipping, a frame at `ts` was decoded: the origin is after it,
+    /// so the held packets before it will be dropped anyway; drop them now.
+    fn prune_held(&mut self, ts: i64) {
+        let Rebase::Holding(held) = &mut self.rebase else {
+            return;
+        };
+        let bound = Origin {
+            ts,
+            tb: self.time_base,
+        };
+        let routes = &self.routes;
+        held.retain(|p| {
+            let tb = routes.get(p.stream()).copied().flatten().map(|r| r.in_tb);
+            match (p.pts().or(p.dts()), tb) {
+                (Some(t), Some(tb)) => {
+                    // SAFETY: a pure function of its four arguments.
+                    unsafe { ff::ffi::av_compare_ts(t, tb.into(), bound.ts, bound.tb.into()) >= 0 }
+                }
+                _ => true,
+            }
+        });
+    }
+
+    /// `frame` is about to be delivered. If it is the first after a skip,
+    /// it is the origin: recorded for the sink, and the held packets are
+    /// copied (those at or after it, shifted).
+    fn deliver(&mut self, frame: &Frame) -> Result<()> {
+        self.started = true;
+        if !matches!(self.rebase, Rebase::Holding(_)) {
+            return Ok(());
+        }
+        let ts = frame.meta.pts.unwrap_or(self.start_ts);
+        let Rebase::Holding(held) = std::mem::replace(&mut self.rebase, Rebase::At(ts)) else {
+            return Ok(());
+        };
+        if let Some(muxer) = self.muxer.as_ref() {
+            muxer.lock().origin = Some(Origin {
+                ts,
+                tb: self.time_base,
+            });
+        }
+        for packet in held {
+            self.copy_packet(packet)?;
+        }
+        Ok(())
     }
 
     fn make_frame(&mut self) -> Result<Frame> {
@@ -454,7 +541,10 @@ impl FfmpegSource {
         let mut last_seen = None;
         while self.decode_next()? {
             match self.decoded.timestamp() {
-                Some(p) if p < keep_from => last_seen = Some(p),
+                Some(p) if p < keep_from => {
+                    last_seen = Some(p);
+                    self.prune_held(p);
+                }
                 p => {
                     let at = p.and_then(|p| self.index_at(p)).unwrap_or(target_index);
                     self.next_index = at.max(from);
@@ -487,19 +577,17 @@ impl Source for FfmpegSource {
     }
 
     fn read_frame(&mut self) -> Result<Option<Frame>> {
-        if let Some(f) = self.pending.take() {
-            return Ok(Some(f));
+        let frame = self.next_frame()?;
+        if let Some(f) = &frame {
+            self.deliver(f)?;
         }
-        if self.done {
-            return Ok(None);
-        }
-        if self.decode_next()? {
-            return self.make_frame().map(Some);
-        }
-        self.finish_error().map_or(Ok(None), Err)
+        Ok(frame)
     }
 
     fn skip(&mut self, frames: u64) -> Result<u64> {
+        if frames > 0 && !self.started && matches!(self.rebase, Rebase::Off) {
+            self.rebase = Rebase::Holding(Vec::new());
+        }
         let mut passed = 0;
         if frames > 0 && self.pending.take().is_some() {
             passed = 1;
@@ -511,11 +599,28 @@ impl Source for FfmpegSource {
             return Ok(passed + n);
         }
         for done in passed..frames {
-            if self.read_frame()?.is_none() {
-                return Ok(done);
+            match self.next_frame()? {
+                Some(f) => self.prune_held(f.meta.pts.unwrap_or(self.start_ts)),
+                None => return Ok(done),
             }
         }
         Ok(frames)
+    }
+}
+
+impl FfmpegSource {
+    /// The next frame, whether it is delivered or skipped.
+    fn next_frame(&mut self) -> Result<Option<Frame>> {
+        if let Some(f) = self.pending.take() {
+            return Ok(Some(f));
+        }
+        if self.done {
+            return Ok(None);
+        }
+        if self.decode_next()? {
+            return self.make_frame().map(Some);
+        }
+        self.finish_error().map_or(Ok(None), Err)
     }
 }
 

@@ -25,6 +25,35 @@
 //! frame it wrote. Without that, a file whose audio is stored after its
 //! video (up to a second later in mp4, by design in fragmented mp4) would
 //! lose the audio of the frames written, or all of it.
+//!
+//! # A start (`--start`): the output starts at 0
+//!
+//! As with `ffmpeg -ss T -i in ... -c:a copy`, an output made from part of
+//! its input covers only that part, and starts at time 0. The *origin* is
+//! the pts of the first video frame the source delivers after a
+//! [`Source::skip`] made before any frame was read (the frame `--start`
+//! names; [`FfmpegSource`] records it in the shared muxer's state as it delivers
+//! that frame, before the sink can see the frame). Then:
+//!
+//! - video frames keep their input pts in the pipeline; the sink subtracts
+//!   the origin before encoding, so the first frame is at 0;
+//! - a copied packet whose pts (dts if it has none) is before the origin is
+//!   dropped, and every other one is shifted back by the origin, rescaled
+//!   to its stream's time base (rounded down, so nothing goes negative).
+//!   A copied audio stream so starts within one of its packets after 0,
+//!   never before it (no negative timestamps, which some containers would
+//!   "fix" by shifting every stream), and a subtitle that began before the
+//!   start is dropped, as ffmpeg does;
+//! - the packets the source reads while it skips (from the keyframe it
+//!   seeks to, or from the beginning without a seek) are held until the
+//!   origin is known, then filtered and shifted like the rest; those before
+//!   the last frame decoded are dropped as the skip goes, so the hold stays
+//!   a few frames long;
+//! - the end is unchanged: copied packets go up to the end of the last
+//!   video frame written, in the shifted times.
+//!
+//! Without a skip there is no origin and nothing is shifted: an input that
+//! starts at 0.5 s (MPEG-PS) gives an output that starts at 0.5 s.
 
 pub mod convert;
 pub mod demux;
@@ -82,6 +111,49 @@ pub(crate) struct MuxState {
     pub source_attached: bool,
     /// The demuxer of a source dropped before its input's end.
     pub rest: Option<RestOfInput>,
+    /// Where the output starts in the input, after a skip (see the module
+    /// docs); `None`: nothing is shifted.
+    pub origin: Option<Origin>,
+}
+
+/// The output's time 0 in the input: the pts of the first video frame
+/// delivered after a skip, in the video stream's time base.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Origin {
+    pub ts: i64,
+    pub tb: ff::Rational,
+}
+
+impl Origin {
+    /// The origin in `tb`, rounded down (exact in the video's own).
+    pub fn in_tb(self, tb: ff::Rational) -> i64 {
+        // SAFETY: a pure function of its arguments.
+        unsafe {
+            ff::ffi::av_rescale_q_rnd(
+                self.ts,
+                self.tb.into(),
+                tb.into(),
+                ff::ffi::AVRounding::AV_ROUND_DOWN,
+            )
+        }
+    }
+
+    /// `packet`, in `tb`, moved to the output's time; `None` if it is
+    /// before the origin (by its pts, else its dts; a packet with neither
+    /// is kept as it is).
+    pub fn rebase(self, mut packet: ff::Packet, tb: ff::Rational) -> Option<ff::Packet> {
+        let Some(t) = packet.pts().or(packet.dts()) else {
+            return Some(packet);
+        };
+        // SAFETY: a pure function of its four arguments.
+        if unsafe { ff::ffi::av_compare_ts(t, tb.into(), self.ts, self.tb.into()) } < 0 {
+            return None;
+        }
+        let shift = self.in_tb(tb);
+        packet.set_pts(packet.pts().map(|p| p - shift));
+        packet.set_dts(packet.dts().map(|d| d - shift));
+        Some(packet)
+    }
 }
 
 /// The input a source left unread, with what to copy from it.
@@ -105,6 +177,7 @@ impl SharedMuxer {
                 finished: false,
                 source_attached: false,
                 rest: None,
+                origin: None,
             }),
             released: Condvar::new(),
         })
@@ -143,9 +216,9 @@ impl SharedMuxer {
 
 impl MuxState {
     /// Copies the packets of the copied streams that a dropped source left
-    /// unread, up to `end` (in `end_tb`): until every audio stream reached
-    /// it and some packet did, or the input ends. Sparse streams
-    /// (subtitles, data) do not hold it up.
+    /// unread, up to `end` (in `end_tb`, output time: after the origin's
+    /// shift): until every audio stream reached it and some packet did, or
+    /// the input ends. Sparse streams (subtitles, data) do not hold it up.
     pub(crate) fn copy_rest(&mut self, end: i64, end_tb: ff::Rational) -> Result<()> {
         let Some(mut rest) = self.rest.take() else {
             return Ok(());
@@ -158,12 +231,12 @@ impl MuxState {
             .collect();
         let mut passed_end = false;
         while !passed_end || waiting.contains(&true) {
-            let mut packet = ff::Packet::empty();
+            let mut read = ff::Packet::empty();
             // The end of the input, or damage: nothing more to copy.
-            if packet.read(&mut rest.input).is_err() {
+            if read.read(&mut rest.input).is_err() {
                 break;
             }
-            let i = packet.stream();
+            let i = read.stream();
             let route = rest.routes.get(i).copied().flatten();
             let tb = match route {
                 Some(r) => r.in_tb,
@@ -172,6 +245,13 @@ impl MuxState {
                     None => continue,
                 },
                 None => continue,
+            };
+            let packet = match self.origin {
+                Some(o) => match o.rebase(read, tb) {
+                    Some(p) => p,
+                    None => continue,
+                },
+                None => read,
             };
             let at_end = packet.dts().or(packet.pts()).is_some_and(|t| {
                 // SAFETY: a pure function of its four arguments.
@@ -191,7 +271,8 @@ impl MuxState {
     }
 }
 
-/// Writes a packet of a copied stream, rescaled, to the output.
+/// Writes a packet of a copied stream, rescaled, to the output (already
+/// moved by the origin, if there is one).
 pub(crate) fn write_copied(
     octx: &mut ff::format::context::Output,
     route: CopyRoute,
@@ -236,9 +317,9 @@ pub fn open_pair(
     let out_info = output_info(source.info())?;
     let copy_from = encode.copy_streams.then(|| source.input()).flatten();
     let (sink, routes) = FfmpegSink::create_with(output, &out_info, encode, copy_from)?;
-    if !routes.is_empty() {
-        source.copy_to(sink.muxer(), routes);
-    }
+    // Also without copied streams: the source records a start's origin
+    // in the muxer's state for the sink.
+    source.copy_to(sink.muxer(), routes);
     Ok((Box::new(source), Box::new(sink)))
 }
 

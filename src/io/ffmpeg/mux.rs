@@ -17,8 +17,10 @@
 //!   -ps inputs have 90000) gets the frame rate's, as ffmpeg uses, and the
 //!   pts are rescaled to it. After `write_header`, which may change the
 //!   streams' time bases, packets are rescaled to what the muxer chose.
-//!   Frames without an input time base (Y4M input) are numbered at the
-//!   stated frame rate (25 fps if none).
+//!   Frames without an input time base (Y4M input) are numbered from 0 at
+//!   the stated frame rate (25 fps if none). After a `--start`, the
+//!   source's origin (the first frame's pts) is subtracted first, so the
+//!   output starts at 0 (see "A start" in the parent module).
 //! - Options: `--crf` is checked against the encoder's own range, and an
 //!   option the encoder does not take (a `-x` typo) is an error naming it.
 //!   The encoder opens before the file is created, so a refused setting
@@ -64,6 +66,11 @@ pub struct FfmpegSink {
     frame_ticks: i64,
     /// The last pts sent to the encoder, in `enc_tb`.
     last_pts: Option<i64>,
+    /// What is subtracted from the frames' pts, in `in_tb`: the source's
+    /// origin, read from the muxer at the first frame (0 without one).
+    origin: Option<i64>,
+    /// Frames written (numbers the frames when they have no time base).
+    written: i64,
     enc_format: Pixel,
     scaler: Option<Scaler>,
     colour: (
@@ -458,6 +465,8 @@ impl FfmpegSink {
                     out_index,
                     out_tb,
                     last_pts: None,
+                    origin: None,
+                    written: 0,
                     enc_format,
                     scaler: None,
                     colour,
@@ -640,9 +649,17 @@ impl Sink for FfmpegSink {
         self.info.check_frame(frame)?;
         let mut av = from_frame(frame)?;
         let pts = match (frame.meta.pts, self.in_tb) {
-            (Some(p), Some(tb)) => p.rescale(tb, self.enc_tb),
-            _ => frame.meta.index as i64 * self.frame_ticks,
+            (Some(p), Some(tb)) => {
+                // The source recorded the origin before it delivered the
+                // first frame, so it is there now if it ever will be.
+                let origin = *self
+                    .origin
+                    .get_or_insert_with(|| self.muxer.lock().origin.map_or(0, |o| o.in_tb(tb)));
+                (p - origin).rescale(tb, self.enc_tb)
+            }
+            _ => self.written * self.frame_ticks,
         };
+        self.written += 1;
         // Encoders need increasing pts; the sources guarantee them, this
         // keeps a misbehaving one (or a coarser time base) from failing the
         // encode.
