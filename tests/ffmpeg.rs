@@ -758,3 +758,141 @@ fn skip_seeks_and_keeps_pts_and_pictures() {
     assert_eq!(skipped.skip(100).unwrap(), 12);
     assert!(skipped.read_frame().unwrap().is_none());
 }
+
+/// The sample (30 frames, 30000/1001 fps) as H.264 with a keyframe every 4
+/// frames (so a start really seeks) and 1 s of AAC, in an mp4.
+fn gop4_with_audio(dir: &Path) -> PathBuf {
+    let out = dir.join("gop4a.mp4");
+    ffmpeg(&[
+        "-i",
+        s(&sample_path()),
+        "-f",
+        "lavfi",
+        "-i",
+        "sine=frequency=440:duration=1",
+        "-c:v",
+        "libx264",
+        "-preset",
+        "ultrafast",
+        "-g",
+        "4",
+        "-c:a",
+        "aac",
+        "-shortest",
+        s(&out),
+    ]);
+    out
+}
+
+/// The video's pictures, decoded by ffmpeg to 8-bit 4:2:0 (`w` x `h`).
+fn yuv_frames(file: &Path, w: usize, h: usize) -> Vec<Vec<u8>> {
+    let o = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-i", s(file), "-map", "0:v"])
+        .args([
+            "-fps_mode",
+            "passthrough",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "yuv420p",
+            "-",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let n = w * h * 3 / 2;
+    assert_eq!(o.stdout.len() % n, 0);
+    o.stdout.chunks(n).map(<[u8]>::to_vec).collect()
+}
+
+/// Where a stream's packets start and end, in seconds (the end of its
+/// last packet), by ffprobe.
+fn start_and_end(file: &Path, stream: &str) -> (f64, f64) {
+    let p = probe(file, Some(stream), "packet=pts_time,duration_time");
+    let spans: Vec<(f64, f64)> = p
+        .lines()
+        .filter_map(|l| {
+            // A duration may be N/A (Matroska's first audio packet).
+            let mut v = l.split('|').map(|x| x.parse::<f64>());
+            Some((v.next()?.ok()?, v.next()?.unwrap_or(0.0)))
+        })
+        .collect();
+    let start = spans.iter().map(|s| s.0).fold(f64::INFINITY, f64::min);
+    let end = spans.iter().map(|s| s.0 + s.1).fold(0.0, f64::max);
+    (start, end)
+}
+
+#[test]
+fn start_cuts_every_stream_to_the_range_and_starts_at_zero() {
+    let dir = temp_dir("ff-start-range");
+    let input = gop4_with_audio(&dir);
+    let frame = 1001.0 / 30000.0;
+    // An AAC frame: 1024 samples at 44.1 kHz (lavfi's sine).
+    let audio_frame = 1024.0 / 44100.0;
+    let lanczos = ["--interp", "lanczos", "--codec", "ffv1"];
+    let full = dir.join("full.mkv");
+    assert_ok(&flowsr(&[&lanczos[..], &[s(&input), s(&full)]].concat()));
+    let all = yuv_frames(&full, 352, 288);
+    assert_eq!(all.len(), 30);
+
+    // (args, first frame, frames): 0.5 s is frame ceil(14.985) = 15.
+    let cases: [(&[&str], usize, usize); 3] = [
+        (&["--start", "10", "--frames", "10"], 10, 10),
+        (&["--start", "0.5s"], 15, 15),
+        (&["--frames", "10"], 0, 10),
+    ];
+    for (args, first, n) in cases {
+        for ext in ["mkv", "mp4"] {
+            let out = dir.join(format!("cut.{ext}"));
+            let codec: &[&str] = if ext == "mkv" {
+                &lanczos
+            } else {
+                &lanczos[..2]
+            };
+            assert_ok(&flowsr(&[codec, args, &[s(&input), s(&out)]].concat()));
+            let what = format!("{args:?} to {ext}");
+            assert_eq!(
+                probe(&out, None, "stream=codec_type"),
+                "video\naudio\n",
+                "{what}"
+            );
+            let t = frame_times(&out);
+            assert_eq!(t.len(), n, "{what}: {t:?}");
+            let t0: f64 = t[0].parse().unwrap();
+            let full_t0: f64 = frame_times(&full)[0].parse().unwrap();
+            if first > 0 {
+                assert!(t0.abs() < 1e-3, "{what}: video starts at {t0}");
+            } else if ext == "mkv" {
+                // Unchanged without a start: Matroska moves everything
+                // after the AAC priming packet at -23 ms, as ffmpeg does.
+                assert_eq!(t0, full_t0, "{what}");
+            }
+            if ext == "mkv" {
+                // Lossless: exactly the full run's frames first..first+n.
+                let got = yuv_frames(&out, 352, 288);
+                assert!(got == all[first..first + n], "{what}: not the frames");
+            }
+            // The audio starts within one of its frames after the start,
+            // never before it, and ends with the video (the source reads a
+            // few frames ahead, whose audio is copied).
+            let video = t0 + n as f64 * frame;
+            let (a0, a1) = start_and_end(&out, "a");
+            if first > 0 {
+                assert!(
+                    (-1e-3..audio_frame + 1e-3).contains(&a0),
+                    "{what}: audio starts at {a0}"
+                );
+            }
+            assert!(
+                (a1 - video).abs() < 0.1,
+                "{what}: audio {a0}..{a1} s for video {t0}..{video} s"
+            );
+        }
+    }
+
+    // Y4M out: the same pictures as the file output.
+    let o = flowsr(&["--interp", "lanczos", "--start", "10", s(&input), "-"]);
+    assert_ok(&o);
+    let y4m = common::parse(&o.stdout, 352 * 288 * 3 / 2);
+    assert!(y4m.frames == all[10..], "Y4M frames 10..30");
+}
