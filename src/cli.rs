@@ -10,13 +10,13 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle};
 
 use flowsr::engine::{Config, FlowChoice, Preset, Tuning};
-use flowsr::window::Repeats;
 use flowsr::interp::{self, Method};
 use flowsr::io::trim::{Start, Trim};
 use flowsr::io::{self, StreamInfo};
 use flowsr::observe::Blur;
 use flowsr::pipeline::{self, Options};
 use flowsr::reconstruct::{ChromaMode, Fusion};
+use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result, metrics};
 
 /// Streaming video super-resolution.

@@ -147,11 +147,7 @@ impl Window {
                 "window is full: pop before pushing more".into(),
             ));
         }
-        let last = self
-            .pending
-            .back()
-            .map(|e| &e.frame)
-            .or(self.prev.as_ref());
+        let last = self.pending.back().map(|e| &e.frame).or(self.prev.as_ref());
         let repeat = last.is_some_and(|l| self.repeats.matches(l, &frame));
         self.pending.push_back(Entry {
             frame: Arc::new(frame),

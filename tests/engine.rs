@@ -217,9 +217,14 @@ fn repeated_frames_keep_count_and_order_and_neighbours_look_past_them() {
         s.planes[0].psnr
     };
     let first_gain: f64 = (0..5)
-        .map(|k| frame_psnr(&outs[1][2 * k], &truth[2 * k]) - frame_psnr(&outs[0][2 * k], &truth[2 * k]))
+        .map(|k| {
+            frame_psnr(&outs[1][2 * k], &truth[2 * k]) - frame_psnr(&outs[0][2 * k], &truth[2 * k])
+        })
         .sum::<f64>()
         / 5.0;
-    assert!(first_gain > 0.05, "first frames of pairs gain {first_gain:.3} dB");
+    assert!(
+        first_gain > 0.05,
+        "first frames of pairs gain {first_gain:.3} dB"
+    );
     assert!(scores[1] > scores[0], "{scores:?}");
 }
