@@ -320,7 +320,7 @@ mod tests {
 
     #[test]
     fn a_long_still_keeps_the_window_bounded() {
-        let still = vec![3.0; 3 * MAX_LOOKAHEAD + 2];
+        let still = [3.0; 3 * MAX_LOOKAHEAD + 2];
         let mut w = Window::with_repeats(Repeats::Exact);
         let mut seen = Vec::new();
         for (i, &v) in still.iter().enumerate() {
