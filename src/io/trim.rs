@@ -4,8 +4,10 @@
 //! [`Trim`] wraps any [`Source`]: it moves past the frames before the start
 //! with [`Source::skip`] (which a seekable source does without decoding
 //! them) and ends the stream after the count. Frames keep their place in the
-//! source (`meta.index` and pts are the source's), so a container sink
-//! times them as the source did.
+//! source (`meta.index` and pts are the source's); it is the video file
+//! output that starts at 0, from the origin the FFmpeg source records as it
+//! delivers the first frame after the skip (see "A start" in
+//! `io::ffmpeg`), as `ffmpeg -ss` does.
 
 use super::{Source, StreamInfo};
 use crate::error::{Error, Result};
