@@ -6,25 +6,41 @@
 //! [`Triple`](crate::window::Triple) is handed to a [`Reconstruct`] strategy, which may keep state
 //! between frames (the previous HR output, for dynamic SR).
 
-use crate::error::Result;
-use crate::frame::Frame;
+use crate::error::{ConfigError, Error, Result};
+use crate::frame::{Frame, Limits, PixelFormat};
 use crate::interp::{self, Method};
+use crate::io::StreamInfo;
 use crate::observe::Blur;
 pub use crate::presets::{FlowChoice, Preset, Tuning};
 use crate::reconstruct::{MultiFrame, Params};
 pub use crate::strategy::{Reconstruct, SingleFrame};
 use crate::window::{Pop, Repeats, Window};
 
-/// What to build an engine from.
-#[derive(Clone, Copy, Debug)]
+/// What to build an engine from: the scale and, optionally, a preset, a
+/// forced single-frame method, the observation model, overrides of single
+/// knobs and the repeat rule. Every value is checked when the engine is
+/// made ([`Config::engine`], [`Config::validate`]); a bad one is a
+/// [`ConfigError`] naming it.
+///
+/// ```
+/// use flowsr::engine::{Config, Preset, Tuning};
+/// use flowsr::observe::Blur;
+///
+/// let cfg = Config::new(2)
+///     .with_preset(Preset::Fast)
+///     .with_blur(Blur::None)
+///     .with_tuning(Tuning { tv: Some(0.2), ..Tuning::default() });
+/// assert!(cfg.validate().is_ok());
+/// let bad = Config::new(2).with_tuning(Tuning { tv: Some(-1.0), ..Tuning::default() });
+/// assert_eq!(bad.validate().unwrap_err().field(), "tv");
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Config {
-    pub scale: usize,
-    pub preset: Preset,
-    /// Forces single-frame interpolation with this method.
-    pub interp: Option<Method>,
-    /// The observation model the input was made with.
-    pub blur: Blur,
-    pub tuning: Tuning,
+    scale: usize,
+    preset: Preset,
+    interp: Option<Method>,
+    blur: Blur,
+    tuning: Tuning,
     /// Which repeated frames the window looks past for the next neighbour;
     /// `None` is [`Repeats::Off`]. Measured on six real clips shown on twos
     /// (x2 `bi`, fast, 16 frames each): looking past near repeats gained on
@@ -32,8 +48,13 @@ pub struct Config {
     /// motion (castel -0.05, bikes -0.09, vtest -0.02, cube -0.01), where an
     /// identical neighbour reinforces the data term more than a moving one
     /// adds: -0.004 dB in the mean, so it is not the default.
-    pub repeats: Option<Repeats>,
+    repeats: Option<Repeats>,
 }
+
+/// The most re-registration passes of the next frame (each costs two flows).
+pub const MAX_REGISTER: usize = 16;
+/// The most outer (reweighting) iterations and CG steps per iteration.
+pub const MAX_ITERATIONS: usize = 1000;
 
 impl Config {
     /// Defaults for `scale`: balanced preset, bicubic observation model.
@@ -48,18 +69,139 @@ impl Config {
         }
     }
 
+    /// The multi-frame preset.
+    pub fn with_preset(self, preset: Preset) -> Self {
+        Config { preset, ..self }
+    }
+
+    /// Forces single-frame interpolation with `method` (`None`: multi-frame).
+    pub fn with_interp(self, method: Option<Method>) -> Self {
+        Config {
+            interp: method,
+            ..self
+        }
+    }
+
+    /// The observation model the input was made with.
+    pub fn with_blur(self, blur: Blur) -> Self {
+        Config { blur, ..self }
+    }
+
+    /// Overrides of single knobs of the preset.
+    pub fn with_tuning(self, tuning: Tuning) -> Self {
+        Config { tuning, ..self }
+    }
+
+    /// The repeated-frame rule (`None`: [`Repeats::Off`]).
+    pub fn with_repeats(self, repeats: Option<Repeats>) -> Self {
+        Config { repeats, ..self }
+    }
+
+    pub fn scale(&self) -> usize {
+        self.scale
+    }
+
+    pub fn preset(&self) -> Preset {
+        self.preset
+    }
+
+    pub fn interp(&self) -> Option<Method> {
+        self.interp
+    }
+
+    pub fn blur(&self) -> Blur {
+        self.blur
+    }
+
+    pub fn tuning(&self) -> &Tuning {
+        &self.tuning
+    }
+
+    /// Checks every value; the first bad one is named.
+    pub fn validate(&self) -> std::result::Result<(), ConfigError> {
+        if !interp::SCALES.contains(&self.scale) {
+            return Err(ConfigError::new(
+                "scale",
+                format!(
+                    "{} is not a supported factor ({} to {})",
+                    self.scale,
+                    interp::SCALES.start(),
+                    interp::SCALES.end()
+                ),
+            ));
+        }
+        if let Blur::Gaussian(sigma) = self.blur
+            && !(sigma.is_finite() && sigma > 0.0 && sigma <= 16.0)
+        {
+            return Err(ConfigError::new(
+                "blur",
+                format!("Gaussian sigma {sigma} is not in (0, 16] HR pixels"),
+            ));
+        }
+        let t = &self.tuning;
+        for (field, v) in [
+            ("tv", t.tv),
+            ("robust", t.robust),
+            ("dynamic", t.dynamic),
+            ("anchor", t.anchor),
+        ] {
+            if let Some(v) = v
+                && !(v.is_finite() && v >= 0.0)
+            {
+                return Err(ConfigError::new(
+                    field,
+                    format!("{v} is not a weight (a finite number, 0 or more)"),
+                ));
+            }
+        }
+        for (field, v) in [("iterations", t.outer), ("cg", t.cg)] {
+            if let Some(v) = v
+                && v > MAX_ITERATIONS
+            {
+                return Err(ConfigError::new(
+                    field,
+                    format!("{v} is more than {MAX_ITERATIONS}"),
+                ));
+            }
+        }
+        if let Some(n) = t.register
+            && n > MAX_REGISTER
+        {
+            return Err(ConfigError::new(
+                "register",
+                format!("{n} passes is more than {MAX_REGISTER}"),
+            ));
+        }
+        if let Some(Some(k)) = t.deblur
+            && !(k.is_finite() && k > 0.0 && k <= 1.0)
+        {
+            return Err(ConfigError::new(
+                "deblur",
+                format!("noise-to-signal ratio {k} is not in (0, 1]"),
+            ));
+        }
+        let max_r = crate::reconstruct::post::MAX_MEDIAN_RADIUS;
+        if let Some(Some(r)) = t.denoise
+            && !(1..=max_r).contains(&r)
+        {
+            return Err(ConfigError::new(
+                "denoise",
+                format!("median radius {r} is not in 1..={max_r}"),
+            ));
+        }
+        Ok(())
+    }
+
     /// The multi-frame parameters of the preset, with the overrides applied
     /// (see [`crate::presets`]).
     pub fn params(&self) -> Params {
         crate::presets::multi_frame(self.scale, self.preset, self.blur, &self.tuning)
     }
-}
 
-impl Config {
     /// The reconstruction strategy this configuration names: single-frame
     /// interpolation when a method is forced, else multi-frame SR.
     pub fn strategy(&self) -> Result<Box<dyn Reconstruct>> {
-        interp::check_scale(self.scale)?;
+        self.validate()?;
         Ok(match self.interp {
             Some(method) => Box::new(SingleFrame {
                 scale: self.scale,
@@ -69,9 +211,7 @@ impl Config {
             None => Box::new(MultiFrame::new(self.params())),
         })
     }
-}
 
-impl Config {
     /// The engine for this configuration: its [`strategy`](Config::strategy)
     /// behind a window with its repeat rule.
     pub fn engine(&self) -> Result<Engine> {
@@ -80,10 +220,17 @@ impl Config {
     }
 }
 
-/// The engine: window plus strategy.
+/// The engine: window plus strategy. Push frames in stream order and pop
+/// one output per input, in order ([`Engine::process`] does both over an
+/// iterator). Every frame pushed must be well formed and match the first
+/// one's size and format, within [`Limits`]; anything else is an error, and
+/// the engine is unchanged by it.
 pub struct Engine {
     window: Window,
     strategy: Box<dyn Reconstruct>,
+    limits: Limits,
+    /// Size and format of the first frame pushed.
+    stream: Option<(usize, usize, PixelFormat)>,
 }
 
 impl Engine {
@@ -97,12 +244,58 @@ impl Engine {
         Engine {
             window: Window::with_repeats(rule),
             strategy,
+            limits: Limits::default(),
+            stream: None,
         }
+    }
+
+    /// The same engine with other size limits for its frames.
+    pub fn with_limits(self, limits: Limits) -> Self {
+        Engine { limits, ..self }
+    }
+
+    /// The description of the output stream for an input described by
+    /// `input`: the size scaled, everything else kept. An error if the
+    /// output would exceed the limits.
+    pub fn output_info(&self, input: &StreamInfo) -> Result<StreamInfo> {
+        let s = self.strategy.scale();
+        self.limits
+            .check_output(input.width as u64, input.height as u64, s as u64)?;
+        Ok(input.with_size(input.width * s, input.height * s))
     }
 
     /// Adds the next input frame. Pop until `NotYet` before pushing again.
     pub fn push(&mut self, frame: Frame) -> Result<()> {
-        self.window.push(frame)
+        frame.check()?;
+        let this = (frame.width, frame.height, frame.format);
+        match self.stream {
+            Some(first) if first != this => {
+                return Err(Error::FrameChange {
+                    index: frame.meta.index,
+                    reason: format!(
+                        "{}x{} {} {}-bit does not match the stream's {}x{} {} {}-bit",
+                        this.0,
+                        this.1,
+                        this.2.chroma().name(),
+                        this.2.depth(),
+                        first.0,
+                        first.1,
+                        first.2.chroma().name(),
+                        first.2.depth()
+                    ),
+                });
+            }
+            Some(_) => {}
+            None => {
+                let (w, h) = (frame.width as u64, frame.height as u64);
+                self.limits.check_input(w, h)?;
+                self.limits
+                    .check_output(w, h, self.strategy.scale() as u64)?;
+            }
+        }
+        self.window.push(frame)?;
+        self.stream = Some(this);
+        Ok(())
     }
 
     /// Marks the end of the input.
@@ -117,6 +310,81 @@ impl Engine {
             Pop::NotYet => Pop::NotYet,
             Pop::Done => Pop::Done,
         })
+    }
+
+    /// Upscales a whole stream: pushes `frames` in order, flushes at their
+    /// end, and yields one output per input, in order. The first error
+    /// (from the input or the engine) is yielded and ends the iteration.
+    ///
+    /// ```
+    /// use flowsr::engine::Config;
+    /// use flowsr::{Chroma, Frame, FrameMeta, PixelFormat};
+    ///
+    /// let fmt = PixelFormat::new(Chroma::C420, 8)?;
+    /// let frames = (0..3).map(|i| {
+    ///     let meta = FrameMeta { index: i, pts: Some(i as i64) };
+    ///     Ok(Frame::new(fmt, 16, 16, meta))
+    /// });
+    /// let engine = Config::new(2).engine()?;
+    /// let out: Vec<Frame> = engine.process(frames).collect::<flowsr::Result<_>>()?;
+    /// assert_eq!(out.len(), 3);
+    /// assert_eq!((out[2].width, out[2].height, out[2].meta.index), (32, 32, 2));
+    /// # Ok::<(), flowsr::Error>(())
+    /// ```
+    pub fn process<I>(self, frames: I) -> Process<I::IntoIter>
+    where
+        I: IntoIterator<Item = Result<Frame>>,
+    {
+        Process {
+            engine: self,
+            input: Some(frames.into_iter()),
+            failed: false,
+        }
+    }
+}
+
+/// The iterator of [`Engine::process`].
+pub struct Process<I> {
+    engine: Engine,
+    /// `None` once the input has ended and the engine is flushed.
+    input: Option<I>,
+    failed: bool,
+}
+
+impl<I: Iterator<Item = Result<Frame>>> Iterator for Process<I> {
+    type Item = Result<Frame>;
+
+    fn next(&mut self) -> Option<Result<Frame>> {
+        if self.failed {
+            return None;
+        }
+        let out = loop {
+            match self.engine.pop() {
+                Ok(Pop::Ready(f)) => break Ok(f),
+                Ok(Pop::Done) => return None,
+                Ok(Pop::NotYet) => {}
+                Err(e) => break Err(e),
+            }
+            match self.input.as_mut().map(Iterator::next) {
+                Some(Some(Ok(frame))) => {
+                    if let Err(e) = self.engine.push(frame) {
+                        break Err(e);
+                    }
+                }
+                Some(Some(Err(e))) => break Err(e),
+                Some(None) => {
+                    self.input = None;
+                    self.engine.flush();
+                }
+                None => {
+                    break Err(Error::InvalidArgument(
+                        "the engine did not drain after the end of its input".into(),
+                    ));
+                }
+            }
+        };
+        self.failed = out.is_err();
+        Some(out)
     }
 }
 

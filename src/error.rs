@@ -67,6 +67,10 @@ pub enum Error {
     #[error("{0}")]
     Mismatch(String),
 
+    /// A configuration value that cannot be used (see [`ConfigError`]).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+
     /// A pipeline stage stopped because another one did; never the first cause.
     #[error("a pipeline stage stopped early")]
     Aborted,
@@ -84,5 +88,32 @@ impl Error {
     /// True if this is a write to a pipe whose reader has gone away.
     pub fn is_broken_pipe(&self) -> bool {
         matches!(self, Error::Io { source, .. } if source.kind() == io::ErrorKind::BrokenPipe)
+    }
+}
+
+/// A configuration value that cannot be used: which field, and why.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct ConfigError {
+    field: &'static str,
+    reason: String,
+}
+
+impl ConfigError {
+    pub(crate) fn new(field: &'static str, reason: impl Into<String>) -> Self {
+        ConfigError {
+            field,
+            reason: reason.into(),
+        }
+    }
+
+    /// The name of the bad field (`scale`, `tv`, `deblur`, ...).
+    pub fn field(&self) -> &'static str {
+        self.field
+    }
+
+    /// What is wrong with its value.
+    pub fn reason(&self) -> &str {
+        &self.reason
     }
 }

@@ -17,7 +17,6 @@ use crate::frame::{Frame, Plane, quantize};
 use crate::interp::Method;
 use crate::metrics::{self, FrameScore};
 use crate::observe::{Blur, Observation};
-use crate::window::Pop;
 
 /// A degradation protocol.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -48,7 +47,7 @@ impl Protocol {
 
 /// Crops `frame` to the largest size whose luma and chroma divide by `scale`.
 pub fn crop_to_multiple(frame: &Frame, scale: usize) -> Frame {
-    let (sx, sy) = frame.format.chroma.subsampling();
+    let (sx, sy) = frame.format.chroma().subsampling();
     let w = frame.width / (scale * sx) * scale * sx;
     let h = frame.height / (scale * sy) * scale * sy;
     let planes = frame
@@ -107,21 +106,15 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
         .iter()
         .map(|&m| Entry {
             name: m.name().to_string(),
-            config: Config {
-                interp: Some(m),
-                blur: Blur::Bicubic,
-                ..Config::new(scale)
-            },
+            config: Config::new(scale).with_interp(Some(m)),
         })
         .collect();
     if protocol == Protocol::Dec {
         v.push(Entry {
             name: "bicubic (dec grid)".into(),
-            config: Config {
-                interp: Some(Method::Bicubic),
-                blur,
-                ..Config::new(scale)
-            },
+            config: Config::new(scale)
+                .with_interp(Some(Method::Bicubic))
+                .with_blur(blur),
         });
     }
     for (name, p) in [
@@ -131,11 +124,7 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
     ] {
         v.push(Entry {
             name: name.into(),
-            config: Config {
-                preset: p,
-                blur,
-                ..Config::new(scale)
-            },
+            config: Config::new(scale).with_preset(p).with_blur(blur),
         });
     }
     v
@@ -153,26 +142,10 @@ pub struct Row {
 
 /// Runs `config` over the LR frames, returning the HR outputs in order.
 pub fn upscale_all(config: &Config, lr: &[Frame]) -> Result<Vec<Frame>> {
-    let mut engine = config.engine()?;
-    let mut out = Vec::with_capacity(lr.len());
-    for f in lr {
-        engine.push(f.clone())?;
-        while let Pop::Ready(hr) = engine.pop()? {
-            out.push(hr);
-        }
-    }
-    engine.flush();
-    loop {
-        match engine.pop()? {
-            Pop::Ready(hr) => out.push(hr),
-            Pop::Done => break,
-            Pop::NotYet => {
-                return Err(Error::InvalidArgument(
-                    "engine did not drain after flush".into(),
-                ));
-            }
-        }
-    }
+    let out: Vec<Frame> = config
+        .engine()?
+        .process(lr.iter().cloned().map(Ok))
+        .collect::<Result<_>>()?;
     if out.len() != lr.len() {
         return Err(Error::Mismatch(format!(
             "{} frames in, {} out",
@@ -289,11 +262,9 @@ mod tests {
     fn dec_then_nearest_on_dec_grid_is_exact_on_kept_pixels() {
         let f = frame(32, 16);
         let lr = degrade(&f, 2, Blur::None);
-        let cfg = Config {
-            interp: Some(Method::Bicubic),
-            blur: Blur::None,
-            ..Config::new(2)
-        };
+        let cfg = Config::new(2)
+            .with_interp(Some(Method::Bicubic))
+            .with_blur(Blur::None);
         let out = upscale_all(&cfg, std::slice::from_ref(&lr)).unwrap();
         for y in (0..16).step_by(2) {
             for x in (0..32).step_by(2) {

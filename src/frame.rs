@@ -49,14 +49,22 @@ impl Chroma {
     }
 }
 
-/// Chroma layout plus bit depth (8..=16 bits per sample).
+/// Chroma layout plus bit depth (8..=16 bits per sample). Built only by
+/// [`PixelFormat::new`], so the depth is always in range.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct PixelFormat {
-    pub chroma: Chroma,
-    pub depth: u8,
+    chroma: Chroma,
+    depth: u8,
 }
 
 impl PixelFormat {
+    /// 8-bit 4:2:0, the Y4M default.
+    pub const YUV420P8: PixelFormat = PixelFormat {
+        chroma: Chroma::C420,
+        depth: 8,
+    };
+
+    /// A format with `depth` bits per sample, 8 to 16.
     pub fn new(chroma: Chroma, depth: u8) -> Result<Self> {
         if !(8..=16).contains(&depth) {
             return Err(Error::Unsupported(format!(
@@ -64,6 +72,16 @@ impl PixelFormat {
             )));
         }
         Ok(PixelFormat { chroma, depth })
+    }
+
+    /// The chroma layout.
+    pub fn chroma(self) -> Chroma {
+        self.chroma
+    }
+
+    /// Bits per sample, 8 to 16.
+    pub fn depth(self) -> u8 {
+        self.depth
     }
 
     /// Largest sample value: 255 for 8-bit, 1023 for 10-bit.
@@ -301,6 +319,34 @@ impl Frame {
         }
     }
 
+    /// Checks that the planes fit the format and size, and that the frame
+    /// is not empty: what [`Frame::from_planes`] ensures, for a frame whose
+    /// public fields were set by hand.
+    pub fn check(&self) -> Result<()> {
+        if self.width == 0 || self.height == 0 {
+            return Err(Error::InvalidArgument(format!(
+                "frame {}: an empty {}x{} frame",
+                self.meta.index, self.width, self.height
+            )));
+        }
+        let want = self.format.plane_sizes(self.width, self.height);
+        let got: Vec<_> = self
+            .planes
+            .iter()
+            .map(|p| (p.width(), p.height()))
+            .collect();
+        if want != got {
+            return Err(Error::InvalidArgument(format!(
+                "frame {}: plane sizes {got:?} do not fit a {}x{} {} frame (want {want:?})",
+                self.meta.index,
+                self.width,
+                self.height,
+                self.format.chroma().name()
+            )));
+        }
+        Ok(())
+    }
+
     /// Builds a frame from planes, checking that their sizes fit the format.
     pub fn from_planes(
         format: PixelFormat,
@@ -314,7 +360,7 @@ impl Frame {
         if want != got {
             return Err(Error::InvalidArgument(format!(
                 "plane sizes {got:?} do not fit a {width}x{height} {} frame (want {want:?})",
-                format.chroma.name()
+                format.chroma().name()
             )));
         }
         Ok(Frame {

@@ -38,8 +38,8 @@
 //! use flowsr::window::Pop;
 //! use flowsr::{Chroma, Frame, FrameMeta, PixelFormat};
 //!
-//! let cfg = Config { preset: Preset::Balanced, ..Config::new(2) };
-//! let mut engine = Engine::new(cfg.strategy()?);
+//! let cfg = Config::new(2).with_preset(Preset::Balanced);
+//! let mut engine = cfg.engine()?;
 //! let fmt = PixelFormat::new(Chroma::C420, 8)?;
 //! engine.push(Frame::new(fmt, 16, 16, FrameMeta::default()))?;
 //! engine.flush();
@@ -64,5 +64,5 @@ pub mod strategy;
 pub mod warp;
 pub mod window;
 
-pub use error::{Error, Result};
+pub use error::{ConfigError, Error, Result};
 pub use frame::{Chroma, Frame, FrameMeta, Limits, PixelFormat, Plane};

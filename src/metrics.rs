@@ -225,8 +225,8 @@ fn describe(f: &Frame) -> String {
         "{}x{} {} {}-bit",
         f.width,
         f.height,
-        f.format.chroma.name(),
-        f.format.depth
+        f.format.chroma().name(),
+        f.format.depth()
     )
 }
 
@@ -257,7 +257,7 @@ pub fn score_frame(reference: &Frame, test: &Frame, crop: usize) -> Result<Frame
     let peak = format.max_value() as f64;
     let mut planes = Vec::with_capacity(reference.planes.len());
     for (i, (a, b)) in reference.planes.iter().zip(&test.planes).enumerate() {
-        let (cx, cy) = plane_crop(format.chroma, i, crop);
+        let (cx, cy) = plane_crop(format.chroma(), i, crop);
         if a.width() <= 2 * cx || a.height() <= 2 * cy {
             return Err(Error::InvalidArgument(format!(
                 "crop {crop} (crop {cx}x{cy} on this plane) leaves nothing of the {}x{} {} plane",
@@ -267,7 +267,7 @@ pub fn score_frame(reference: &Frame, test: &Frame, crop: usize) -> Result<Frame
             )));
         }
         planes.push(PlaneScore {
-            psnr: psnr_xy(a, b, peak, cx, cy).min(psnr_cap(format.depth)),
+            psnr: psnr_xy(a, b, peak, cx, cy).min(psnr_cap(format.depth())),
             ssim: ssim_xy(a, b, peak, cx, cy),
         });
     }

@@ -351,10 +351,7 @@ mod tests {
             fail_after,
             finished: finished.clone(),
         };
-        let cfg = Config {
-            preset: Preset::Fast,
-            ..Config::new(2)
-        };
+        let cfg = Config::new(2).with_preset(Preset::Fast);
         let engine = Engine::new(cfg.strategy().unwrap());
         let out = run(
             Box::new(src),
@@ -438,10 +435,7 @@ mod tests {
             fail_after: None,
             finished: finished.clone(),
         };
-        let cfg = Config {
-            preset: Preset::Fast,
-            ..Config::new(2)
-        };
+        let cfg = Config::new(2).with_preset(Preset::Fast);
         let opts = Options {
             stop: Some(stop),
             ..Options::default()

@@ -13,6 +13,9 @@ use crate::window::Triple;
 pub trait Reconstruct: Send {
     /// The upscaled version of `w.cur`, carrying `w.cur.meta`.
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame>;
+
+    /// The upscaling factor.
+    fn scale(&self) -> usize;
 }
 
 /// Single-frame interpolation of the current frame; neighbours unused.
@@ -31,5 +34,9 @@ impl Reconstruct for SingleFrame {
             self.method,
             self.grid,
         ))
+    }
+
+    fn scale(&self) -> usize {
+        self.scale
     }
 }

@@ -4,7 +4,6 @@
 mod common;
 
 use flowsr::engine::{Config, Engine, Preset};
-use flowsr::window::Pop;
 use flowsr::{Chroma, Frame, FrameMeta, PixelFormat, Plane};
 
 /// Frame `k` of the sample as a 4:2:0 frame; `mirror` flips it left-right
@@ -32,26 +31,14 @@ fn frame(k: usize, index: u64, mirror: bool) -> Frame {
 }
 
 fn run(cfg: &Config, frames: Vec<Frame>) -> Vec<Frame> {
-    let mut e = Engine::new(cfg.strategy().unwrap());
-    let mut out = Vec::new();
-    for f in frames {
-        e.push(f).unwrap();
-        while let Pop::Ready(o) = e.pop().unwrap() {
-            out.push(o);
-        }
-    }
-    e.flush();
-    while let Pop::Ready(o) = e.pop().unwrap() {
-        out.push(o);
-    }
-    out
+    let e = Engine::new(cfg.strategy().unwrap());
+    e.process(frames.into_iter().map(Ok))
+        .collect::<flowsr::Result<_>>()
+        .unwrap()
 }
 
 fn cfg() -> Config {
-    Config {
-        preset: Preset::Fast,
-        ..Config::new(2)
-    }
+    Config::new(2).with_preset(Preset::Fast)
 }
 
 #[test]
@@ -150,11 +137,12 @@ fn re_registration_helps_on_aliased_frames() {
     let clip: Vec<(Plane, Frame)> = (0..6).map(pan).collect();
     let frames: Vec<Frame> = clip.iter().map(|(_, f)| f.clone()).collect();
     let score = |register: usize| {
-        let mut c = Config {
-            blur: flowsr::observe::Blur::None,
-            ..cfg()
-        };
-        c.tuning.register = Some(register);
+        let c = cfg()
+            .with_blur(flowsr::observe::Blur::None)
+            .with_tuning(flowsr::engine::Tuning {
+                register: Some(register),
+                ..Default::default()
+            });
         let out = run(&c, frames.clone());
         (1..5)
             .map(|t| flowsr::metrics::psnr(&clip[t].0, &out[t].planes[0], 255.0, 8))
@@ -184,22 +172,11 @@ fn repeated_frames_keep_count_and_order_and_neighbours_look_past_them() {
     let mut scores = Vec::new();
     let mut outs = Vec::new();
     for rule in [Repeats::Off, Repeats::Exact, Repeats::Near] {
-        let c = Config {
-            repeats: Some(rule),
-            ..cfg()
-        };
-        let mut e = c.engine().unwrap();
-        let mut out = Vec::new();
-        for f in &lr {
-            e.push(f.clone()).unwrap();
-            while let Pop::Ready(o) = e.pop().unwrap() {
-                out.push(o);
-            }
-        }
-        e.flush();
-        while let Pop::Ready(o) = e.pop().unwrap() {
-            out.push(o);
-        }
+        let e = cfg().with_repeats(Some(rule)).engine().unwrap();
+        let out: Vec<Frame> = e
+            .process(lr.iter().cloned().map(Ok))
+            .collect::<flowsr::Result<_>>()
+            .unwrap();
         assert_eq!(out.len(), 12, "{rule:?}");
         for (i, o) in out.iter().enumerate() {
             assert_eq!(o.meta, truth[i].meta, "{rule:?}: order and metadata");
@@ -227,4 +204,173 @@ fn repeated_frames_keep_count_and_order_and_neighbours_look_past_them() {
         "first frames of pairs gain {first_gain:.3} dB"
     );
     assert!(scores[1] > scores[0], "{scores:?}");
+}
+
+#[test]
+fn frames_that_do_not_fit_the_stream_are_errors_not_panics() {
+    let mut e = cfg().engine().unwrap();
+    e.push(frame(0, 0, false)).unwrap();
+    // Another size, another format, no planes, planes of the wrong size.
+    let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
+    let small = Frame::new(fmt, 88, 72, FrameMeta::default());
+    let ten = Frame::new(
+        PixelFormat::new(Chroma::C420, 10).unwrap(),
+        176,
+        144,
+        FrameMeta::default(),
+    );
+    let mut empty = frame(1, 1, false);
+    empty.planes.clear();
+    let mut torn = frame(1, 1, false);
+    torn.planes[1] = Plane::new(10, 10);
+    let zero = Frame::new(fmt, 0, 0, FrameMeta::default());
+    for (what, f) in [
+        ("size", small),
+        ("depth", ten),
+        ("planes", empty),
+        ("plane size", torn),
+        ("empty", zero),
+    ] {
+        let err = e.push(f).expect_err(what);
+        assert!(
+            matches!(
+                err,
+                flowsr::Error::FrameChange { .. } | flowsr::Error::InvalidArgument(_)
+            ),
+            "{what}: {err}"
+        );
+    }
+    // The engine is unharmed: the stream goes on.
+    e.push(frame(1, 1, false)).unwrap();
+    e.flush();
+    let mut n = 0;
+    while let flowsr::window::Pop::Ready(o) = e.pop().unwrap() {
+        assert_eq!(o.meta.index, n);
+        n += 1;
+    }
+    assert_eq!(n, 2);
+    // Through process, the first bad frame is the last item.
+    let frames = vec![
+        Ok(frame(0, 0, false)),
+        Ok(Frame::new(fmt, 8, 8, FrameMeta::default())),
+    ];
+    let out: Vec<_> = cfg().engine().unwrap().process(frames).collect();
+    assert_eq!(out.len(), 1);
+    assert!(out[0].is_err());
+    // Beyond the limits: refused before any work.
+    let limits = flowsr::Limits {
+        max_input_pixels: 1000,
+        max_output_pixels: 1 << 28,
+    };
+    let mut e = cfg().engine().unwrap().with_limits(limits);
+    assert!(matches!(
+        e.push(frame(0, 0, false)),
+        Err(flowsr::Error::TooLarge { .. })
+    ));
+}
+
+#[test]
+fn bad_configuration_values_are_typed_errors_naming_the_field() {
+    use flowsr::engine::Tuning;
+    use flowsr::observe::Blur;
+    let t = Tuning::default();
+    let cases = [
+        ("scale", Config::new(1)),
+        ("scale", Config::new(9)),
+        ("blur", Config::new(2).with_blur(Blur::Gaussian(f64::NAN))),
+        ("blur", Config::new(2).with_blur(Blur::Gaussian(-1.0))),
+        (
+            "tv",
+            Config::new(2).with_tuning(Tuning {
+                tv: Some(-0.1),
+                ..t
+            }),
+        ),
+        (
+            "robust",
+            Config::new(2).with_tuning(Tuning {
+                robust: Some(f32::NAN),
+                ..t
+            }),
+        ),
+        (
+            "dynamic",
+            Config::new(2).with_tuning(Tuning {
+                dynamic: Some(f32::INFINITY),
+                ..t
+            }),
+        ),
+        (
+            "anchor",
+            Config::new(2).with_tuning(Tuning {
+                anchor: Some(-1.0),
+                ..t
+            }),
+        ),
+        (
+            "deblur",
+            Config::new(2).with_tuning(Tuning {
+                deblur: Some(Some(-0.5)),
+                ..t
+            }),
+        ),
+        (
+            "deblur",
+            Config::new(2).with_tuning(Tuning {
+                deblur: Some(Some(0.0)),
+                ..t
+            }),
+        ),
+        (
+            "denoise",
+            Config::new(2).with_tuning(Tuning {
+                denoise: Some(Some(0)),
+                ..t
+            }),
+        ),
+        (
+            "denoise",
+            Config::new(2).with_tuning(Tuning {
+                denoise: Some(Some(99)),
+                ..t
+            }),
+        ),
+        (
+            "register",
+            Config::new(2).with_tuning(Tuning {
+                register: Some(1000),
+                ..t
+            }),
+        ),
+        (
+            "iterations",
+            Config::new(2).with_tuning(Tuning {
+                outer: Some(1 << 20),
+                ..t
+            }),
+        ),
+    ];
+    for (field, c) in cases {
+        let e = c.validate().expect_err(field);
+        assert_eq!(e.field(), field, "{e}");
+        match c.engine() {
+            Err(flowsr::Error::Config(e)) => assert_eq!(e.field(), field),
+            Err(other) => panic!("{field}: {other}"),
+            Ok(_) => panic!("{field}: accepted"),
+        }
+    }
+    // A negative deblur used to reach an assert in the Wiener filter; a
+    // good configuration of each kind still works.
+    for c in [
+        Config::new(2).with_tuning(Tuning {
+            deblur: Some(Some(0.01)),
+            denoise: Some(Some(2)),
+            ..t
+        }),
+        Config::new(8).with_blur(Blur::Gaussian(3.2)),
+    ] {
+        c.validate().unwrap();
+        let out = run(&c, vec![frame(0, 0, false), frame(1, 1, false)]);
+        assert_eq!(out.len(), 2);
+    }
 }

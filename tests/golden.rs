@@ -12,7 +12,6 @@ use flowsr::frame::quantize;
 use flowsr::interp::Method;
 use flowsr::io::Source;
 use flowsr::io::y4m::Y4mReader;
-use flowsr::window::Pop;
 use flowsr::{Frame, Limits};
 
 /// FNV-1a over the quantised samples: stable, dependency-free.
@@ -37,25 +36,16 @@ fn framecrc(cfg: &Config, n: usize, threads: usize) -> String {
     pool.install(|| {
         let file = std::fs::File::open(common::sample_path()).unwrap();
         let mut reader = Y4mReader::new(Box::new(file), Limits::default()).unwrap();
-        let mut engine = Engine::new(cfg.strategy().unwrap());
+        let engine = Engine::new(cfg.strategy().unwrap());
+        let frames = (0..n).map(|_| Ok(reader.read_frame().unwrap().unwrap()));
         let mut lines = String::new();
-        let mut emit = |f: Frame| {
+        for f in engine.process(frames) {
+            let f = f.unwrap();
             lines.push_str(&format!("{}, {}", f.meta.index, f.meta.pts.unwrap_or(-1)));
             for p in 0..f.planes.len() {
                 lines.push_str(&format!(", {:016x}", hash(&f, p)));
             }
             lines.push('\n');
-        };
-        for _ in 0..n {
-            let f = reader.read_frame().unwrap().unwrap();
-            engine.push(f).unwrap();
-            while let Pop::Ready(o) = engine.pop().unwrap() {
-                emit(o);
-            }
-        }
-        engine.flush();
-        while let Pop::Ready(o) = engine.pop().unwrap() {
-            emit(o);
         }
         lines
     })
@@ -88,13 +78,7 @@ fn check(name: &str, cfg: Config) {
 
 #[test]
 fn preset_fast() {
-    check(
-        "fast",
-        Config {
-            preset: Preset::Fast,
-            ..Config::new(2)
-        },
-    );
+    check("fast", Config::new(2).with_preset(Preset::Fast));
 }
 
 #[test]
@@ -104,22 +88,13 @@ fn preset_balanced() {
 
 #[test]
 fn preset_quality() {
-    check(
-        "quality",
-        Config {
-            preset: Preset::Quality,
-            ..Config::new(2)
-        },
-    );
+    check("quality", Config::new(2).with_preset(Preset::Quality));
 }
 
 #[test]
 fn lanczos_x3() {
     check(
         "lanczos_x3",
-        Config {
-            interp: Some(Method::Lanczos3),
-            ..Config::new(3)
-        },
+        Config::new(3).with_interp(Some(Method::Lanczos3)),
     );
 }

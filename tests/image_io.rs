@@ -246,7 +246,7 @@ fn alpha_is_dropped() {
         .save(&path)
         .unwrap();
     let mut src = open_source(s(&path), Limits::default()).unwrap();
-    assert_eq!(src.info().format.chroma, Chroma::C444);
+    assert_eq!(src.info().format.chroma(), Chroma::C444);
     let f = src.read_frame().unwrap().unwrap();
     assert_eq!(f.planes.len(), 3);
     assert_eq!(

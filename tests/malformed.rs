@@ -228,7 +228,6 @@ fn long_lines_are_refused_without_buffering_them() {
 fn tiny_frames_every_layout_scale_and_method() {
     use flowsr::engine::{Config, Engine, Preset};
     use flowsr::interp::Method;
-    use flowsr::window::Pop;
     use flowsr::{Chroma, Frame, FrameMeta, PixelFormat};
     let methods = [
         None,
@@ -248,22 +247,18 @@ fn tiny_frames_every_layout_scale_and_method() {
                     Preset::Fast,
                     Preset::Balanced,
                 ]) {
-                    let cfg = Config {
-                        preset,
-                        interp: *m,
-                        ..Config::new(scale)
-                    };
-                    let mut e = Engine::new(cfg.strategy().unwrap());
-                    for i in 0..2 {
+                    let cfg = Config::new(scale).with_preset(preset).with_interp(*m);
+                    let e = Engine::new(cfg.strategy().unwrap());
+                    let frames = (0..2).map(|i| {
                         let meta = FrameMeta {
                             index: i,
                             pts: None,
                         };
-                        e.push(Frame::new(format, w, h, meta)).unwrap();
-                    }
-                    e.flush();
+                        Ok(Frame::new(format, w, h, meta))
+                    });
                     let mut n = 0;
-                    while let Pop::Ready(f) = e.pop().unwrap() {
+                    for f in e.process(frames) {
+                        let f = f.unwrap();
                         let want = format.plane_sizes(w * scale, h * scale);
                         let got: Vec<_> =
                             f.planes.iter().map(|p| (p.width(), p.height())).collect();

@@ -5,7 +5,6 @@
 use flowsr::engine::{Config, Engine, FlowChoice, Preset, Tuning};
 use flowsr::flow::{Solver, dis, variational};
 use flowsr::observe::Blur;
-use flowsr::window::Pop;
 use flowsr::{Chroma, Frame, FrameMeta, PixelFormat, Plane};
 use proptest::prelude::*;
 
@@ -67,26 +66,15 @@ fn frame(w: usize, h: usize, fmt: PixelFormat, kinds: [Kind; 3], index: u64) -> 
 fn check_engine(cfg: Config, frames: Vec<Frame>) -> Result<(), TestCaseError> {
     let n = frames.len();
     let max = frames[0].format.max_value();
-    let mut e = Engine::new(cfg.strategy().unwrap());
+    let e = Engine::new(cfg.strategy().unwrap());
     let mut out = 0;
-    let mut check = |f: Frame| -> Result<(), TestCaseError> {
-        for p in &f.planes {
+    for f in e.process(frames.into_iter().map(Ok)) {
+        for p in &f.unwrap().planes {
             for &v in p.data() {
                 prop_assert!(v.is_finite() && (0.0..=max).contains(&v), "sample {v}");
             }
         }
         out += 1;
-        Ok(())
-    };
-    for f in frames {
-        e.push(f).unwrap();
-        while let Pop::Ready(o) = e.pop().unwrap() {
-            check(o)?;
-        }
-    }
-    e.flush();
-    while let Pop::Ready(o) = e.pop().unwrap() {
-        check(o)?;
     }
     prop_assert_eq!(out, n);
     Ok(())
@@ -117,15 +105,13 @@ proptest! {
     ) {
         let fmt = PixelFormat::new(chroma, depth).unwrap();
         let presets = [Preset::Fast, Preset::Balanced, Preset::Quality];
-        let cfg = Config {
-            preset: presets[preset],
-            blur,
-            tuning: Tuning {
+        let cfg = Config::new(2)
+            .with_preset(presets[preset])
+            .with_blur(blur)
+            .with_tuning(Tuning {
                 flow: variational.then_some(FlowChoice::Variational),
                 ..Tuning::default()
-            },
-            ..Config::new(2)
-        };
+            });
         // Identical consecutive frames, then a hard cut to other content.
         let a = frame(w, h, fmt, [k1, k2, k3], 0);
         let b = if repeat { Frame { meta: FrameMeta { index: 1, pts: Some(1) }, ..a.clone() } }

@@ -14,7 +14,6 @@ use flowsr::engine::{Config, Engine, Preset};
 use flowsr::interp::Method;
 use flowsr::io::y4m::{Y4mReader, Y4mWriter, colorspace_tag};
 use flowsr::io::{Sink, Source};
-use flowsr::window::Pop;
 use flowsr::{Chroma, Limits, PixelFormat};
 use libfuzzer_sys::fuzz_target;
 use shared::Shared;
@@ -60,33 +59,19 @@ fuzz_target!(|data: &[u8]| {
         .expect("a stream made to the format");
     let info = reader.info().clone();
     let out_info = info.with_size(width * scale, height * scale);
-    let config = Config {
-        preset,
-        interp,
-        ..Config::new(scale)
-    };
-    let mut engine = Engine::new(config.strategy().unwrap());
+    let config = Config::new(scale).with_preset(preset).with_interp(interp);
+    let engine = Engine::new(config.strategy().unwrap());
     let out = Arc::new(Mutex::new(Vec::new()));
     let mut writer =
         Y4mWriter::new(Box::new(Shared(out.clone())), &out_info, "fuzz".into()).unwrap();
     let mut written = 0;
-    let mut drain = |engine: &mut Engine, writer: &mut Y4mWriter| loop {
-        match engine.pop().unwrap() {
-            Pop::Ready(f) => {
-                assert_eq!(f.meta.index, written as u64, "frames in order");
-                writer.write_frame(&f).unwrap();
-                written += 1;
-            }
-            Pop::NotYet => return false,
-            Pop::Done => return true,
-        }
-    };
-    while let Some(f) = reader.read_frame().unwrap() {
-        engine.push(f).unwrap();
-        drain(&mut engine, &mut writer);
+    let frames = std::iter::from_fn(|| reader.read_frame().unwrap().map(Ok));
+    for f in engine.process(frames) {
+        let f = f.unwrap();
+        assert_eq!(f.meta.index, written as u64, "frames in order");
+        writer.write_frame(&f).unwrap();
+        written += 1;
     }
-    engine.flush();
-    assert!(drain(&mut engine, &mut writer), "a flushed engine is done");
     writer.finish().unwrap();
     assert_eq!(written, frames);
 

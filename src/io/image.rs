@@ -285,10 +285,7 @@ impl ImageKind {
         } else {
             Chroma::C444
         };
-        PixelFormat {
-            chroma,
-            depth: self.depth,
-        }
+        PixelFormat::new(chroma, self.depth).expect("image depths are 8 or 16")
     }
 }
 
@@ -493,10 +490,7 @@ impl Source for ImageSource {
             });
         }
         if kind.alpha && !self.warned_alpha {
-            eprintln!(
-                "flowsr: warning: {} has an alpha channel; it is dropped",
-                path.display()
-            );
+            log::warn!("{} has an alpha channel; it is dropped", path.display());
             self.warned_alpha = true;
         }
         let img = DynamicImage::from_decoder(decoder).map_err(|source| Error::Image {
@@ -545,7 +539,7 @@ impl ImageSink {
             }
         }
         // Validates the depth before any file is made.
-        PixelFormat::new(info.format.chroma, info.format.depth)?;
+        PixelFormat::new(info.format.chroma(), info.format.depth())?;
         let name = parse_name(path)?;
         let first_path = match &name {
             Name::Plain(p) => p.clone(),
@@ -603,11 +597,11 @@ enum Png {
 /// Converts a frame to grey or RGB samples at `out_depth` (8 or 16) bits.
 fn frame_to_samples(frame: &Frame, color: ColorInfo, out_depth: u8) -> Vec<f32> {
     let (w, h) = (frame.width, frame.height);
-    let depth = frame.format.depth;
+    let depth = frame.format.depth();
     let out_max = ((1u32 << out_depth) - 1) as f32;
     let conv = YuvToRgb::new(depth, out_depth, color);
     let y = frame.luma().data();
-    if frame.format.chroma == Chroma::Mono {
+    if frame.format.chroma() == Chroma::Mono {
         // Neutral chroma: grey = E'y * out_max, honouring the range.
         let centre = match color.range {
             ColorRange::Full => (1u32 << (depth - 1)) as f32,
@@ -620,10 +614,10 @@ fn frame_to_samples(frame: &Frame, color: ColorInfo, out_depth: u8) -> Vec<f32> 
     }
     let up = |i: usize| -> Cow<'_, Plane> {
         let p = &frame.planes[i];
-        if frame.format.chroma == Chroma::C444 {
+        if frame.format.chroma() == Chroma::C444 {
             Cow::Borrowed(p)
         } else {
-            Cow::Owned(upsample_chroma(p, frame.format.chroma, w, h))
+            Cow::Owned(upsample_chroma(p, frame.format.chroma(), w, h))
         }
     };
     let (u, v) = (up(1), up(2));
@@ -636,8 +630,8 @@ fn frame_to_samples(frame: &Frame, color: ColorInfo, out_depth: u8) -> Vec<f32> 
 
 fn frame_to_png(frame: &Frame, color: ColorInfo) -> Png {
     let (w, h) = (frame.width as u32, frame.height as u32);
-    let grey = frame.format.chroma == Chroma::Mono;
-    let out_depth = if frame.format.depth == 8 { 8 } else { 16 };
+    let grey = frame.format.chroma() == Chroma::Mono;
+    let out_depth = if frame.format.depth() == 8 { 8 } else { 16 };
     let s = frame_to_samples(frame, color, out_depth);
     // Samples are rounded and clamped to the output range, so `as` is exact.
     let to8 = || s.iter().map(|&v| v as u8).collect::<Vec<_>>();

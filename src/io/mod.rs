@@ -114,12 +114,12 @@ impl StreamInfo {
                 "{}x{} {} {}-bit does not match the stream's {}x{} {} {}-bit",
                 frame.width,
                 frame.height,
-                frame.format.chroma.name(),
-                frame.format.depth,
+                frame.format.chroma().name(),
+                frame.format.depth(),
                 self.width,
                 self.height,
-                self.format.chroma.name(),
-                self.format.depth
+                self.format.chroma().name(),
+                self.format.depth()
             ),
         })
     }

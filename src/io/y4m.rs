@@ -71,13 +71,13 @@ fn parse_depth(tag: &str, digits: &str) -> Result<u8> {
 
 /// The `C` tag value flowsr writes for a format it made itself.
 pub fn colorspace_tag(format: PixelFormat) -> String {
-    let base = match format.chroma {
+    let base = match format.chroma() {
         Chroma::C420 => "420jpeg",
         Chroma::C422 => "422",
         Chroma::C444 => "444",
         Chroma::Mono => "mono",
     };
-    match (format.chroma, format.depth) {
+    match (format.chroma(), format.depth()) {
         (_, 8) => base.to_string(),
         (Chroma::Mono, d) => format!("mono{d}"),
         (Chroma::C420, d) => format!("420p{d}"),
@@ -183,10 +183,7 @@ pub fn parse_header(line: &[u8], limits: Limits) -> Result<StreamInfo> {
     limits.check_input(width, height)?;
     // Within the limit both fit in usize on any 32/64-bit target.
     let (width, height) = (width as usize, height as usize);
-    let format = format.unwrap_or(PixelFormat {
-        chroma: Chroma::C420,
-        depth: 8,
-    });
+    let format = format.unwrap_or(PixelFormat::YUV420P8);
     format.frame_bytes(width, height).ok_or(Error::TooLarge {
         what: "input",
         width: width as u64,
@@ -459,11 +456,7 @@ fn header_tokens(info: &StreamInfo) -> Vec<String> {
             _ => out.push(t.clone()),
         }
     }
-    let default = PixelFormat {
-        chroma: Chroma::C420,
-        depth: 8,
-    };
-    if !has_c && info.format != default {
+    if !has_c && info.format != PixelFormat::YUV420P8 {
         out.push(format!("C{}", colorspace_tag(info.format)));
     }
     if info.y4m_tokens.is_empty() {

@@ -179,6 +179,10 @@ fn resize_flow(f: &Flow, w: usize, h: usize) -> Flow {
 }
 
 impl crate::strategy::Reconstruct for MultiFrame {
+    fn scale(&self) -> usize {
+        self.p.scale
+    }
+
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
         let cur = &w.cur;
         let p = self.p;

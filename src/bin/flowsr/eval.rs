@@ -59,7 +59,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     );
     println!(
         "Y-PSNR: mean over frames of each frame's PSNR, capped at {} dB (libvmaf's cap)",
-        metrics::psnr_cap(first.format.depth)
+        metrics::psnr_cap(first.format.depth())
     );
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)
@@ -84,10 +84,10 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         .into_iter()
         .filter(|e| args.only.is_empty() || args.only.contains(&e.name))
         .map(|mut e| {
-            if e.config.interp.is_none() {
-                e.config.tuning = tuning;
+            if e.config.interp().is_none() {
+                e.config = e.config.with_tuning(tuning);
             }
-            e.config.repeats = args.repeats.map(Repeats::from);
+            e.config = e.config.with_repeats(args.repeats.map(Repeats::from));
             e
         })
         .collect();
@@ -104,7 +104,7 @@ pub fn run(args: &EvalArgs) -> Result<()> {
                 .unwrap_or("")
         );
         let _ = std::io::stdout().flush();
-        if args.png.is_some() && (entry.name == "lanczos" || entry.config.interp.is_none()) {
+        if args.png.is_some() && (entry.name == "lanczos" || entry.config.interp().is_none()) {
             panels.push((entry.name.clone(), out));
         }
         rows.push(row);

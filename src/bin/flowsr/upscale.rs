@@ -46,14 +46,12 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
     };
     interp::check_scale(args.scale)?;
     let limits = Limits::default();
-    let config = Config {
-        preset: args.preset.into(),
-        interp: args.interp.map(Method::from),
-        blur: args.sr.blur,
-        tuning: args.sr.tuning(),
-        repeats: args.repeats.map(Repeats::from),
-        ..Config::new(args.scale)
-    };
+    let config = Config::new(args.scale)
+        .with_preset(args.preset.into())
+        .with_interp(args.interp.map(Method::from))
+        .with_blur(args.sr.blur)
+        .with_tuning(args.sr.tuning())
+        .with_repeats(args.repeats.map(Repeats::from));
     let engine = config.engine()?;
     let (source, mut sink) = open_io(args, input, output, limits)?;
     let source: Box<dyn io::Source> = if args.start.is_some() || args.frames.is_some() {

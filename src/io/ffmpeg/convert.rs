@@ -16,7 +16,7 @@ use crate::frame::{Chroma, Frame, FrameMeta, PixelFormat, Plane, quantize};
 /// The FFmpeg pixel format holding a flowsr format's samples.
 pub fn av_format(f: PixelFormat) -> Result<Pixel> {
     use Pixel::*;
-    let p = match (f.chroma, f.depth) {
+    let p = match (f.chroma(), f.depth()) {
         (Chroma::C420, 8) => YUV420P,
         (Chroma::C420, 9) => YUV420P9LE,
         (Chroma::C420, 10) => YUV420P10LE,

@@ -119,15 +119,17 @@ fn choose_format(own: Pixel, supported: Option<Vec<Pixel>>) -> Pixel {
         .filter_map(|&p| flowsr_format(p).ok().map(|f| (p, f)))
         .filter(|(p, f)| av_format(*f).ok() == Some(*p))
         .collect();
-    let same_chroma = planar_yuv.iter().filter(|(_, f)| f.chroma == want.chroma);
+    let same_chroma = planar_yuv
+        .iter()
+        .filter(|(_, f)| f.chroma() == want.chroma());
     if let Some((p, _)) = same_chroma
         .clone()
-        .filter(|(_, f)| f.depth >= want.depth)
-        .min_by_key(|(_, f)| f.depth)
+        .filter(|(_, f)| f.depth() >= want.depth())
+        .min_by_key(|(_, f)| f.depth())
     {
         return *p;
     }
-    if let Some((p, _)) = same_chroma.max_by_key(|(_, f)| f.depth) {
+    if let Some((p, _)) = same_chroma.max_by_key(|(_, f)| f.depth()) {
         return *p;
     }
     list[0]
@@ -355,9 +357,7 @@ impl FfmpegSink {
         let own = av_format(info.format)?;
         let enc_format = choose_format(own, video_caps.formats().map(|f| f.collect()));
         if enc_format != own {
-            eprintln!(
-                "flowsr: warning: {codec_name} cannot encode {own:?}; encoding as {enc_format:?}"
-            );
+            log::warn!("{codec_name} cannot encode {own:?}; encoding as {enc_format:?}");
         }
         let (w, h) = (info.width as u32, info.height as u32);
         if let Some(l) = layout(enc_format)
@@ -576,8 +576,8 @@ fn add_streams(
                     )
                 };
                 if fits == 0 || (fits < 0 && par.medium() == Type::Data) {
-                    eprintln!(
-                        "flowsr: warning: the {container} container cannot hold input stream \
+                    log::warn!(
+                        "the {container} container cannot hold input stream \
                              {i} ({:?} {:?}); it is not copied",
                         par.medium(),
                         par.id()
