@@ -24,7 +24,7 @@
 //!
 //! **Output.** PNG only, 8-bit when the stream is 8-bit, else 16-bit with
 //! values rescaled to 0..=65535. YUV is converted to RGB with the stream's
-//! [`ColorInfo`](super::ColorInfo), upsampling 4:2:0/4:2:2 chroma bilinearly;
+//! [`ColorInfo`], upsampling 4:2:0/4:2:2 chroma bilinearly;
 //! mono becomes grey (limited-range luma is expanded to full range). The first
 //! file is created by [`ImageSink::create`], so an unwritable path fails
 //! before any work.

@@ -31,7 +31,7 @@ pub const DEFAULT_K: f32 = 0.01;
 /// Default radius of [`median_denoise`] (a 3 x 3 window).
 pub const DEFAULT_MEDIAN_RADIUS: usize = 1;
 
-/// Largest radius [`parse_denoise`] accepts (an 11 x 11 window).
+/// Largest median radius the CLI accepts (an 11 x 11 window).
 pub const MAX_MEDIAN_RADIUS: usize = 5;
 
 /// The 1-D point-spread function of `blur` on the HR grid at `scale`:
