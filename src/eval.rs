@@ -20,6 +20,7 @@ use crate::observe::{Blur, Observation};
 
 /// A degradation protocol.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum Protocol {
     Bi,
     Bd,

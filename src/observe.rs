@@ -27,6 +27,7 @@ use crate::interp::separable::{WeightTable, apply};
 
 /// The blur of the observation model.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum Blur {
     Bicubic,
     Gaussian(f64),

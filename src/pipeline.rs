@@ -59,6 +59,7 @@ impl Default for Options {
 
 /// What a run did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[non_exhaustive]
 pub struct Stats {
     pub frames_read: u64,
     pub frames_written: u64,
@@ -68,6 +69,7 @@ pub struct Stats {
 /// The outcome of a run: what was done, and the error that stopped it, if
 /// any (after the frames before it were written and the sink finished).
 #[derive(Debug)]
+#[non_exhaustive]
 pub struct Outcome {
     pub stats: Stats,
     pub error: Option<Error>,

@@ -11,6 +11,7 @@ use crate::reconstruct::{ChromaMode, Fusion, Params, Settings};
 
 /// Quality/speed trade-off chosen on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Preset {
     Fast,
     Balanced,
@@ -19,6 +20,7 @@ pub enum Preset {
 
 /// Which flow solver a preset or the user picks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum FlowChoice {
     Variational,
     Dis,

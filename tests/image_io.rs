@@ -47,16 +47,10 @@ fn s(p: &Path) -> &str {
 }
 
 fn info_for(format: PixelFormat, width: usize, height: usize, color: ColorInfo) -> StreamInfo {
-    StreamInfo {
-        width,
-        height,
-        format,
-        frame_rate: Some((25, 1)),
-        frame_count: None,
-        color,
-        y4m_tokens: Vec::new(),
-        tags: Default::default(),
-    }
+    let mut info = StreamInfo::new(width, height, format);
+    info.frame_rate = Some((25, 1));
+    info.color = color;
+    info
 }
 
 fn grey_png(path: &Path, w: u32, h: u32, value: u8) {

@@ -65,8 +65,8 @@ fuzz_target!(|data: &[u8]| {
     let mut writer =
         Y4mWriter::new(Box::new(Shared(out.clone())), &out_info, "fuzz".into()).unwrap();
     let mut written = 0;
-    let frames = std::iter::from_fn(|| reader.read_frame().unwrap().map(Ok));
-    for f in engine.process(frames) {
+    let input = std::iter::from_fn(|| reader.read_frame().unwrap().map(Ok));
+    for f in engine.process(input) {
         let f = f.unwrap();
         assert_eq!(f.meta.index, written as u64, "frames in order");
         writer.write_frame(&f).unwrap();

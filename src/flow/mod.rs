@@ -101,6 +101,7 @@ impl Flow {
 
 /// Which flow solver to use.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum Solver {
     Variational(variational::Params),
     Dis(dis::Params),

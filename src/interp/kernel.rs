@@ -4,6 +4,7 @@ use std::f64::consts::PI;
 
 /// A single-frame interpolation method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[non_exhaustive]
 pub enum Method {
     /// Pixel replication.
     Nearest,

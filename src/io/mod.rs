@@ -66,6 +66,7 @@ impl ColorInfo {
 
 /// What is known about a stream before its first frame.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct StreamInfo {
     pub width: usize,
     pub height: usize,
@@ -86,6 +87,7 @@ pub struct StreamInfo {
 /// What a video file says about its picture stream beyond size and format.
 /// A video file sink copies these to its output.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct VideoTags {
     /// Time base of [`FrameMeta::pts`](crate::FrameMeta) as (numerator,
     /// denominator) seconds; `None` when frames carry no timestamps.
@@ -102,6 +104,22 @@ pub struct VideoTags {
 }
 
 impl StreamInfo {
+    /// A stream of `width` x `height` frames of `format` with nothing else
+    /// known: no frame rate or count, the usual colour guess for its height,
+    /// no Y4M tokens or container tags.
+    pub fn new(width: usize, height: usize, format: PixelFormat) -> Self {
+        StreamInfo {
+            width,
+            height,
+            format,
+            frame_rate: None,
+            frame_count: None,
+            color: ColorInfo::guess_for_video(height, None),
+            y4m_tokens: Vec::new(),
+            tags: VideoTags::default(),
+        }
+    }
+
     /// Checks that `frame` has this stream's size and format (what every
     /// sink needs before writing it).
     pub fn check_frame(&self, frame: &Frame) -> Result<()> {
@@ -163,6 +181,7 @@ pub trait Sink: Send {
 
 /// What kind of file a path names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Kind {
     Y4m,
     Image,

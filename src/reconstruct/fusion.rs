@@ -6,6 +6,7 @@ use crate::frame::Plane;
 
 /// How warped estimates are combined.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Fusion {
     /// Confidence-weighted mean.
     Mean,

@@ -43,6 +43,7 @@ pub use solver::Settings;
 
 /// How chroma planes are upscaled.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum ChromaMode {
     /// Single-frame Lanczos-3 on the model's grid.
     Lanczos,
