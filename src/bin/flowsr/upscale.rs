@@ -4,7 +4,7 @@
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
-use flowsr::engine::Config;
+use flowsr::engine::{Config, Engine};
 use flowsr::interp::{self, Method};
 use flowsr::io::trim::{Start, Trim};
 use flowsr::io::{self, StreamInfo};
@@ -20,6 +20,7 @@ use crate::progress::make_progress;
 /// unwritable path fails at once), with the video file options.
 fn open_io(
     args: &UpscaleArgs,
+    engine: &Engine,
     input: &str,
     output: &str,
     limits: Limits,
@@ -30,11 +31,7 @@ fn open_io(
         options: args.encoder_options.clone(),
         copy_streams: !args.no_copy_streams,
     };
-    let scale = args.scale;
-    let output_info = move |info: &StreamInfo| -> Result<StreamInfo> {
-        limits.check_output(info.width as u64, info.height as u64, scale as u64)?;
-        Ok(info.with_size(info.width * scale, info.height * scale))
-    };
+    let output_info = |info: &StreamInfo| engine.output_info(info);
     io::open_pair(input, output, limits, &output_info, &encode)
 }
 
@@ -52,8 +49,8 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
         .with_blur(args.sr.blur)
         .with_tuning(args.sr.tuning())
         .with_repeats(args.repeats.map(Repeats::from));
-    let engine = config.engine()?;
-    let (source, mut sink) = open_io(args, input, output, limits)?;
+    let engine = config.engine()?.with_limits(limits);
+    let (source, mut sink) = open_io(args, &engine, input, output, limits)?;
     let source: Box<dyn io::Source> = if args.start.is_some() || args.frames.is_some() {
         let start = args.start.unwrap_or(Start::Frame(0));
         match Trim::new(source, start, args.frames) {
@@ -69,7 +66,7 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
         source
     };
     let in_info = source.info().clone();
-    let out_info = in_info.with_size(in_info.width * args.scale, in_info.height * args.scale);
+    let out_info = engine.output_info(&in_info)?;
 
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)
