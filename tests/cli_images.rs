@@ -3,6 +3,7 @@
 mod common;
 
 use common::*;
+use std::path::{Path, PathBuf};
 
 #[test]
 fn still_image_in_and_out() {
@@ -29,15 +30,20 @@ fn still_image_in_and_out() {
     }
 }
 
+/// Upscales the 3-frame tiny clip into the PNG `pattern`; returns the
+/// files, named by `name(k)` for k = 1..=3.
+fn tiny_as_pngs(pattern: &Path, name: impl Fn(usize) -> PathBuf) -> Vec<PathBuf> {
+    let tiny = root().join("tests/data/tiny.y4m");
+    let out = bin().arg("-q").arg(&tiny).arg(pattern).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    (1..=3).map(name).collect()
+}
+
 #[test]
 fn y4m_to_sequence_and_back() {
     let dir = temp_dir("seq");
-    let tiny = root().join("tests/data/tiny.y4m");
     let pattern = dir.join("f_%03d.png");
-    let out = bin().arg("-q").arg(&tiny).arg(&pattern).output().unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    for k in 1..=3 {
-        let p = dir.join(format!("f_{k:03}.png"));
+    for p in tiny_as_pngs(&pattern, |k| dir.join(format!("f_{k:03}.png"))) {
         assert_eq!(image::image_dimensions(&p).unwrap(), (96, 64), "{p:?}");
     }
     assert!(!dir.join("f_004.png").exists());
@@ -87,11 +93,8 @@ fn metrics_command() {
 #[test]
 fn a_pattern_written_over_its_own_input_is_refused() {
     let dir = temp_dir("inplace");
-    let tiny = root().join("tests/data/tiny.y4m");
     let pattern = dir.join("%05d.png");
-    let out = bin().arg("-q").arg(&tiny).arg(&pattern).output().unwrap();
-    assert!(out.status.success(), "{}", stderr(&out));
-    let files: Vec<_> = (1..=3).map(|k| dir.join(format!("{k:05}.png"))).collect();
+    let files = tiny_as_pngs(&pattern, |k| dir.join(format!("{k:05}.png")));
     let before: Vec<_> = files.iter().map(|p| std::fs::read(p).unwrap()).collect();
     let p = pattern.to_str().unwrap();
     // The same pattern, another spelling of it, and a pattern whose files

@@ -273,82 +273,26 @@ fn frames_that_do_not_fit_the_stream_are_errors_not_panics() {
 fn bad_configuration_values_are_typed_errors_naming_the_field() {
     use flowsr::engine::Tuning;
     use flowsr::observe::Blur;
-    let t = Tuning::default();
+    let tuned = |f: &dyn Fn(&mut Tuning)| {
+        let mut t = Tuning::default();
+        f(&mut t);
+        Config::new(2).with_tuning(t)
+    };
     let cases = [
         ("scale", Config::new(1)),
         ("scale", Config::new(9)),
         ("blur", Config::new(2).with_blur(Blur::Gaussian(f64::NAN))),
         ("blur", Config::new(2).with_blur(Blur::Gaussian(-1.0))),
-        (
-            "tv",
-            Config::new(2).with_tuning(Tuning {
-                tv: Some(-0.1),
-                ..t
-            }),
-        ),
-        (
-            "robust",
-            Config::new(2).with_tuning(Tuning {
-                robust: Some(f32::NAN),
-                ..t
-            }),
-        ),
-        (
-            "dynamic",
-            Config::new(2).with_tuning(Tuning {
-                dynamic: Some(f32::INFINITY),
-                ..t
-            }),
-        ),
-        (
-            "anchor",
-            Config::new(2).with_tuning(Tuning {
-                anchor: Some(-1.0),
-                ..t
-            }),
-        ),
-        (
-            "deblur",
-            Config::new(2).with_tuning(Tuning {
-                deblur: Some(Some(-0.5)),
-                ..t
-            }),
-        ),
-        (
-            "deblur",
-            Config::new(2).with_tuning(Tuning {
-                deblur: Some(Some(0.0)),
-                ..t
-            }),
-        ),
-        (
-            "denoise",
-            Config::new(2).with_tuning(Tuning {
-                denoise: Some(Some(0)),
-                ..t
-            }),
-        ),
-        (
-            "denoise",
-            Config::new(2).with_tuning(Tuning {
-                denoise: Some(Some(99)),
-                ..t
-            }),
-        ),
-        (
-            "register",
-            Config::new(2).with_tuning(Tuning {
-                register: Some(1000),
-                ..t
-            }),
-        ),
-        (
-            "iterations",
-            Config::new(2).with_tuning(Tuning {
-                outer: Some(1 << 20),
-                ..t
-            }),
-        ),
+        ("tv", tuned(&|t| t.tv = Some(-0.1))),
+        ("robust", tuned(&|t| t.robust = Some(f32::NAN))),
+        ("dynamic", tuned(&|t| t.dynamic = Some(f32::INFINITY))),
+        ("anchor", tuned(&|t| t.anchor = Some(-1.0))),
+        ("deblur", tuned(&|t| t.deblur = Some(Some(-0.5)))),
+        ("deblur", tuned(&|t| t.deblur = Some(Some(0.0)))),
+        ("denoise", tuned(&|t| t.denoise = Some(Some(0)))),
+        ("denoise", tuned(&|t| t.denoise = Some(Some(99)))),
+        ("register", tuned(&|t| t.register = Some(1000))),
+        ("iterations", tuned(&|t| t.outer = Some(1 << 20))),
     ];
     for (field, c) in cases {
         let e = c.validate().expect_err(field);
@@ -361,14 +305,11 @@ fn bad_configuration_values_are_typed_errors_naming_the_field() {
     }
     // A negative deblur used to reach an assert in the Wiener filter; a
     // good configuration of each kind still works.
-    for c in [
-        Config::new(2).with_tuning(Tuning {
-            deblur: Some(Some(0.01)),
-            denoise: Some(Some(2)),
-            ..t
-        }),
-        Config::new(8).with_blur(Blur::Gaussian(3.2)),
-    ] {
+    let good = tuned(&|t| {
+        t.deblur = Some(Some(0.01));
+        t.denoise = Some(Some(2));
+    });
+    for c in [good, Config::new(8).with_blur(Blur::Gaussian(3.2))] {
         c.validate().unwrap();
         let out = run(&c, vec![frame(0, 0, false), frame(1, 1, false)]);
         assert_eq!(out.len(), 2);

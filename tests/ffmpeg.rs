@@ -17,17 +17,7 @@ use common::{assert_clean_failure, bin, sample_path, stderr, temp_dir};
 fn carphone(dir: &Path) -> PathBuf {
     let out = dir.join("carphone.mp4");
     if !out.exists() {
-        ffmpeg(&[
-            "-i",
-            s(&sample_path()),
-            "-c:v",
-            "libx264",
-            "-preset",
-            "veryfast",
-            "-crf",
-            "16",
-            s(&out),
-        ]);
+        from_sample(&out, "-c:v libx264 -preset veryfast -crf 16");
     }
     out
 }
@@ -44,6 +34,16 @@ fn ffmpeg(args: &[&str]) {
         .output()
         .expect("the ffmpeg binary (apt-get install ffmpeg)");
     assert!(o.status.success(), "ffmpeg {args:?}: {}", stderr(&o));
+}
+
+/// Makes `out` from the committed sample with the ffmpeg binary:
+/// `ffmpeg -i SAMPLE ARGS OUT`, ARGS split at spaces.
+fn from_sample(out: &Path, args: &str) {
+    let sample = sample_path();
+    let mut all = vec!["-i", s(&sample)];
+    all.extend(args.split_whitespace());
+    all.push(s(out));
+    ffmpeg(&all);
 }
 
 /// ffprobe's compact output for `entries` of `streams` (e.g. "v", "a:0").
@@ -299,17 +299,7 @@ fn ten_bit_stays_ten_bit() {
 fn avi_without_pts_gets_increasing_pts() {
     let dir = temp_dir("ff-avi");
     let input = dir.join("vtest.avi");
-    ffmpeg(&[
-        "-i",
-        s(&sample_path()),
-        "-frames:v",
-        "3",
-        "-r",
-        "10",
-        "-c:v",
-        "msmpeg4",
-        s(&input),
-    ]);
+    from_sample(&input, "-frames:v 3 -r 10 -c:v msmpeg4");
     let output = dir.join("out.mp4");
     assert_ok(&flowsr(&["-x", "preset=ultrafast", s(&input), s(&output)]));
     assert_eq!(
@@ -530,15 +520,7 @@ fn mpeg4_gets_a_time_base_it_accepts() {
     // ticks a second. The AVI gets one index entry per frame.
     let dir = temp_dir("ff-tb");
     let input = dir.join("in.mpeg");
-    ffmpeg(&[
-        "-i",
-        s(&sample_path()),
-        "-frames:v",
-        "10",
-        "-c:v",
-        "mpeg1video",
-        s(&input),
-    ]);
+    from_sample(&input, "-frames:v 10 -c:v mpeg1video");
     assert_eq!(probe(&input, Some("v"), "stream=time_base"), "1/90000\n");
     let out = dir.join("out.avi");
     assert_ok(&flowsr(&["--interp", "lanczos", s(&input), s(&out)]));
@@ -592,17 +574,10 @@ fn variable_rate_avi_is_not_damaged() {
     // error, and so does flowsr.
     let dir = temp_dir("ff-vfr-avi");
     let input = dir.join("vfr.avi");
-    ffmpeg(&[
-        "-i",
-        s(&sample_path()),
-        "-vf",
-        "select='not(mod(n\\,3))'",
-        "-fps_mode",
-        "passthrough",
-        "-c:v",
-        "mpeg4",
-        s(&input),
-    ]);
+    from_sample(
+        &input,
+        "-vf select='not(mod(n\\,3))' -fps_mode passthrough -c:v mpeg4",
+    );
     assert_eq!(probe(&input, Some("v"), "stream=nb_frames"), "28\n");
     assert_eq!(decoded_frames(&input), 10);
     let out = dir.join("out.mkv");
@@ -726,17 +701,7 @@ fn skip_seeks_and_keeps_pts_and_pictures() {
     use flowsr::io::ffmpeg::FfmpegSource;
     let dir = temp_dir("ff-skip");
     let input = dir.join("gop4.mp4");
-    ffmpeg(&[
-        "-i",
-        s(&sample_path()),
-        "-c:v",
-        "libx264",
-        "-preset",
-        "ultrafast",
-        "-g",
-        "4",
-        s(&input),
-    ]);
+    from_sample(&input, "-c:v libx264 -preset ultrafast -g 4");
     let open = || FfmpegSource::open(s(&input), flowsr::Limits::default()).unwrap();
     let mut read = open();
     let mut eleventh = None;
@@ -763,24 +728,10 @@ fn skip_seeks_and_keeps_pts_and_pictures() {
 /// frames (so a start really seeks) and 1 s of AAC, in an mp4.
 fn gop4_with_audio(dir: &Path) -> PathBuf {
     let out = dir.join("gop4a.mp4");
-    ffmpeg(&[
-        "-i",
-        s(&sample_path()),
-        "-f",
-        "lavfi",
-        "-i",
-        "sine=frequency=440:duration=1",
-        "-c:v",
-        "libx264",
-        "-preset",
-        "ultrafast",
-        "-g",
-        "4",
-        "-c:a",
-        "aac",
-        "-shortest",
-        s(&out),
-    ]);
+    from_sample(
+        &out,
+        "-f lavfi -i sine=frequency=440:duration=1 -c:v libx264 -preset ultrafast -g 4 -c:a aac -shortest",
+    );
     out
 }
 

@@ -590,14 +590,19 @@ mod tests {
         }
     }
 
-    #[test]
-    fn reads_frames_and_values() {
+    /// A 2x2 4:4:4 stream of `n` frames; sample i of frame k is 10 i + k.
+    fn counted(n: u8) -> Vec<u8> {
         let mut s = b"YUV4MPEG2 W2 H2 F30:1 C444\n".to_vec();
-        for k in 0..2u8 {
+        for k in 0..n {
             s.extend_from_slice(b"FRAME\n");
             s.extend((0..12).map(|i| i * 10 + k));
         }
-        let frames = read_all(&s).unwrap();
+        s
+    }
+
+    #[test]
+    fn reads_frames_and_values() {
+        let frames = read_all(&counted(2)).unwrap();
         assert_eq!(frames.len(), 2);
         assert_eq!(frames[1].meta.index, 1);
         assert_eq!(frames[1].planes[2].data(), &[81.0, 91.0, 101.0, 111.0]);
@@ -605,11 +610,7 @@ mod tests {
 
     #[test]
     fn a_file_knows_its_frame_count_and_skips_without_decoding() {
-        let mut s = b"YUV4MPEG2 W2 H2 F30:1 C444\n".to_vec();
-        for k in 0..5u8 {
-            s.extend_from_slice(b"FRAME\n");
-            s.extend((0..12).map(|i| i * 10 + k));
-        }
+        let s = counted(5);
         let dir = std::env::temp_dir().join(format!("flowsr-y4m-count-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("five.y4m");

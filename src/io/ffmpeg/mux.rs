@@ -51,6 +51,14 @@ pub const DEFAULT_CRF: u32 = 18;
 /// Default libx264/libx265 preset (their own default).
 pub const DEFAULT_PRESET: &str = "medium";
 
+/// Colour primaries, transfer, matrix and range, as the encoder is told.
+type Colour = (
+    ff::color::Primaries,
+    ff::color::TransferCharacteristic,
+    ff::color::Space,
+    ff::color::Range,
+);
+
 /// Encodes frames into a video file.
 pub struct FfmpegSink {
     muxer: Arc<SharedMuxer>,
@@ -73,12 +81,7 @@ pub struct FfmpegSink {
     written: i64,
     enc_format: Pixel,
     scaler: Option<Scaler>,
-    colour: (
-        ff::color::Primaries,
-        ff::color::TransferCharacteristic,
-        ff::color::Space,
-        ff::color::Range,
-    ),
+    colour: Colour,
     finished: bool,
 }
 
@@ -238,12 +241,7 @@ struct EncoderSetup {
     format: Pixel,
     rate: Option<ff::Rational>,
     sample_aspect: Option<ff::Rational>,
-    colour: (
-        ff::color::Primaries,
-        ff::color::TransferCharacteristic,
-        ff::color::Space,
-        ff::color::Range,
-    ),
+    colour: Colour,
     global_header: bool,
     options: Vec<(String, String)>,
 }
