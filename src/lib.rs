@@ -20,7 +20,8 @@
 //! | [`interp`] | single-frame interpolators: nearest, bilinear, bicubic, Lanczos-3, on the centred or decimation grid |
 //! | [`flow`] | dense optical flow: variational (Brox/Liu), DIS, pyramids, forward-backward confidence |
 //! | [`warp`] | HR backward warping as a linear operator with its adjoint; flow upscaling |
-//! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation) and its adjoint |
+//! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation), its adjoint and PSF |
+//! | [`ops`] | plane operations shared by the above: kernels, resampling tables, blur, gradients, sampling, warps |
 //! | [`reconstruct`] | multi-frame SR: fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
 //! | [`window`] | the previous/current/next window state machine |
 //! | [`engine`] | window + reconstruction strategy, presets and knobs |
@@ -57,6 +58,7 @@ pub mod interp;
 pub mod io;
 pub mod metrics;
 pub mod observe;
+pub mod ops;
 pub mod pipeline;
 pub mod presets;
 pub mod reconstruct;

@@ -22,8 +22,8 @@ use std::str::FromStr;
 use crate::error::Error;
 use crate::frame::Plane;
 use crate::interp::Grid;
-use crate::interp::kernel::keys;
-use crate::interp::separable::{WeightTable, apply};
+use crate::ops::kernel::keys;
+use crate::ops::resample::{WeightTable, apply};
 
 /// The blur of the observation model.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -116,8 +116,7 @@ fn pan(t: usize) -> (Plane, Frame) {
     let scene = Plane::from_fn(176, 144, |x, yy| y[yy * 176 + x] as f32);
     let (dx, dy) = (0.7 * t as f32, 0.4 * t as f32);
     let hr = Plane::from_fn(160, 128, |x, yy| {
-        flowsr::flow::pyramid::sample_bicubic(&scene, x as f32 + dx, yy as f32 + dy)
-            .clamp(0.0, 255.0)
+        flowsr::ops::sample::sample_bicubic(&scene, x as f32 + dx, yy as f32 + dy).clamp(0.0, 255.0)
     });
     let lr = |p: &Plane| {
         Plane::from_fn(p.width() / 2, p.height() / 2, |i, j| {

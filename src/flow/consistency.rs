@@ -3,8 +3,8 @@
 //! mismatch).
 
 use super::Flow;
-use super::pyramid::sample_bilinear;
 use crate::frame::Plane;
+use crate::ops::sample::sample_bilinear;
 
 /// Per-pixel confidence in `[0, 1]` of `fwd` (A->B) given `bwd` (B->A):
 /// `exp(-e^2 / (2 sigma^2))` with `e = |fwd(x) + bwd(x + fwd(x))|`, and 0

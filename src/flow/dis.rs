@@ -25,9 +25,12 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{self, gradient, keys4};
+use super::pyramid;
 use super::{Flow, variational};
 use crate::frame::Plane;
+use crate::ops::gradient::gradient;
+use crate::ops::kernel::keys4;
+use crate::ops::sample::sample_bilinear;
 
 /// DIS parameters; intensities are in `[0, 1]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -169,8 +172,8 @@ fn level(a: &Plane, b: &Plane, prev: &Flow, p: &Params) -> Flow {
                 let cx = x0 as f32 + (pw - 1) as f32 * 0.5;
                 let cy = y0 as f32 + (ph - 1) as f32 * 0.5;
                 let start = (
-                    pyramid::sample_bilinear(&prev.u, cx, cy),
-                    pyramid::sample_bilinear(&prev.v, cx, cy),
+                    sample_bilinear(&prev.u, cx, cy),
+                    sample_bilinear(&prev.v, cx, cy),
                 );
                 let patch = Patch::new(a, &ax, &ay, x0, y0, pw, ph, p.damping);
                 let d = patch.search(b, start, p, &mut s);
@@ -485,7 +488,7 @@ mod tests {
                     let (x, y) = ((x0 + i) as f32 + d.0, (y0 + j) as f32 + d.1);
                     let inside = (1.0..28.0).contains(&x) && (1.0..28.0).contains(&y);
                     if inside {
-                        let want = pyramid::sample_bicubic(&b, x, y);
+                        let want = crate::ops::sample::sample_bicubic(&b, x, y);
                         assert!((s.out[j * 8 + i] - want).abs() < 1e-5);
                     }
                 }
@@ -494,7 +497,7 @@ mod tests {
             for j in 0..8 {
                 for i in 0..8 {
                     let (x, y) = ((x0 + i) as f32 + d.0, (y0 + j) as f32 + d.1);
-                    let want = pyramid::sample_bilinear(&b, x, y);
+                    let want = sample_bilinear(&b, x, y);
                     assert!((s.out[j * 8 + i] - want).abs() < 1e-5, "{x} {y}");
                 }
             }

@@ -4,8 +4,8 @@
 //! of A is found in B: `A(x) ~ B(x + w(x))`. Backward-warping B by `w`
 //! (see [`crate::warp`]) therefore lays B over A.
 //!
-//! - [`pyramid`]: Gaussian image pyramids and the sampling/derivative
-//!   helpers the solvers share;
+//! - [`pyramid`]: Gaussian image pyramids (the blur, resampling,
+//!   sampling and derivatives the solvers use are in [`crate::ops`]);
 //! - [`variational`]: coarse-to-fine variational flow after Brox et al.
 //!   (2004) and Ce Liu's implementation: Charbonnier data term on intensity
 //!   and gradients, Charbonnier smoothness, warping with fixed-point outer
@@ -26,6 +26,7 @@ pub mod synth;
 pub mod variational;
 
 use crate::frame::Plane;
+use crate::ops::resample::resize_bilinear;
 
 /// A dense flow field: horizontal and vertical displacement in pixels.
 #[derive(Clone, Debug, PartialEq)]
@@ -65,8 +66,8 @@ impl Flow {
     pub fn resized(&self, width: usize, height: usize) -> Flow {
         let sx = width as f32 / self.width() as f32;
         let sy = height as f32 / self.height() as f32;
-        let mut u = pyramid::resize_bilinear(&self.u, width, height);
-        let mut v = pyramid::resize_bilinear(&self.v, width, height);
+        let mut u = resize_bilinear(&self.u, width, height);
+        let mut v = resize_bilinear(&self.v, width, height);
         u.data_mut().iter_mut().for_each(|x| *x *= sx);
         v.data_mut().iter_mut().for_each(|x| *x *= sy);
         Flow { u, v }

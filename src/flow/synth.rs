@@ -3,7 +3,7 @@
 
 use super::Flow;
 use crate::frame::Plane;
-use crate::interp::kernel::keys;
+use crate::ops::kernel::keys;
 
 /// A camera of `s` times lower resolution looking at `hr`, LR pixel `o`
 /// seeing the scene at `(o + 0.5) s - 0.5 - s * d(o)` (bicubic

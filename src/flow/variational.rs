@@ -13,8 +13,10 @@
 use rayon::prelude::*;
 
 use super::Flow;
-use super::pyramid::{self, gradient, warp_bicubic};
+use super::pyramid;
 use crate::frame::Plane;
+use crate::ops::gradient::gradient;
+use crate::ops::sample::warp_bicubic;
 
 /// Solver parameters; intensities are in `[0, 1]`.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,6 +1,7 @@
-//! Interpolation kernels, as functions of the distance in input pixels.
+//! The interpolation methods: each names a kernel of [`crate::ops::kernel`]
+//! (as a function of the distance in input pixels) and its support.
 
-use std::f64::consts::PI;
+use crate::ops::kernel::{keys, lanczos, nearest, triangle};
 
 /// A single-frame interpolation method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -37,11 +38,9 @@ impl Method {
     /// Kernel weight at distance `x` (input pixels).
     pub fn weight(self, x: f64) -> f64 {
         match self {
-            Method::Nearest => {
-                // Half-open so that exactly one input sample is chosen.
-                if (-0.5..0.5).contains(&x) { 1.0 } else { 0.0 }
-            }
-            Method::Bilinear => (1.0 - x.abs()).max(0.0),
+            // Half-open so that exactly one input sample is chosen.
+            Method::Nearest => nearest(x),
+            Method::Bilinear => triangle(x),
             Method::Bicubic => keys(x, -0.5),
             Method::Lanczos3 => lanczos(x, 3.0),
         }
@@ -55,30 +54,6 @@ impl Method {
             Method::Bicubic => "bicubic",
             Method::Lanczos3 => "lanczos",
         }
-    }
-}
-
-/// Keys (1981) cubic convolution kernel with parameter `a`.
-pub fn keys(x: f64, a: f64) -> f64 {
-    let x = x.abs();
-    if x <= 1.0 {
-        (a + 2.0) * x * x * x - (a + 3.0) * x * x + 1.0
-    } else if x < 2.0 {
-        a * x * x * x - 5.0 * a * x * x + 8.0 * a * x - 4.0 * a
-    } else {
-        0.0
-    }
-}
-
-/// Lanczos kernel with `lobes` lobes.
-pub fn lanczos(x: f64, lobes: f64) -> f64 {
-    if x == 0.0 {
-        1.0
-    } else if x.abs() < lobes {
-        let px = PI * x;
-        lobes * px.sin() * (px / lobes).sin() / (px * px)
-    } else {
-        0.0
     }
 }
 
@@ -96,14 +71,6 @@ mod tests {
                 assert!(m.weight(-(k as f64)).abs() < 1e-12, "{m:?} at -{k}");
             }
         }
-    }
-
-    #[test]
-    fn keys_known_values() {
-        // Catmull-Rom at 0.5: (1.5 * 0.125) - (2.5 * 0.25) + 1 = 0.5625
-        assert!((keys(0.5, -0.5) - 0.5625).abs() < 1e-12);
-        // and at 1.5: -0.0625
-        assert!((keys(1.5, -0.5) + 0.0625).abs() < 1e-12);
     }
 
     #[test]

@@ -166,7 +166,7 @@ fn resize_conf(c: &Plane, w: usize, h: usize) -> Plane {
     if (c.width(), c.height()) == (w, h) {
         c.clone()
     } else {
-        flow::pyramid::resize_bilinear(c, w, h)
+        crate::ops::resample::resize_bilinear(c, w, h)
     }
 }
 

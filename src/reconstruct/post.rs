@@ -19,8 +19,8 @@ use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
 use crate::frame::Plane;
-use crate::interp::kernel::keys;
 use crate::observe::Blur;
+use crate::ops::kernel::keys;
 
 /// Default noise-to-signal ratio of [`wiener_deblur`]: a moderate
 /// sharpening that leaves 8-bit rounding noise and small reconstruction

@@ -1,0 +1,73 @@
+//! Finite-difference derivatives of a plane.
+
+use rayon::prelude::*;
+
+use crate::frame::Plane;
+
+/// Horizontal and vertical derivatives with the 5-point stencil
+/// `[1, -8, 0, 8, -1] / 12`, edges clamped.
+pub fn gradient(p: &Plane) -> (Plane, Plane) {
+    let (w, h) = (p.width(), p.height());
+    let mut dx = Plane::new(w, h);
+    let mut dy = Plane::new(w, h);
+    if w == 0 || h == 0 {
+        return (dx, dy);
+    }
+    const K: f32 = 1.0 / 12.0;
+    dx.data_mut()
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(y, o)| {
+            let r = p.row(y);
+            let at = |x: isize| r[x.clamp(0, w as isize - 1) as usize];
+            for (x, v) in o.iter_mut().enumerate() {
+                let xi = x as isize;
+                *v = if x >= 2 && x + 2 < w {
+                    (r[x - 2] - 8.0 * r[x - 1] + 8.0 * r[x + 1] - r[x + 2]) * K
+                } else {
+                    (at(xi - 2) - 8.0 * at(xi - 1) + 8.0 * at(xi + 1) - at(xi + 2)) * K
+                };
+            }
+        });
+    dy.data_mut()
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(y, o)| {
+            let row = |d: isize| p.row((y as isize + d).clamp(0, h as isize - 1) as usize);
+            let (a, b, c, e) = (row(-2), row(-1), row(1), row(2));
+            for (x, v) in o.iter_mut().enumerate() {
+                *v = (a[x] - 8.0 * b[x] + 8.0 * c[x] - e[x]) * K;
+            }
+        });
+    (dx, dy)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gradient_matches_the_clamped_stencil() {
+        let p = Plane::from_fn(7, 5, |x, y| ((x * 31 + y * 17) % 11) as f32);
+        let (dx, dy) = gradient(&p);
+        let at = |x: isize, y: isize| p.get_clamped(x, y);
+        for y in 0..5isize {
+            for x in 0..7isize {
+                let wx =
+                    (at(x - 2, y) - 8.0 * at(x - 1, y) + 8.0 * at(x + 1, y) - at(x + 2, y)) / 12.0;
+                let wy =
+                    (at(x, y - 2) - 8.0 * at(x, y - 1) + 8.0 * at(x, y + 1) - at(x, y + 2)) / 12.0;
+                assert!((dx.get(x as usize, y as usize) - wx).abs() < 1e-5);
+                assert!((dy.get(x as usize, y as usize) - wy).abs() < 1e-5);
+            }
+        }
+    }
+
+    #[test]
+    fn gradient_of_a_ramp() {
+        let p = Plane::from_fn(10, 10, |x, y| 0.5 * x as f32 + 0.25 * y as f32);
+        let (dx, dy) = gradient(&p);
+        assert!((dx.get(5, 5) - 0.5).abs() < 1e-6);
+        assert!((dy.get(5, 5) - 0.25).abs() < 1e-6);
+    }
+}

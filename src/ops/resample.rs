@@ -1,0 +1,337 @@
+//! Resampling a plane to another size.
+//!
+//! - [`WeightTable`], [`apply`], [`apply_phased`]: separable resampling by
+//!   per-axis weight tables (`f64` weights, normalised, stored as `f32`;
+//!   indices clamped, i.e. edge repetition). The interpolators
+//!   ([`crate::interp`]) and the observation model ([`crate::observe`])
+//!   build their tables from the kernels in [`super::kernel`] and apply
+//!   them here; [`WeightTable::transpose`] gives the exact adjoint.
+//! - [`resize_bilinear`]: resampling to any size by bilinear point
+//!   sampling in `f32` ([`super::sample::sample_bilinear`]), for pyramid
+//!   levels, flow fields and confidence maps.
+//!
+//! The two bilinear paths are not interchangeable bit for bit: the table
+//! computes `(1 - f) a + f b` with weights from `f64` coordinates
+//! (`(o + 0.5) / s - 0.5` for an integer factor `s`), the point sampler
+//! `a + f (b - a)` from `f32` coordinates (`(o + 0.5) * n_in / n_out - 0.5`,
+//! any ratio, different per axis). Each caller's output is pinned by the
+//! golden tests, so both stay.
+
+use rayon::prelude::*;
+
+use super::sample::sample_bilinear;
+use crate::frame::Plane;
+
+/// For each output coordinate: the clamped input indices and the weights.
+#[derive(Clone, Debug)]
+pub struct WeightTable {
+    /// Taps per output sample.
+    pub taps: usize,
+    /// `taps` input indices per output sample, clamped to the input.
+    pub index: Vec<u32>,
+    /// `taps` weights per output sample, summing to one.
+    pub weight: Vec<f32>,
+}
+
+impl WeightTable {
+    /// The general table: output `o` is centred at input coordinate
+    /// `centre(o)`; its `taps` inputs start at the first one strictly
+    /// inside `radius`; weights are `kernel(centre - i)`, normalised to sum
+    /// to one; indices are clamped to the input (edge repetition).
+    pub fn build(
+        n_in: usize,
+        n_out: usize,
+        taps: usize,
+        radius: f64,
+        centre: impl Fn(usize) -> f64,
+        kernel: impl Fn(f64) -> f64,
+    ) -> Self {
+        let mut index = Vec::with_capacity(n_out * taps);
+        let mut weight = Vec::with_capacity(n_out * taps);
+        let last = n_in as i64 - 1;
+        let mut ws = vec![0f64; taps];
+        for o in 0..n_out {
+            let c = centre(o);
+            let left = (c - radius).floor() as i64 + 1;
+            for (k, w) in ws.iter_mut().enumerate() {
+                *w = kernel(c - (left + k as i64) as f64);
+            }
+            let sum: f64 = ws.iter().sum();
+            for (k, w) in ws.iter().enumerate() {
+                index.push((left + k as i64).clamp(0, last) as u32);
+                weight.push((w / sum) as f32);
+            }
+        }
+        WeightTable {
+            taps,
+            index,
+            weight,
+        }
+    }
+
+    /// Number of outputs.
+    pub fn len(&self) -> usize {
+        self.index.len() / self.taps.max(1)
+    }
+
+    /// True if the table has no outputs.
+    pub fn is_empty(&self) -> bool {
+        self.index.is_empty()
+    }
+
+    /// The transpose: applying it computes the adjoint of applying `self`
+    /// (`n_in` is the size of `self`'s input). Rows are padded with zero
+    /// weights to the longest one.
+    pub fn transpose(&self, n_in: usize) -> WeightTable {
+        let mut rows: Vec<Vec<(u32, f32)>> = vec![Vec::new(); n_in];
+        for o in 0..self.len() {
+            let (idx, w) = self.at(o);
+            for (&i, &wk) in idx.iter().zip(w) {
+                if wk == 0.0 {
+                    continue;
+                }
+                let row = &mut rows[i as usize];
+                match row.iter_mut().find(|(j, _)| *j == o as u32) {
+                    Some(e) => e.1 += wk,
+                    None => row.push((o as u32, wk)),
+                }
+            }
+        }
+        let taps = rows.iter().map(Vec::len).max().unwrap_or(0).max(1);
+        let mut index = Vec::with_capacity(n_in * taps);
+        let mut weight = Vec::with_capacity(n_in * taps);
+        for row in rows {
+            let pad = row.first().map_or(0, |e| e.0);
+            for k in 0..taps {
+                let (i, w) = row.get(k).copied().unwrap_or((pad, 0.0));
+                index.push(i);
+                weight.push(w);
+            }
+        }
+        WeightTable {
+            taps,
+            index,
+            weight,
+        }
+    }
+
+    /// Input indices and weights of output `o`.
+    pub fn at(&self, o: usize) -> (&[u32], &[f32]) {
+        let r = o * self.taps..(o + 1) * self.taps;
+        (&self.index[r.clone()], &self.weight[r])
+    }
+}
+
+/// One phase of an integer-factor horizontal upscale: output `s*i + p`
+/// reads input samples `i + offset ..= i + offset + taps - 1` with
+/// `weight` (the table's weights of that phase).
+pub struct Phase {
+    pub offset: isize,
+    pub weight: Vec<f32>,
+}
+
+/// Applies separable tables: `out = Ty * src * Tx^T` (rows through `tx`,
+/// columns through `ty`), any sizes, in parallel over rows.
+pub fn apply(src: &Plane, tx: &WeightTable, ty: &WeightTable) -> Plane {
+    apply_phased(src, tx, ty, None)
+}
+
+/// [`apply`], with the horizontal pass optionally in polyphase form: with an
+/// integer factor `s` every output of phase `p` has the same weights, so
+/// each phase is a short convolution over contiguous input that the
+/// compiler vectorises. `phases` must hold exactly `tx`'s weights (the
+/// result is then the same as without them).
+pub fn apply_phased(
+    src: &Plane,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    phases: Option<(usize, Vec<Phase>)>,
+) -> Plane {
+    let (in_w, in_h) = (src.width(), src.height());
+    let (out_w, out_h) = (tx.len(), ty.len());
+    let mut out = Plane::new(out_w, out_h);
+    if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
+        return out;
+    }
+
+    let mut mid = Plane::new(out_w, in_h);
+    let band = (in_h / 32).clamp(1, 16);
+    match phases {
+        Some((s, ph)) => {
+            let pad = tx.taps + 1;
+            mid.data_mut()
+                .par_chunks_mut(out_w * band)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    let mut padded = vec![0f32; in_w + 2 * pad + s];
+                    let mut acc = vec![0f32; out_w.div_ceil(s)];
+                    for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                        horizontal_polyphase(
+                            src.row(b * band + i),
+                            s,
+                            &ph,
+                            pad,
+                            &mut padded,
+                            &mut acc,
+                            row,
+                        );
+                    }
+                });
+        }
+        None => {
+            mid.data_mut()
+                .par_chunks_mut(out_w * band)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                        horizontal(src.row(b * band + i), tx, row);
+                    }
+                });
+        }
+    }
+
+    let band = (out_h / 32).clamp(1, 16);
+    out.data_mut()
+        .par_chunks_mut(out_w * band)
+        .enumerate()
+        .for_each(|(b, rows)| {
+            for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                vertical(&mid, ty, b * band + i, row);
+            }
+        });
+    out
+}
+
+/// `row[x] = sum_k w_k * src[idx_k][x]` for output row `y`.
+fn vertical(src: &Plane, ty: &WeightTable, y: usize, row: &mut [f32]) {
+    let (idx, w) = ty.at(y);
+    row.fill(0.0);
+    for (&i, &wk) in idx.iter().zip(w) {
+        for (t, &s) in row.iter_mut().zip(src.row(i as usize)) {
+            *t += wk * s;
+        }
+    }
+}
+
+/// `row[o] = sum_k w_k * line[idx_k]` for every output column.
+fn horizontal(line: &[f32], tx: &WeightTable, row: &mut [f32]) {
+    let taps = tx.taps;
+    for ((o, idx), w) in row
+        .iter_mut()
+        .zip(tx.index.chunks_exact(taps))
+        .zip(tx.weight.chunks_exact(taps))
+    {
+        let mut acc = 0f32;
+        for (&i, &wk) in idx.iter().zip(w) {
+            acc += wk * line[i as usize];
+        }
+        *o = acc;
+    }
+}
+
+/// The same sums as [`horizontal`], phase by phase over an edge-padded copy
+/// of the line (padding by repetition is the table's index clamping).
+fn horizontal_polyphase(
+    line: &[f32],
+    s: usize,
+    phases: &[Phase],
+    pad: usize,
+    padded: &mut [f32],
+    acc: &mut [f32],
+    row: &mut [f32],
+) {
+    let n = line.len();
+    let (first, last) = (line[0], line[n - 1]);
+    padded[..pad].fill(first);
+    padded[pad..pad + n].copy_from_slice(line);
+    padded[pad + n..].fill(last);
+    let count = row.len().div_ceil(s);
+    for (p, ph) in phases.iter().enumerate() {
+        // A row shorter than the factor (the chroma of a 1-wide 4:2:0
+        // frame at x4) has no output at all in its last phases.
+        let outs = row.len().saturating_sub(p).div_ceil(s).min(count);
+        let acc = &mut acc[..outs];
+        acc.fill(0.0);
+        let base = (pad as isize + ph.offset) as usize;
+        for (k, &wk) in ph.weight.iter().enumerate() {
+            let src = &padded[base + k..base + k + outs];
+            for (a, &v) in acc.iter_mut().zip(src) {
+                *a += wk * v;
+            }
+        }
+        for (i, &a) in acc.iter().enumerate() {
+            row[i * s + p] = a;
+        }
+    }
+}
+
+/// Resamples to `width` x `height` bilinearly on the centred grid
+/// (`f32` coordinates, any size ratio, per axis).
+pub fn resize_bilinear(p: &Plane, width: usize, height: usize) -> Plane {
+    let sx = p.width() as f32 / width as f32;
+    let sy = p.height() as f32 / height as f32;
+    let mut out = Plane::new(width, height);
+    out.data_mut()
+        .par_chunks_mut(width.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let yy = (y as f32 + 0.5) * sy - 0.5;
+            for (x, o) in row.iter_mut().enumerate() {
+                *o = sample_bilinear(p, (x as f32 + 0.5) * sx - 0.5, yy);
+            }
+        });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::kernel::keys;
+
+    #[test]
+    fn transpose_is_the_adjoint() {
+        // <T a, b> == <a, T^t b> for a stretched (downscaling) table.
+        let t = WeightTable::build(
+            11,
+            5,
+            9,
+            4.0,
+            |o| (o as f64 + 0.5) * 2.0 - 0.5,
+            |d| keys(d / 2.0, -0.5),
+        );
+        let tt = t.transpose(11);
+        let a: Vec<f32> = (0..11).map(|i| (i * i % 7) as f32 - 3.0).collect();
+        let b: Vec<f32> = (0..5).map(|i| i as f32 * 0.5 + 1.0).collect();
+        let ta: Vec<f32> = (0..5)
+            .map(|o| {
+                t.at(o)
+                    .0
+                    .iter()
+                    .zip(t.at(o).1)
+                    .map(|(&i, &w)| w * a[i as usize])
+                    .sum()
+            })
+            .collect();
+        let ttb: Vec<f32> = (0..11)
+            .map(|i| {
+                tt.at(i)
+                    .0
+                    .iter()
+                    .zip(tt.at(i).1)
+                    .map(|(&o, &w)| w * b[o as usize])
+                    .sum()
+            })
+            .collect();
+        let lhs: f32 = ta.iter().zip(&b).map(|(x, y)| x * y).sum();
+        let rhs: f32 = a.iter().zip(&ttb).map(|(x, y)| x * y).sum();
+        assert!((lhs - rhs).abs() < 1e-4, "{lhs} vs {rhs}");
+    }
+
+    #[test]
+    fn bilinear_resize_keeps_ramps() {
+        let p = Plane::from_fn(8, 6, |x, _| x as f32);
+        let q = resize_bilinear(&p, 4, 3);
+        // Output x sits at input 2x + 0.5.
+        assert!((q.get(1, 1) - 2.5).abs() < 1e-6);
+    }
+}

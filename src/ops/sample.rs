@@ -1,0 +1,114 @@
+//! Point sampling at fractional coordinates and backward warps built on
+//! it. Coordinates are clamped to the plane (edge repetition).
+
+use rayon::prelude::*;
+
+use super::kernel::keys4;
+use crate::frame::Plane;
+
+/// The bilinear cell of coordinate `x` on an axis of `n` samples: `x`
+/// clamped to `[0, n - 1]`, the left sample `i0` (at most `n - 2`, so that
+/// `i0 + 1` exists when `n > 1`) and the fraction `x - i0` (0 when `n` is 1).
+#[inline]
+pub fn bilinear_cell(x: f32, n: usize) -> (usize, f32) {
+    let x = x.clamp(0.0, (n - 1) as f32);
+    let i0 = (x as usize).min(n.saturating_sub(2));
+    (i0, x - i0 as f32)
+}
+
+/// Bilinear sample at (x, y), coordinates clamped to the plane; each axis
+/// as `a + f (b - a)`.
+#[inline]
+pub fn sample_bilinear(p: &Plane, x: f32, y: f32) -> f32 {
+    let (w, h) = (p.width(), p.height());
+    let (x0, fx) = bilinear_cell(x, w);
+    let (y0, fy) = bilinear_cell(y, h);
+    let x1 = (x0 + 1).min(w - 1);
+    let y1 = (y0 + 1).min(h - 1);
+    let d = p.data();
+    let a = d[y0 * w + x0] + fx * (d[y0 * w + x1] - d[y0 * w + x0]);
+    let b = d[y1 * w + x0] + fx * (d[y1 * w + x1] - d[y1 * w + x0]);
+    a + fy * (b - a)
+}
+
+/// Keys bicubic (a = -0.5, [`keys4`]) sample at (x, y), coordinates clamped.
+#[inline]
+pub fn sample_bicubic(p: &Plane, x: f32, y: f32) -> f32 {
+    let (w, h) = (p.width() as isize, p.height() as isize);
+    let x = x.clamp(0.0, (w - 1) as f32);
+    let y = y.clamp(0.0, (h - 1) as f32);
+    let (x0, y0) = (x.floor() as isize, y.floor() as isize);
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let wx = keys4(fx);
+    let wy = keys4(fy);
+    let d = p.data();
+    let mut acc = 0.0;
+    for (j, &wyj) in wy.iter().enumerate() {
+        let yy = (y0 + j as isize - 1).clamp(0, h - 1) as usize;
+        let row = &d[yy * w as usize..(yy + 1) * w as usize];
+        let mut r = 0.0;
+        for (i, &wxi) in wx.iter().enumerate() {
+            let xx = (x0 + i as isize - 1).clamp(0, w - 1) as usize;
+            r += wxi * row[xx];
+        }
+        acc += wyj * r;
+    }
+    acc
+}
+
+/// `p(x + u(x), y + v(x))` with bicubic interpolation.
+pub fn warp_bicubic(p: &Plane, u: &Plane, v: &Plane) -> Plane {
+    warp_with(p, u, v, sample_bicubic)
+}
+
+/// Backward warping with the given point sampler.
+fn warp_with(p: &Plane, u: &Plane, v: &Plane, sample: fn(&Plane, f32, f32) -> f32) -> Plane {
+    let w = p.width();
+    let mut out = Plane::new(w, p.height());
+    out.data_mut()
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let (ur, vr) = (u.row(y), v.row(y));
+            for (x, o) in row.iter_mut().enumerate() {
+                *o = sample(p, x as f32 + ur[x], y as f32 + vr[x]);
+            }
+        });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bilinear_sampling_is_exact_on_linear_ramps() {
+        let p = Plane::from_fn(9, 7, |x, y| 2.0 * x as f32 - 3.0 * y as f32);
+        for &(x, y) in &[(0.5f32, 0.25f32), (7.9, 5.1), (3.0, 3.0), (8.0, 6.0)] {
+            assert!((sample_bilinear(&p, x, y) - (2.0 * x - 3.0 * y)).abs() < 1e-5);
+        }
+        // Clamped outside.
+        assert_eq!(sample_bilinear(&p, -5.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn bicubic_sampling_reproduces_quadratics() {
+        // Keys' kernel is exact for polynomials up to degree 2.
+        let p = Plane::from_fn(12, 12, |x, y| {
+            let (x, y) = (x as f32, y as f32);
+            0.1 * x * x - 0.2 * x * y + 0.3 * y
+        });
+        for &(x, y) in &[(4.3f32, 5.6f32), (6.5, 6.5), (5.0, 4.25)] {
+            let want = 0.1 * x * x - 0.2 * x * y + 0.3 * y;
+            assert!((sample_bicubic(&p, x, y) - want).abs() < 1e-4, "{x} {y}");
+        }
+    }
+
+    #[test]
+    fn cells() {
+        assert_eq!(bilinear_cell(-3.0, 5), (0, 0.0));
+        assert_eq!(bilinear_cell(4.0, 5), (3, 1.0));
+        assert_eq!(bilinear_cell(2.25, 5), (2, 0.25));
+        assert_eq!(bilinear_cell(0.7, 1), (0, 0.0));
+    }
+}
