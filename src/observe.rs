@@ -15,6 +15,11 @@
 //! Both directions are separable weight tables ([`WeightTable`]), so
 //! `degrade` and `adjoint` are exact transposes of each other; borders
 //! repeat the edge sample.
+//!
+//! Each blur's kernel is defined once, by [`Blur::weight`] and
+//! [`Blur::radius`] (from [`crate::ops::kernel`]): [`table`] evaluates it
+//! at the LR sample centres, [`psf`] at the integer HR offsets (the PSF the
+//! Wiener post-step deconvolves).
 
 use std::fmt;
 use std::str::FromStr;
@@ -22,7 +27,7 @@ use std::str::FromStr;
 use crate::error::Error;
 use crate::frame::Plane;
 use crate::interp::Grid;
-use crate::ops::kernel::keys;
+use crate::ops::kernel::{boxcar, gaussian, keys};
 use crate::ops::resample::{WeightTable, apply};
 
 /// The blur of the observation model.
@@ -35,6 +40,37 @@ pub enum Blur {
 }
 
 impl Blur {
+    /// The blur's kernel at distance `d` in HR pixels at `scale`,
+    /// unnormalised:
+    ///
+    /// - `Bicubic`: Keys (a = -0.5) stretched by the scale, `keys(d / s)`;
+    /// - `Gaussian(sigma)`: `exp(-d^2 / (2 sigma^2))`;
+    /// - `Box`: a box of width `s` ([`boxcar`]: half weight exactly on its
+    ///   edges);
+    /// - `None`: a unit box of width 1 (only `d = 0` on the sample grid).
+    pub fn weight(self, scale: usize, d: f64) -> f64 {
+        let s = scale as f64;
+        match self {
+            Blur::Bicubic => keys(d / s, -0.5),
+            Blur::Gaussian(sigma) => gaussian(d, sigma),
+            Blur::Box => boxcar(d, s / 2.0),
+            Blur::None => boxcar(d, 0.5),
+        }
+    }
+
+    /// Half-width of [`Blur::weight`]'s support in HR pixels: `2s` for
+    /// bicubic, `3 sigma` (at least 1/2) for the Gaussian, `s / 2` for the
+    /// box, 1/2 for none.
+    pub fn radius(self, scale: usize) -> f64 {
+        let s = scale as f64;
+        match self {
+            Blur::Bicubic => 2.0 * s,
+            Blur::Gaussian(sigma) => (3.0 * sigma).max(0.5),
+            Blur::Box => s / 2.0,
+            Blur::None => 0.5,
+        }
+    }
+
     /// Where the LR samples sit on the HR grid.
     pub fn grid(self) -> Grid {
         match self {
@@ -73,39 +109,67 @@ impl FromStr for Blur {
     }
 }
 
-/// The table taking `n_hr` HR samples to `n_lr` LR samples along one axis.
+/// The table taking `n_hr` HR samples to `n_lr` LR samples along one axis:
+/// [`Blur::weight`] over [`Blur::radius`] around each LR sample's centre
+/// (`(o + 0.5) s - 0.5`; `s o` for `None`, which takes one tap).
 pub fn table(n_hr: usize, n_lr: usize, scale: usize, blur: Blur) -> WeightTable {
-    let s = scale as f64;
-    let centred = |o: usize| (o as f64 + 0.5) * s - 0.5;
+    let r = blur.radius(scale);
+    let kernel = |d| blur.weight(scale, d);
     match blur {
-        Blur::Bicubic => {
-            let r = 2.0 * s;
-            WeightTable::build(n_hr, n_lr, (2.0 * r) as usize + 1, r, centred, |d| {
-                keys(d / s, -0.5)
-            })
-        }
-        Blur::Gaussian(sigma) => {
-            let r = (3.0 * sigma).max(0.5);
+        Blur::None => WeightTable::build(n_hr, n_lr, 1, r, |o| (o * scale) as f64, kernel),
+        _ => {
+            let s = scale as f64;
+            let centred = |o: usize| (o as f64 + 0.5) * s - 0.5;
             let taps = (2.0 * r).floor() as usize + 1;
-            WeightTable::build(n_hr, n_lr, taps, r, centred, |d| {
-                (-d * d / (2.0 * sigma * sigma)).exp()
-            })
+            WeightTable::build(n_hr, n_lr, taps, r, centred, kernel)
         }
-        Blur::Box => {
-            let r = s / 2.0;
-            WeightTable::build(n_hr, n_lr, scale + 1, r, centred, |d| {
-                if d.abs() < r { 1.0 } else { 0.0 }
-            })
-        }
-        Blur::None => WeightTable::build(
-            n_hr,
-            n_lr,
-            1,
-            0.5,
-            |o| (o * scale) as f64,
-            |d| if d.abs() < 0.5 { 1.0 } else { 0.0 },
-        ),
     }
+}
+
+/// The 1-D point-spread function of `blur` on the HR grid at `scale`:
+/// [`Blur::weight`] at the integer offsets `|d| <= radius`, odd length,
+/// centred on the middle tap, normalised to sum to 1.
+///
+/// The 2-D PSF is separable: the outer product of this vector with itself
+/// (`psf2[y][x] = h[y] * h[x]`), the same on both axes.
+///
+/// - `Bicubic`: `keys(d / s) / s` at `|d| < 2s` (length `4s - 1`).
+/// - `Gaussian(sigma)`: `exp(-d^2 / (2 sigma^2))` for `|d| <= 3 sigma`
+///   (independent of the scale); `[1.0]` if sigma is not positive and finite.
+/// - `Box`: a box of width `s`: `s` taps of `1/s` for odd `s`; for even
+///   `s`, `s + 1` taps whose two end taps (half inside the box) weigh half.
+/// - `None`: `[1.0]`, the identity.
+///
+/// Taps that are exactly zero at both ends are dropped (bicubic at x1 is
+/// `[1.0]`).
+///
+/// # Panics
+///
+/// If `scale` is 0.
+pub fn psf(blur: Blur, scale: usize) -> Vec<f32> {
+    assert!(scale >= 1, "psf: scale must be at least 1");
+    let mut taps: Vec<f64> = match blur {
+        Blur::Gaussian(sigma) if !(sigma > 0.0 && sigma.is_finite()) => vec![1.0],
+        _ => {
+            let r = blur.radius(scale).floor() as i64;
+            // The stretched Keys kernel's own normalisation (its integral
+            // is s); kept for the exact rounding of the taps.
+            let norm = if blur == Blur::Bicubic {
+                scale as f64
+            } else {
+                1.0
+            };
+            (-r..=r)
+                .map(|d| blur.weight(scale, d as f64) / norm)
+                .collect()
+        }
+    };
+    while taps.len() > 1 && taps[0] == 0.0 && taps[taps.len() - 1] == 0.0 {
+        taps.pop();
+        taps.remove(0);
+    }
+    let sum: f64 = taps.iter().sum();
+    taps.iter().map(|&t| (t / sum) as f32).collect()
 }
 
 /// The observation operator for one plane size: `degrade` is `D B`,

@@ -1,8 +1,9 @@
 //! Optional post-steps after reconstruction: deblurring the HR estimate with
 //! the observation model's own point-spread function, and median denoising.
 //!
-//! - [`psf`]: the 1-D HR-grid PSF of a [`Blur`] (the kernel behind
-//!   [`observe::table`](crate::observe::table)), centred on a sample.
+//! - [`psf`]: the 1-D HR-grid PSF of a [`Blur`](crate::observe::Blur) (the kernel behind
+//!   [`observe::table`](crate::observe::table)), centred on a sample;
+//!   defined in [`crate::observe`] and re-exported here.
 //! - [`wiener_deblur`] / [`Wiener`]: Wiener deconvolution with that
 //!   (separable) PSF, by FFT, with mirrored borders.
 //! - [`median_denoise`]: a (2r+1) x (2r+1) median filter.
@@ -19,8 +20,7 @@ use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 
 use crate::frame::Plane;
-use crate::observe::Blur;
-use crate::ops::kernel::keys;
+pub use crate::observe::psf;
 
 /// Default noise-to-signal ratio of [`wiener_deblur`]: a moderate
 /// sharpening that leaves 8-bit rounding noise and small reconstruction
@@ -33,58 +33,6 @@ pub const DEFAULT_MEDIAN_RADIUS: usize = 1;
 
 /// Largest radius [`parse_denoise`] accepts (an 11 x 11 window).
 pub const MAX_MEDIAN_RADIUS: usize = 5;
-
-/// The 1-D point-spread function of `blur` on the HR grid at `scale`:
-/// odd length, centred on the middle tap, normalised to sum to 1.
-///
-/// The 2-D PSF is separable: the outer product of this vector with itself
-/// (`psf2[y][x] = h[y] * h[x]`), the same on both axes.
-///
-/// - `Bicubic`: Keys (a = -0.5) stretched by the scale, `keys(d / s) / s`
-///   at the integer offsets `|d| < 2s` (length `4s - 1`).
-/// - `Gaussian(sigma)`: `exp(-d^2 / (2 sigma^2))` for `|d| <= 3 sigma`
-///   (independent of the scale).
-/// - `Box`: a box of width `s`: `s` taps of `1/s` for odd `s`; for even
-///   `s`, `s + 1` taps whose two end taps (half inside the box) weigh half.
-/// - `None`: `[1.0]`, the identity.
-///
-/// Taps that are exactly zero at both ends are dropped (bicubic at x1 is
-/// `[1.0]`).
-///
-/// # Panics
-///
-/// If `scale` is 0.
-pub fn psf(blur: Blur, scale: usize) -> Vec<f32> {
-    assert!(scale >= 1, "psf: scale must be at least 1");
-    let s = scale as f64;
-    let mut taps: Vec<f64> = match blur {
-        Blur::None => vec![1.0],
-        Blur::Bicubic => {
-            let r = 2 * scale as i64 - 1;
-            (-r..=r).map(|d| keys(d as f64 / s, -0.5) / s).collect()
-        }
-        Blur::Gaussian(sigma) if sigma > 0.0 && sigma.is_finite() => {
-            let r = (3.0 * sigma).floor() as i64;
-            (-r..=r)
-                .map(|d| (-((d * d) as f64) / (2.0 * sigma * sigma)).exp())
-                .collect()
-        }
-        Blur::Gaussian(_) => vec![1.0],
-        Blur::Box if scale % 2 == 1 => vec![1.0; scale],
-        Blur::Box => {
-            let mut v = vec![1.0; scale + 1];
-            v[0] = 0.5;
-            v[scale] = 0.5;
-            v
-        }
-    };
-    while taps.len() > 1 && taps[0] == 0.0 && taps[taps.len() - 1] == 0.0 {
-        taps.pop();
-        taps.remove(0);
-    }
-    let sum: f64 = taps.iter().sum();
-    taps.iter().map(|&t| (t / sum) as f32).collect()
-}
 
 /// Wiener deconvolution of `p` by the separable PSF `psf` (odd length,
 /// centred, e.g. from [`psf`]) with noise-to-signal ratio `k` (typically
@@ -526,6 +474,8 @@ fn median_row(p: &Plane, y: usize, r: usize, out: &mut [f32], buf: &mut MedianRo
 mod tests {
     use super::*;
     use crate::metrics::psnr;
+    use crate::observe::Blur;
+    use crate::ops::kernel::keys;
 
     fn seeded(w: usize, h: usize, levels: u64, mut s: u64) -> Plane {
         Plane::from_fn(w, h, |_, _| {
