@@ -12,6 +12,8 @@ use rayon::prelude::*;
 use crate::flow::Flow;
 use crate::frame::Plane;
 use crate::interp::{Grid, Method, resize_plane};
+use crate::ops::kernel::linear2;
+use crate::ops::sample::bilinear_cell;
 
 /// A bilinear backward warp as a sparse operator.
 #[derive(Clone, Debug)]
@@ -45,19 +47,11 @@ impl WarpOp {
                     if !(sx >= -0.5 && sy >= -0.5 && sx <= maxx + 0.5 && sy <= maxy + 0.5) {
                         continue;
                     }
-                    let sx = sx.clamp(0.0, maxx);
-                    let sy = sy.clamp(0.0, maxy);
-                    let x0 = (sx as usize).min(src_w.saturating_sub(2));
-                    let y0 = (sy as usize).min(src_h.saturating_sub(2));
-                    let fx = if src_w > 1 { sx - x0 as f32 } else { 0.0 };
-                    let fy = if src_h > 1 { sy - y0 as f32 } else { 0.0 };
+                    let (x0, fx) = bilinear_cell(sx, src_w);
+                    let (y0, fy) = bilinear_cell(sy, src_h);
+                    let ([ax, bx], [ay, by]) = (linear2(fx), linear2(fy));
                     brow[x] = (y0 * src_w + x0) as u32;
-                    wrow[x] = [
-                        (1.0 - fx) * (1.0 - fy),
-                        fx * (1.0 - fy),
-                        (1.0 - fx) * fy,
-                        fx * fy,
-                    ];
+                    wrow[x] = [ax * ay, bx * ay, ax * by, bx * by];
                 }
             });
         WarpOp {

@@ -29,7 +29,7 @@ use super::pyramid;
 use super::{Flow, variational};
 use crate::frame::Plane;
 use crate::ops::gradient::gradient;
-use crate::ops::kernel::keys4;
+use crate::ops::kernel::{keys4, linear2};
 use crate::ops::sample::sample_bilinear;
 
 /// DIS parameters; intensities are in `[0, 1]`.
@@ -261,7 +261,8 @@ fn sample_patch(
     let (wx, wy, ntap, first) = if bicubic {
         (keys4(tx), keys4(ty), 4usize, -1isize)
     } else {
-        ([1.0 - tx, tx, 0.0, 0.0], [1.0 - ty, ty, 0.0, 0.0], 2, 0)
+        let ([x0, x1], [y0, y1]) = (linear2(tx), linear2(ty));
+        ([x0, x1, 0.0, 0.0], [y0, y1, 0.0, 0.0], 2, 0)
     };
     // Far outside, everything clamps to the edge anyway; keep the integer
     // offsets in range.
