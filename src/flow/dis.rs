@@ -25,9 +25,12 @@
 
 use rayon::prelude::*;
 
-use super::pyramid::{self, gradient, keys4};
+use super::pyramid;
 use super::{Flow, variational};
 use crate::frame::Plane;
+use crate::ops::gradient::gradient;
+use crate::ops::kernel::{keys4, linear2};
+use crate::ops::sample::sample_bilinear;
 
 /// DIS parameters; intensities are in `[0, 1]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -169,8 +172,8 @@ fn level(a: &Plane, b: &Plane, prev: &Flow, p: &Params) -> Flow {
                 let cx = x0 as f32 + (pw - 1) as f32 * 0.5;
                 let cy = y0 as f32 + (ph - 1) as f32 * 0.5;
                 let start = (
-                    pyramid::sample_bilinear(&prev.u, cx, cy),
-                    pyramid::sample_bilinear(&prev.v, cx, cy),
+                    sample_bilinear(&prev.u, cx, cy),
+                    sample_bilinear(&prev.v, cx, cy),
                 );
                 let patch = Patch::new(a, &ax, &ay, x0, y0, pw, ph, p.damping);
                 let d = patch.search(b, start, p, &mut s);
@@ -258,7 +261,8 @@ fn sample_patch(
     let (wx, wy, ntap, first) = if bicubic {
         (keys4(tx), keys4(ty), 4usize, -1isize)
     } else {
-        ([1.0 - tx, tx, 0.0, 0.0], [1.0 - ty, ty, 0.0, 0.0], 2, 0)
+        let ([x0, x1], [y0, y1]) = (linear2(tx), linear2(ty));
+        ([x0, x1, 0.0, 0.0], [y0, y1, 0.0, 0.0], 2, 0)
     };
     // Far outside, everything clamps to the edge anyway; keep the integer
     // offsets in range.
@@ -485,7 +489,7 @@ mod tests {
                     let (x, y) = ((x0 + i) as f32 + d.0, (y0 + j) as f32 + d.1);
                     let inside = (1.0..28.0).contains(&x) && (1.0..28.0).contains(&y);
                     if inside {
-                        let want = pyramid::sample_bicubic(&b, x, y);
+                        let want = crate::ops::sample::sample_bicubic(&b, x, y);
                         assert!((s.out[j * 8 + i] - want).abs() < 1e-5);
                     }
                 }
@@ -494,7 +498,7 @@ mod tests {
             for j in 0..8 {
                 for i in 0..8 {
                     let (x, y) = ((x0 + i) as f32 + d.0, (y0 + j) as f32 + d.1);
-                    let want = pyramid::sample_bilinear(&b, x, y);
+                    let want = sample_bilinear(&b, x, y);
                     assert!((s.out[j * 8 + i] - want).abs() < 1e-5, "{x} {y}");
                 }
             }
