@@ -1,19 +1,12 @@
 //! Each interpolator at 640x360 -> 2x on a seeded pseudo-random plane, plus
 //! the naive reference on a small plane for scale.
 
+mod common;
+
+use common::seeded;
 use criterion::{Criterion, criterion_group, criterion_main};
-use flowsr::Plane;
 use flowsr::interp::{Grid, Method, reference, resize_plane};
 use std::hint::black_box;
-
-fn seeded(w: usize, h: usize, mut s: u64) -> Plane {
-    Plane::from_fn(w, h, |_, _| {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s % 256) as f32
-    })
-}
 
 fn interpolators(c: &mut Criterion) {
     let src = seeded(640, 360, 0x5eed);

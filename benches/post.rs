@@ -1,20 +1,13 @@
 //! The post-steps at 1280x960 on a seeded pseudo-random plane: Wiener
 //! deblurring (with and without building the plans) and median denoising.
 
+mod common;
+
+use common::seeded;
 use criterion::{Criterion, criterion_group, criterion_main};
-use flowsr::Plane;
 use flowsr::observe::Blur;
 use flowsr::reconstruct::post::{DEFAULT_K, Wiener, median_denoise, psf, wiener_deblur};
 use std::hint::black_box;
-
-fn seeded(w: usize, h: usize, mut s: u64) -> Plane {
-    Plane::from_fn(w, h, |_, _| {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s % 256) as f32
-    })
-}
 
 fn post(c: &mut Criterion) {
     let src = seeded(1280, 960, 0x5eed);

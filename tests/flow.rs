@@ -30,15 +30,21 @@ fn solvers() -> Vec<(&'static str, Solver)> {
 fn global_subpixel_shift() {
     let hr = scene();
     let d = |_: f64, _: f64| (0.37, -0.61);
-    let a = view(&hr, 2, &|_, _| (0.0, 0.0));
-    let b = view(&hr, 2, &d);
-    let t = truth(a.width(), a.height(), &d);
+    each_solver(&hr, &d, "global shift", 0.05);
+}
+
+/// Runs every solver on a view of `hr` and its view moved by `d`, and
+/// checks the mean end-point error against the known flow.
+fn each_solver(hr: &Plane, d: &dyn Fn(f64, f64) -> (f64, f64), what: &str, max_epe: f64) {
+    let a = view(hr, 2, &|_, _| (0.0, 0.0));
+    let b = view(hr, 2, d);
+    let t = truth(a.width(), a.height(), d);
     for (name, s) in solvers() {
         let f = s.estimate(&a, &b, None);
         let epe = f.mean_epe(&t, 8);
-        println!("{name}: global shift EPE {epe:.4} px");
+        println!("{name}: {what} EPE {epe:.4} px");
         assert!(f.is_finite(), "{name}");
-        assert!(epe < 0.05, "{name}: EPE {epe}");
+        assert!(epe < max_epe, "{name}: {what} EPE {epe}");
     }
 }
 
@@ -52,15 +58,7 @@ fn smooth_nonrigid_warp() {
             0.6 * (2.0 * std::f64::consts::PI * x / w).cos() - 0.2,
         )
     };
-    let a = view(&hr, 2, &|_, _| (0.0, 0.0));
-    let b = view(&hr, 2, &d);
-    let t = truth(a.width(), a.height(), &d);
-    for (name, s) in solvers() {
-        let f = s.estimate(&a, &b, None);
-        let epe = f.mean_epe(&t, 8);
-        println!("{name}: non-rigid EPE {epe:.4} px");
-        assert!(epe < 0.15, "{name}: EPE {epe}");
-    }
+    each_solver(&hr, &d, "non-rigid", 0.15);
 }
 
 #[test]
