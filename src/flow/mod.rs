@@ -14,7 +14,7 @@
 //!   compositional search on a pyramid, densified by patch averaging, with
 //!   a short variational refinement;
 //! - [`consistency`]: forward-backward confidence;
-//! - [`synth`]: views of a real scene with exactly known flow (tests, tuning).
+//! - `synth` (feature `unstable`): views of a real scene with exactly known flow (tests, tuning).
 //!
 //! Solvers work on luma in the unit range (`[0, 1]`), so their parameters
 //! do not depend on the bit depth.
@@ -22,6 +22,7 @@
 pub mod consistency;
 pub mod dis;
 pub mod pyramid;
+#[cfg(any(test, feature = "unstable"))]
 pub mod synth;
 pub mod variational;
 

@@ -10,10 +10,11 @@
 //! - [`kernel`]: the kernels (nearest, bilinear, Keys bicubic, Lanczos-3);
 //! - [`separable`]: the fast path (weight tables, vertical then horizontal
 //!   pass per output row, rows in parallel on the current rayon pool);
-//! - [`reference`](mod@reference): a naive per-pixel implementation the fast one is tested
+//! - `reference` (feature `unstable`): a naive per-pixel implementation the fast one is tested
 //!   against.
 
 pub mod kernel;
+#[cfg(any(test, feature = "unstable"))]
 pub mod reference;
 pub mod separable;
 
