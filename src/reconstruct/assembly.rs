@@ -1,0 +1,147 @@
+//! Assembly: each plane's reconstruction problem (the data terms of the
+//! current frame and its warped neighbours, the initial estimate, the
+//! dynamic prior and the anchor) built and solved.
+
+use super::motion::{Neighbour, resize_conf, resize_flow};
+use super::{ChromaMode, MultiFrame, Settings, fusion, solver};
+use crate::frame::{Frame, Plane};
+use crate::interp::{Grid, Method, resize_plane};
+use crate::warp::{WarpOp, upscale_flow};
+
+impl MultiFrame {
+    /// Plane `pi` of the current HR frame, before the post-steps; `start`
+    /// replaces the fused initial estimate.
+    pub(super) fn solve_plane(
+        &mut self,
+        pi: usize,
+        cur: &Frame,
+        neighbours: &[Neighbour],
+        prev_idx: Option<usize>,
+        start: Option<Plane>,
+    ) -> Plane {
+        let p = self.p;
+        let s = p.scale;
+        let max = cur.format.max_value();
+        let grid = p.blur.grid();
+        let (phw, phh) = cur.format.plane_sizes(cur.width * s, cur.height * s)[pi];
+        let y_cur = &cur.planes[pi];
+        let (lw, lh) = (y_cur.width(), y_cur.height());
+        if pi > 0 && p.chroma == ChromaMode::Lanczos {
+            let mut c = resize_plane(y_cur, s, phw, phh, Method::Lanczos3, grid);
+            c.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
+            return c;
+        }
+        let obs = self.model(phw, phh, lw, lh);
+        let interp_method = if grid == Grid::Dec {
+            Method::Bicubic
+        } else {
+            Method::Lanczos3
+        };
+        let interp = |pl: &Plane| resize_plane(pl, s, phw, phh, interp_method, grid);
+        // A weight plane on the LR grid, upscaled and masked by a warp's validity.
+        let hr_weight = |c: &Plane, back: &WarpOp, k: f32| {
+            let c = upscale_plain(&resize_conf(c, lw, lh), s, phw, phh, grid);
+            let valid = back.valid();
+            Plane::from_vec(
+                phw,
+                phh,
+                c.data()
+                    .iter()
+                    .zip(valid.data())
+                    .map(|(a, b)| k * a * b)
+                    .collect(),
+            )
+        };
+        let back_warp = |n: &Neighbour| {
+            let from_cur = resize_flow(&n.from_cur, lw, lh);
+            WarpOp::new(&upscale_flow(&from_cur, s, grid, phw, phh), phw, phh)
+        };
+
+        // The data term's warps (current HR -> neighbour) and confidences.
+        let warps: Vec<WarpOp> = neighbours
+            .iter()
+            .map(|n| {
+                let to_cur = resize_flow(&n.to_cur, lw, lh);
+                WarpOp::new(&upscale_flow(&to_cur, s, grid, phw, phh), phw, phh)
+            })
+            .collect();
+        let confs: Vec<Plane> = neighbours
+            .iter()
+            .map(|n| resize_conf(&n.conf, lw, lh))
+            .collect();
+
+        let x0 = match (start, p.fusion) {
+            (Some(x), _) => x,
+            (None, Some(mode)) => {
+                let others: Vec<(Plane, Plane)> = neighbours
+                    .iter()
+                    .map(|n| {
+                        let back = back_warp(n);
+                        let c = hr_weight(&n.conf_cur, &back, 1.0);
+                        (back.apply(&interp(&n.frame.planes[pi])), c)
+                    })
+                    .collect();
+                fusion::fuse(&interp(y_cur), &others, mode, max, p.fusion_sigma)
+            }
+            (None, None) => interp(y_cur),
+        };
+
+        // Dynamic prior: the previous output warped onto this frame.
+        let mut priors = Vec::new();
+        if let (Some(prev_hr), Some(n)) = (&self.prev_hr, prev_idx.map(|i| &neighbours[i])) {
+            if p.dynamic > 0.0 {
+                let back = back_warp(n);
+                priors.push(solver::Prior {
+                    x: back.apply(&prev_hr.planes[pi]),
+                    weight: hr_weight(&n.conf_cur, &back, p.dynamic),
+                });
+            }
+        }
+        // Anchor: where no frame constrains a pixel, stay near the
+        // single-frame interpolation rather than wherever TV drifts.
+        if p.anchor > 0.0 {
+            priors.push(solver::Prior {
+                x: interp(y_cur),
+                weight: Plane::filled(phw, phh, p.anchor),
+            });
+        }
+
+        let mut frames = vec![solver::Observed {
+            y: y_cur,
+            warp: None,
+            confidence: Plane::filled(lw, lh, 1.0),
+        }];
+        if p.neighbours {
+            for ((n, w), c) in neighbours.iter().zip(&warps).zip(&confs) {
+                frames.push(solver::Observed {
+                    y: &n.frame.planes[pi],
+                    warp: Some(w),
+                    confidence: c.clone(),
+                });
+            }
+        }
+        let problem = solver::Problem {
+            obs: &obs,
+            frames,
+            priors,
+        };
+        problem.solve(x0, &scaled(p.solver, max))
+    }
+}
+
+/// Solver settings (given for 8-bit codes) for a depth whose peak is `max`.
+fn scaled(s: Settings, max: f32) -> Settings {
+    let k = max / 255.0;
+    // Data and prior terms are quadratic in the codes, TV is linear.
+    Settings {
+        tv: s.tv * k,
+        tv_eps: s.tv_eps * k,
+        robust: s.robust * k,
+        ..s
+    }
+}
+
+/// Bilinear upscaling of a weight plane.
+fn upscale_plain(c: &Plane, s: usize, w: usize, h: usize, grid: Grid) -> Plane {
+    resize_plane(c, s, w, h, Method::Bilinear, grid)
+}
