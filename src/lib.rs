@@ -12,7 +12,8 @@
 //! | --- | --- |
 //! | [`frame`] | `Plane<T>`, `Frame`, `PixelFormat`, `FrameMeta`, size limits |
 //! | [`error`] | the typed error every module returns |
-//! | [`io`] | `Source`/`Sink` traits and picking one by path |
+//! | [`io`] | `Source`/`Sink` traits, picking one by path, the no-overwrite check |
+//! | [`io::trim`] | part of a stream: a start and a frame count |
 //! | [`io::y4m`] | YUV4MPEG2 parsing and writing (files, stdin/stdout) |
 //! | [`io::image`] | still images and `%05d` image sequences (PNG/JPEG in, PNG out) |
 //! | [`io::color`] | RGB <-> YUV (BT.601/709, full/limited) for the image formats |
@@ -22,15 +23,23 @@
 //! | [`warp`] | HR backward warping as a linear operator with its adjoint; flow upscaling |
 //! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation), its adjoint and PSF |
 //! | [`ops`] | plane operations shared by the above: kernels, resampling tables, blur, gradients, sampling, warps |
-//! | [`reconstruct`] | multi-frame SR: fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
-//! | [`window`] | the previous/current/next window state machine |
-//! | [`engine`] | window + reconstruction strategy, presets and knobs |
+//! | [`reconstruct`] | multi-frame SR: motion (flows, confidences, cuts, re-registration), assembly of each plane's problem, fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
+//! | [`window`] | the previous/current/next window state machine, repeated frames |
+//! | [`strategy`] | the `Reconstruct` trait (how a window becomes an HR frame) and `SingleFrame` |
+//! | [`presets`] | every preset and tuned constant, with the measurement that chose it |
+//! | [`engine`] | `Config` (validated) and `Engine`: frame checks, push/pop/flush, `process` |
 //! | [`eval`] | the EVAL.md protocol: degrade, upscale with each method, score |
 //! | [`pipeline`] | reader / processing / writer threads, bounded channels, errors |
 //! | [`metrics`] | PSNR and SSIM per plane, mean over frames |
 //!
-//! The binary's own files are `main.rs` (exit codes, error printing) and
-//! `cli.rs` (arguments, progress, commands).
+//! Dependencies run one way: `engine` uses `presets`, `strategy` and
+//! `reconstruct`; `reconstruct` uses `strategy`, `flow`, `observe`, `warp`
+//! and `ops`; `ops` uses only `frame`. The binary (`src/bin/flowsr/`,
+//! feature `cli`) is apart: `args.rs`, one file per command, `progress.rs`.
+//! Features: `cli` (default; clap, indicatif, signal-hook), `ffmpeg`
+//! (video files), `unstable` (test helpers: `interp::reference`,
+//! `flow::synth`). Warnings go to the `log` facade; the library never
+//! prints.
 //!
 //! # Example
 //!
