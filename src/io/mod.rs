@@ -120,9 +120,10 @@ impl StreamInfo {
         }
     }
 
-    /// Checks that `frame` has this stream's size and format (what every
-    /// sink needs before writing it).
+    /// Checks that `frame` is well formed ([`Frame::check`]) and has this
+    /// stream's size and format (what every sink needs before writing it).
     pub fn check_frame(&self, frame: &Frame) -> Result<()> {
+        frame.check()?;
         if (frame.width, frame.height, frame.format) == (self.width, self.height, self.format) {
             return Ok(());
         }

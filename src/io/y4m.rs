@@ -750,6 +750,13 @@ mod tests {
         }
         let mut w =
             Y4mWriter::new(Box::new(Shared(shared.clone())), r.info(), "test".into()).unwrap();
+        // A frame whose planes do not fit its format is refused, not written.
+        let mut torn = f.clone();
+        torn.planes.pop();
+        assert!(matches!(
+            w.write_frame(&torn),
+            Err(Error::InvalidArgument(_))
+        ));
         w.write_frame(&f).unwrap();
         w.finish().unwrap();
         assert_eq!(*shared.lock().unwrap(), s);
