@@ -444,3 +444,41 @@ fn one_frame_is_one_frame() {
     assert!(o.status.success());
     assert!(stderr(&o).contains("flowsr: 1 frame, "), "{}", stderr(&o));
 }
+
+#[test]
+fn bench_reports_each_configuration() {
+    let o = bin()
+        .args([
+            "bench", "--preset", "fast", "--interp", "lanczos", "--frames", "3", "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8(o.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 2, "{text}");
+    assert!(lines[0].contains("\"config\":\"fast\""), "{text}");
+    assert!(
+        lines[1].contains("\"config\":\"--interp lanczos\""),
+        "{text}"
+    );
+    for l in &lines {
+        for key in [
+            "\"frames\":3",
+            "\"fps\":",
+            "\"process_ms\":",
+            "\"write_ms\":",
+            "\"size\":\"176x144 -> 352x288\"",
+        ] {
+            assert!(l.contains(key), "{key} in {l}");
+        }
+    }
+    // The table form, and a bad clip fails cleanly.
+    let o = bin()
+        .args(["bench", "--interp", "bicubic", "--frames", "2"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("--interp bicubic"));
+    let o = bin().args(["bench", "/nonexistent.y4m"]).output().unwrap();
+    assert_clean_failure(&o, "cannot open");
+}

@@ -39,6 +39,41 @@ pub enum Command {
     /// The EVAL.md protocol on a real HR clip: degrade, upscale with each
     /// method, score (Y-PSNR, Y-SSIM, 8 px crop, every frame) and time.
     Eval(EvalArgs),
+    /// Throughput: each preset (and method) over the clip's frames at its
+    /// size, ms per frame by stage (read, process, write), peak memory, and
+    /// with --compare-ffmpeg ffmpeg's Lanczos on the same input.
+    Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// The clip (default: the committed sample, samples/carphone_qcif_30f.y4m).
+    pub clip: Option<String>,
+    /// Presets to time (repeatable or comma-separated; default: all three).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub preset: Vec<PresetArg>,
+    /// Single-frame methods to time as well (comma-separated).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub interp: Vec<InterpArg>,
+    /// Upscaling factor.
+    #[arg(short, long, default_value_t = 2)]
+    pub scale: usize,
+    /// Use only the first K frames (all are read into memory first).
+    #[arg(long, value_name = "K", value_parser = parse_frames)]
+    pub frames: Option<u64>,
+    /// The observation model (as the upscaling --blur).
+    #[arg(long, value_name = "MODEL", default_value = "bicubic", value_parser = parse_blur)]
+    pub blur: Blur,
+    /// Also time `ffmpeg -vf scale=...:flags=lanczos` on the same input
+    /// (when ffmpeg is on PATH) and give each run's time as a ratio to it.
+    #[arg(long)]
+    pub compare_ffmpeg: bool,
+    /// One JSON object per line instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Worker threads (0: one per core; at most 256).
+    #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
+    pub threads: usize,
 }
 
 #[derive(Args, Debug)]
@@ -156,7 +191,7 @@ const NO_FFMPEG: bool = !cfg!(feature = "ffmpeg");
 pub const MAX_THREADS: usize = 256;
 
 /// Parses `--threads`: 0 (one per core) to [`MAX_THREADS`].
-fn parse_threads(s: &str) -> std::result::Result<usize, String> {
+pub fn parse_threads(s: &str) -> std::result::Result<usize, String> {
     match s.parse::<usize>() {
         Ok(n) if n <= MAX_THREADS => Ok(n),
         Ok(_) => Err(format!(
@@ -167,7 +202,7 @@ fn parse_threads(s: &str) -> std::result::Result<usize, String> {
 }
 
 /// Parses `--frames`: one frame or more.
-fn parse_frames(s: &str) -> std::result::Result<u64, String> {
+pub fn parse_frames(s: &str) -> std::result::Result<u64, String> {
     match s.parse::<u64>() {
         Ok(n) if n > 0 => Ok(n),
         _ => Err(format!("{s:?} is not a frame count (1 or more)")),
@@ -256,7 +291,7 @@ fn parse_weight(s: &str) -> std::result::Result<f32, String> {
     }
 }
 
-fn parse_blur(s: &str) -> std::result::Result<Blur, String> {
+pub fn parse_blur(s: &str) -> std::result::Result<Blur, String> {
     s.parse::<Blur>().map_err(|e| e.to_string())
 }
 

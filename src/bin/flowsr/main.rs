@@ -1,9 +1,10 @@
 //! The `flowsr` command (feature `cli`, on by default): arguments in
-//! [`args`], one module per command ([`upscale`], [`eval`], [`metrics`]),
+//! [`args`], one module per command ([`upscale`], [`eval`], [`metrics`], [`bench`]),
 //! progress in [`progress`]. This file dispatches, prints errors as one line
 //! with their causes and sets the exit code.
 
 mod args;
+mod bench;
 mod eval;
 mod metrics;
 mod progress;
@@ -58,6 +59,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Some(Command::Metrics(m)) => metrics::run(&m),
         Some(Command::Eval(e)) => eval::run(&e),
+        Some(Command::Bench(b)) => bench::run(&b),
         None => upscale::run(&cli.upscale),
     }
 }
