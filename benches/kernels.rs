@@ -124,22 +124,11 @@ fn y4m(c: &mut Criterion) {
     let mut frame = Frame::new(fmt, HR.0, HR.1, FrameMeta::default());
     frame.planes[0] = luma;
     let info = StreamInfo::new(HR.0, HR.1, fmt);
-    // The frame as Y4M bytes, written through the writer itself.
-    struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
-    impl std::io::Write for Shared {
-        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-            self.0.lock().unwrap().extend_from_slice(b);
-            Ok(b.len())
-        }
-        fn flush(&mut self) -> std::io::Result<()> {
-            Ok(())
-        }
+    // The frame as Y4M bytes, packed as the writer packs them.
+    let mut bytes = format!("YUV4MPEG2 W{} H{}\nFRAME\n", HR.0, HR.1).into_bytes();
+    for p in &frame.planes {
+        flowsr::io::y4m::pack_plane(p, fmt, &mut bytes);
     }
-    let buf = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-    let mut w = Y4mWriter::new(Box::new(Shared(buf.clone())), &info, "bench".into()).unwrap();
-    w.write_frame(&frame).unwrap();
-    w.finish().unwrap();
-    let bytes = buf.lock().unwrap().clone();
     let mut g = c.benchmark_group("y4m_1280x960");
     g.bench_function("read_frame", |b| {
         b.iter(|| {

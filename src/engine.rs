@@ -266,27 +266,11 @@ impl Engine {
 
     /// Adds the next input frame. Pop until `NotYet` before pushing again.
     pub fn push(&mut self, frame: Frame) -> Result<()> {
-        frame.check()?;
         let this = (frame.width, frame.height, frame.format);
         match self.stream {
-            Some(first) if first != this => {
-                return Err(Error::FrameChange {
-                    index: frame.meta.index,
-                    reason: format!(
-                        "{}x{} {} {}-bit does not match the stream's {}x{} {} {}-bit",
-                        this.0,
-                        this.1,
-                        this.2.chroma().name(),
-                        this.2.depth(),
-                        first.0,
-                        first.1,
-                        first.2.chroma().name(),
-                        first.2.depth()
-                    ),
-                });
-            }
-            Some(_) => {}
+            Some((w, h, format)) => frame.check_fits(w, h, format)?,
             None => {
+                frame.check()?;
                 let (w, h) = (frame.width as u64, frame.height as u64);
                 self.limits.check_input(w, h)?;
                 self.limits

@@ -347,6 +347,27 @@ impl Frame {
         Ok(())
     }
 
+    /// [`Frame::check`], and that the frame is `width` x `height` in
+    /// `format` (a stream's): [`Error::FrameChange`] naming both otherwise.
+    pub fn check_fits(&self, width: usize, height: usize, format: PixelFormat) -> Result<()> {
+        self.check()?;
+        if (self.width, self.height, self.format) == (width, height, format) {
+            return Ok(());
+        }
+        Err(Error::FrameChange {
+            index: self.meta.index,
+            reason: format!(
+                "{}x{} {} {}-bit does not match the stream's {width}x{height} {} {}-bit",
+                self.width,
+                self.height,
+                self.format.chroma().name(),
+                self.format.depth(),
+                format.chroma().name(),
+                format.depth()
+            ),
+        })
+    }
+
     /// Builds a frame from planes, checking that their sizes fit the format.
     pub fn from_planes(
         format: PixelFormat,

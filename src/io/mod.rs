@@ -123,24 +123,7 @@ impl StreamInfo {
     /// Checks that `frame` is well formed ([`Frame::check`]) and has this
     /// stream's size and format (what every sink needs before writing it).
     pub fn check_frame(&self, frame: &Frame) -> Result<()> {
-        frame.check()?;
-        if (frame.width, frame.height, frame.format) == (self.width, self.height, self.format) {
-            return Ok(());
-        }
-        Err(Error::FrameChange {
-            index: frame.meta.index,
-            reason: format!(
-                "{}x{} {} {}-bit does not match the stream's {}x{} {} {}-bit",
-                frame.width,
-                frame.height,
-                frame.format.chroma().name(),
-                frame.format.depth(),
-                self.width,
-                self.height,
-                self.format.chroma().name(),
-                self.format.depth()
-            ),
-        })
+        frame.check_fits(self.width, self.height, self.format)
     }
 
     /// The same stream with its picture size replaced (the output of a scaler).
@@ -304,20 +287,17 @@ impl FileId {
     }
 }
 
-/// The files an input path reads (empty for stdin).
-fn input_files(path: &str) -> Result<Vec<std::path::PathBuf>> {
-    match kind_of(path)? {
-        _ if path == "-" => Ok(Vec::new()),
-        Kind::Image => image::input_files(path),
-        Kind::Y4m | Kind::Video => Ok(vec![path.into()]),
+/// The files `path` names (none for stdin/stdout); an image pattern names
+/// those `pattern_files` lists for it.
+fn named_files(
+    path: &str,
+    pattern_files: fn(&str) -> Result<Vec<std::path::PathBuf>>,
+) -> Result<Vec<std::path::PathBuf>> {
+    if path == "-" {
+        return Ok(Vec::new());
     }
-}
-
-/// The existing files an output path would write over (empty for stdout).
-fn output_files(path: &str) -> Result<Vec<std::path::PathBuf>> {
     match kind_of(path)? {
-        _ if path == "-" => Ok(Vec::new()),
-        Kind::Image => image::output_files(path),
+        Kind::Image => pattern_files(path),
         Kind::Y4m | Kind::Video => Ok(vec![path.into()]),
     }
 }
@@ -328,12 +308,13 @@ fn output_files(path: &str) -> Result<Vec<std::path::PathBuf>> {
 /// names. Devices and pipes (`/dev/stdout`) are never refused: writing to
 /// them destroys nothing. [`open_pair`] calls it before it opens anything.
 pub fn check_not_overwriting(input: &str, output: &str) -> Result<()> {
-    let inputs: std::collections::HashMap<FileId, std::path::PathBuf> = input_files(input)?
-        .into_iter()
-        .filter(|p| std::fs::metadata(p).is_ok_and(|m| m.is_file()))
-        .filter_map(|p| Some((FileId::of(&p)?, p)))
-        .collect();
-    for out in output_files(output)? {
+    let inputs: std::collections::HashMap<FileId, std::path::PathBuf> =
+        named_files(input, image::input_files)?
+            .into_iter()
+            .filter(|p| std::fs::metadata(p).is_ok_and(|m| m.is_file()))
+            .filter_map(|p| Some((FileId::of(&p)?, p)))
+            .collect();
+    for out in named_files(output, image::output_files)? {
         if let Some(same) = FileId::of(&out).and_then(|id| inputs.get(&id)) {
             let also = if same == &out {
                 String::new()

@@ -5,7 +5,6 @@
 //! into a sink that keeps nothing, so "process" is the engine alone and
 //! "write" the cost of serialising its frames.
 
-use std::io::Write;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -25,18 +24,6 @@ struct Run {
     write: Duration,
     /// Peak resident memory during the run, when the system says.
     peak_rss_kib: Option<u64>,
-}
-
-/// A writer that counts bytes and keeps none.
-struct Discard;
-
-impl Write for Discard {
-    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-        Ok(b.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
@@ -91,7 +78,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     for (name, config) in &configs {
         let engine = config.engine()?;
         let out_info = engine.output_info(&info)?;
-        let mut sink = Y4mWriter::new(Box::new(Discard), &out_info, "the bench sink".into())?;
+        let mut sink = Y4mWriter::new(
+            Box::new(std::io::sink()),
+            &out_info,
+            "the bench sink".into(),
+        )?;
         reset_peak_rss();
         let (mut process, mut write) = (Duration::ZERO, Duration::ZERO);
         pool.install(|| -> Result<()> {

@@ -291,10 +291,7 @@ impl FfmpegSource {
         held.retain(|p| {
             let tb = routes.get(p.stream()).copied().flatten().map(|r| r.in_tb);
             match (p.pts().or(p.dts()), tb) {
-                (Some(t), Some(tb)) => {
-                    // SAFETY: a pure function of its four arguments.
-                    unsafe { ff::ffi::av_compare_ts(t, tb.into(), bound.ts, bound.tb.into()) >= 0 }
-                }
+                (Some(t), Some(tb)) => bound.is_after(t, tb),
                 _ => true,
             }
         });

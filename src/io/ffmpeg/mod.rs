@@ -124,7 +124,23 @@ pub(crate) struct Origin {
     pub tb: ff::Rational,
 }
 
+/// `a` (in `atb`) compared with `b` (in `btb`), exactly, as FFmpeg does.
+pub(crate) fn compare_ts(
+    a: i64,
+    atb: ff::Rational,
+    b: i64,
+    btb: ff::Rational,
+) -> std::cmp::Ordering {
+    // SAFETY: a pure function of its four arguments.
+    unsafe { ff::ffi::av_compare_ts(a, atb.into(), b, btb.into()) }.cmp(&0)
+}
+
 impl Origin {
+    /// True if time `t` in `tb` is at or after the origin.
+    pub fn is_after(self, t: i64, tb: ff::Rational) -> bool {
+        compare_ts(t, tb, self.ts, self.tb).is_ge()
+    }
+
     /// The origin in `tb`, rounded down (exact in the video's own).
     pub fn in_tb(self, tb: ff::Rational) -> i64 {
         // SAFETY: a pure function of its arguments.
@@ -145,8 +161,7 @@ impl Origin {
         let Some(t) = packet.pts().or(packet.dts()) else {
             return Some(packet);
         };
-        // SAFETY: a pure function of its four arguments.
-        if unsafe { ff::ffi::av_compare_ts(t, tb.into(), self.ts, self.tb.into()) } < 0 {
+        if !self.is_after(t, tb) {
             return None;
         }
         let shift = self.in_tb(tb);
@@ -253,10 +268,10 @@ impl MuxState {
                 },
                 None => read,
             };
-            let at_end = packet.dts().or(packet.pts()).is_some_and(|t| {
-                // SAFETY: a pure function of its four arguments.
-                unsafe { ff::ffi::av_compare_ts(t, tb.into(), end, end_tb.into()) >= 0 }
-            });
+            let at_end = packet
+                .dts()
+                .or(packet.pts())
+                .is_some_and(|t| compare_ts(t, tb, end, end_tb).is_ge());
             passed_end |= at_end;
             let Some(route) = route else { continue };
             if at_end {
