@@ -13,7 +13,7 @@ use crate::io::StreamInfo;
 use crate::observe::Blur;
 pub use crate::presets::{FlowChoice, Preset, Tuning};
 use crate::reconstruct::{MultiFrame, Params};
-pub use crate::strategy::{Reconstruct, SingleFrame};
+pub use crate::strategy::{Reconstruct, SingleFrame, StageTimes};
 use crate::window::{Pop, Repeats, Window};
 
 /// What to build an engine from: the scale and, optionally, a preset, a
@@ -203,11 +203,7 @@ impl Config {
     pub fn strategy(&self) -> Result<Box<dyn Reconstruct>> {
         self.validate()?;
         Ok(match self.interp {
-            Some(method) => Box::new(SingleFrame {
-                scale: self.scale,
-                method,
-                grid: self.blur.grid(),
-            }),
+            Some(method) => Box::new(SingleFrame::new(self.scale, method, self.blur.grid())),
             None => Box::new(MultiFrame::new(self.params())),
         })
     }
@@ -282,6 +278,11 @@ impl Engine {
         Ok(())
     }
 
+    /// Time the strategy has spent in each stage so far.
+    pub fn stage_times(&self) -> StageTimes {
+        self.strategy.stage_times()
+    }
+
     /// Marks the end of the input.
     pub fn flush(&mut self) {
         self.window.flush();
@@ -333,6 +334,13 @@ pub struct Process<I> {
     /// `None` once the input has ended and the engine is flushed.
     input: Option<I>,
     failed: bool,
+}
+
+impl<I> Process<I> {
+    /// The engine's [`stage_times`](Engine::stage_times) so far.
+    pub fn stage_times(&self) -> StageTimes {
+        self.engine.stage_times()
+    }
 }
 
 impl<I: Iterator<Item = Result<Frame>>> Iterator for Process<I> {

@@ -28,7 +28,7 @@ use crate::error::Error;
 use crate::frame::Plane;
 use crate::interp::Grid;
 use crate::ops::kernel::{boxcar, gaussian, keys};
-use crate::ops::resample::{WeightTable, apply};
+use crate::ops::resample::{WeightTable, apply, apply_into};
 
 /// The blur of the observation model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -237,6 +237,18 @@ impl Observation {
     pub fn adjoint(&self, r: &Plane) -> Plane {
         debug_assert_eq!((r.width(), r.height()), self.lr);
         apply(r, &self.tx_t, &self.ty_t)
+    }
+
+    /// [`degrade`](Self::degrade) into `out` (LR size), with `mid` (LR
+    /// width x HR height) as scratch.
+    pub fn degrade_into(&self, x: &Plane, mid: &mut Plane, out: &mut Plane) {
+        apply_into(x, &self.tx, &self.ty, mid, out);
+    }
+
+    /// [`adjoint`](Self::adjoint) into `out` (HR size), with `mid` (HR
+    /// width x LR height) as scratch.
+    pub fn adjoint_into(&self, r: &Plane, mid: &mut Plane, out: &mut Plane) {
+        apply_into(r, &self.tx_t, &self.ty_t, mid, out);
     }
 }
 

@@ -89,36 +89,52 @@ impl WarpOp {
 
     /// `W x`.
     pub fn apply(&self, x: &Plane) -> Plane {
-        debug_assert_eq!((x.width(), x.height()), self.src);
+        let mut out = Plane::new(self.dst.0, self.dst.1);
+        self.apply_into(x, &mut out);
+        out
+    }
+
+    /// `W x` into `out` (the target size).
+    pub fn apply_into(&self, x: &Plane, out: &mut Plane) {
+        assert_eq!((x.width(), x.height()), self.src, "warp source size");
+        assert_eq!((out.width(), out.height()), self.dst, "warp target size");
         let off = self.offsets();
         let src = x.data();
-        let mut out = Plane::new(self.dst.0, self.dst.1);
+        let w = self.dst.0.max(1);
         out.data_mut()
-            .par_iter_mut()
-            .zip(self.base.par_iter().zip(self.weight.par_iter()))
-            .for_each(|(o, (&b, w))| {
-                let b = b as usize;
-                *o = w[0] * src[b + off[0]]
-                    + w[1] * src[b + off[1]]
-                    + w[2] * src[b + off[2]]
-                    + w[3] * src[b + off[3]];
+            .par_chunks_mut(w)
+            .zip(self.base.par_chunks(w).zip(self.weight.par_chunks(w)))
+            .for_each(|(o, (b, wt))| {
+                for ((o, &b), w) in o.iter_mut().zip(b).zip(wt) {
+                    let b = b as usize;
+                    *o = w[0] * src[b + off[0]]
+                        + w[1] * src[b + off[1]]
+                        + w[2] * src[b + off[2]]
+                        + w[3] * src[b + off[3]];
+                }
             });
-        out
     }
 
     /// `W^T r`: spreads `r` back onto the source grid.
     pub fn adjoint(&self, r: &Plane) -> Plane {
-        debug_assert_eq!((r.width(), r.height()), self.dst);
-        let off = self.offsets();
         let mut out = Plane::new(self.src.0, self.src.1);
+        self.adjoint_into(r, &mut out);
+        out
+    }
+
+    /// `W^T r` into `out` (the source size), overwriting it.
+    pub fn adjoint_into(&self, r: &Plane, out: &mut Plane) {
+        assert_eq!((r.width(), r.height()), self.dst, "warp target size");
+        assert_eq!((out.width(), out.height()), self.src, "warp source size");
+        let off = self.offsets();
         let o = out.data_mut();
+        o.fill(0.0);
         for ((&b, w), &v) in self.base.iter().zip(&self.weight).zip(r.data()) {
             let b = b as usize;
             for k in 0..4 {
                 o[b + off[k]] += w[k] * v;
             }
         }
-        out
     }
 }
 

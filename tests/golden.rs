@@ -12,6 +12,7 @@ use flowsr::frame::quantize;
 use flowsr::interp::Method;
 use flowsr::io::Source;
 use flowsr::io::y4m::Y4mReader;
+use flowsr::observe::Blur;
 use flowsr::{Frame, Limits};
 
 /// FNV-1a over the quantised samples: stable, dependency-free.
@@ -89,6 +90,19 @@ fn preset_balanced() {
 #[test]
 fn preset_quality() {
     check("quality", Config::new(2).with_preset(Preset::Quality));
+}
+
+/// Without blur: re-registration from HR estimates, the dec protocol.
+#[test]
+fn dec_fast() {
+    let cfg = Config::new(2).with_preset(Preset::Fast);
+    check("dec_fast", cfg.with_blur(Blur::None));
+}
+
+#[test]
+fn dec_quality() {
+    let cfg = Config::new(2).with_preset(Preset::Quality);
+    check("dec_quality", cfg.with_blur(Blur::None));
 }
 
 #[test]

@@ -147,17 +147,49 @@ pub fn apply_phased(
     ty: &WeightTable,
     phases: Option<(usize, Vec<Phase>)>,
 ) -> Plane {
+    let mut out = Plane::new(tx.len(), ty.len());
+    let mut mid = Plane::new(tx.len(), src.height());
+    apply_phased_into(src, tx, ty, phases.as_ref(), &mut mid, &mut out);
+    out
+}
+
+/// [`apply`] into `out` (`tx.len()` x `ty.len()`), with `mid`
+/// (`tx.len()` x the source height) for the horizontal pass: the same
+/// result, without allocating (the solver's steady state).
+pub fn apply_into(
+    src: &Plane,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    mid: &mut Plane,
+    out: &mut Plane,
+) {
+    apply_phased_into(src, tx, ty, None, mid, out);
+}
+
+fn apply_phased_into(
+    src: &Plane,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    phases: Option<&(usize, Vec<Phase>)>,
+    mid: &mut Plane,
+    out: &mut Plane,
+) {
     let (in_w, in_h) = (src.width(), src.height());
     let (out_w, out_h) = (tx.len(), ty.len());
-    let mut out = Plane::new(out_w, out_h);
+    assert_eq!((out.width(), out.height()), (out_w, out_h), "output size");
+    assert_eq!(
+        (mid.width(), mid.height()),
+        (out_w, in_h),
+        "intermediate size"
+    );
     if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
-        return out;
+        out.data_mut().fill(0.0);
+        return;
     }
 
-    let mut mid = Plane::new(out_w, in_h);
     let band = (in_h / 32).clamp(1, 16);
     match phases {
-        Some((s, ph)) => {
+        Some(&(s, ref ph)) => {
             let pad = tx.taps + 1;
             mid.data_mut()
                 .par_chunks_mut(out_w * band)
@@ -169,7 +201,7 @@ pub fn apply_phased(
                         horizontal_polyphase(
                             src.row(b * band + i),
                             s,
-                            &ph,
+                            ph,
                             pad,
                             &mut padded,
                             &mut acc,
@@ -191,15 +223,15 @@ pub fn apply_phased(
     }
 
     let band = (out_h / 32).clamp(1, 16);
+    let mid = &*mid;
     out.data_mut()
         .par_chunks_mut(out_w * band)
         .enumerate()
         .for_each(|(b, rows)| {
             for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                vertical(&mid, ty, b * band + i, row);
+                vertical(mid, ty, b * band + i, row);
             }
         });
-    out
 }
 
 /// `row[x] = sum_k w_k * src[idx_k][x]` for output row `y`.

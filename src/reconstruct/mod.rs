@@ -35,13 +35,16 @@ mod motion;
 pub mod post;
 pub mod solver;
 
+use std::cell::Cell;
 use std::collections::HashMap;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use crate::error::Result;
 use crate::flow::{self, Flow, Solver};
 use crate::frame::Frame;
 use crate::observe::{Blur, Observation};
+use crate::strategy::StageTimes;
 use crate::window::Triple;
 
 pub use fusion::Fusion;
@@ -105,6 +108,10 @@ pub struct MultiFrame {
     models: HashMap<(usize, usize, usize, usize), Observation>,
     /// The antialiasing model of re-registration's views, per HR size.
     views: HashMap<(usize, usize), Observation>,
+    /// Time in each stage so far; motion is timed where it is measured
+    /// (from `&self` methods, hence the cell).
+    flow_time: Cell<Duration>,
+    times: StageTimes,
 }
 
 impl MultiFrame {
@@ -115,7 +122,17 @@ impl MultiFrame {
             prev_hr: None,
             models: HashMap::new(),
             views: HashMap::new(),
+            flow_time: Cell::new(Duration::ZERO),
+            times: StageTimes::default(),
         }
+    }
+
+    /// Runs `f`, counting its time as motion.
+    fn timed_flow<T>(&self, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = f();
+        self.flow_time.set(self.flow_time.get() + t.elapsed());
+        out
     }
 
     fn model(&mut self, hw: usize, hh: usize, lw: usize, lh: usize) -> Observation {
@@ -132,7 +149,16 @@ impl crate::strategy::Reconstruct for MultiFrame {
         self.p.scale
     }
 
+    fn stage_times(&self) -> StageTimes {
+        StageTimes {
+            flow: self.flow_time.get(),
+            ..self.times
+        }
+    }
+
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
+        let start = Instant::now();
+        let flow_before = self.flow_time.get();
         let cur = &w.cur;
         let p = self.p;
         let s = p.scale;
@@ -153,6 +179,7 @@ impl crate::strategy::Reconstruct for MultiFrame {
             planes.push(self.solve_plane(pi, cur, &neighbours, prev_idx, None));
         }
         // 5. Post-steps.
+        let post_start = Instant::now();
         for x in &mut planes {
             if let Some(k) = p.deblur {
                 *x = post::wiener_deblur(x, &post::psf(p.blur, s), k);
@@ -169,7 +196,11 @@ impl crate::strategy::Reconstruct for MultiFrame {
             planes,
             meta: cur.meta,
         };
+        let post = post_start.elapsed();
         self.prev_hr = Some(out.clone());
+        let flow = self.flow_time.get() - flow_before;
+        self.times.post += post;
+        self.times.reconstruct += start.elapsed().saturating_sub(flow + post);
         Ok(out)
     }
 }

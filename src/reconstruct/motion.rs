@@ -66,10 +66,12 @@ impl MultiFrame {
     }
 
     fn flow_pair_with(&self, solver: Solver, a: &Plane, b: &Plane) -> (Flow, Flow) {
-        rayon::join(
-            || solver.estimate(a, b, None),
-            || solver.estimate(b, a, None),
-        )
+        self.timed_flow(|| {
+            rayon::join(
+                || solver.estimate(a, b, None),
+                || solver.estimate(b, a, None),
+            )
+        })
     }
 
     /// The neighbours of `w.cur` whose motion is trusted (a scene cut drops
@@ -99,11 +101,11 @@ impl MultiFrame {
             }
             _ => None,
         };
-        let conf_pair = |a: &Plane, b: &Plane, a_to_b: &Flow, b_to_a: &Flow| {
-            confidences(a, b, a_to_b, b_to_a, &p)
+        let conf_pair = |this: &Self, a: &Plane, b: &Plane, a_to_b: &Flow, b_to_a: &Flow| {
+            this.timed_flow(|| confidences(a, b, a_to_b, b_to_a, &p))
         };
         if let (Some(prev), Some(pu), Some((to_cur, from_cur))) = (&w.prev, &prev_unit, prev_pair) {
-            let (conf, conf_cur) = conf_pair(pu, cur_unit, &to_cur, &from_cur);
+            let (conf, conf_cur) = conf_pair(self, pu, cur_unit, &to_cur, &from_cur);
             if mean(&conf) >= p.cut {
                 neighbours.push(Neighbour {
                     frame: prev.clone(),
@@ -124,7 +126,7 @@ impl MultiFrame {
                 let (from_cur, to_cur) = self.flow_pair(cur_unit, &next_unit);
                 let (a, b) = (cur.clone(), next.clone());
                 self.next_pair = Some((a, b, from_cur.clone(), to_cur.clone()));
-                let (conf, conf_cur) = conf_pair(&next_unit, cur_unit, &to_cur, &from_cur);
+                let (conf, conf_cur) = conf_pair(self, &next_unit, cur_unit, &to_cur, &from_cur);
                 if mean(&conf) >= p.cut {
                     neighbours.push(Neighbour {
                         frame: next.clone(),
@@ -179,7 +181,7 @@ impl MultiFrame {
         let set = |this: &Self, n: &mut Neighbour, a: &Plane| {
             let (to_cur, from_cur) = this.flow_pair_with(solver, a, &b);
             let (to_cur, from_cur) = (resize_flow(&to_cur, lw, lh), resize_flow(&from_cur, lw, lh));
-            let (conf, conf_cur) = confidences(a, &b, &to_cur, &from_cur, &p);
+            let (conf, conf_cur) = this.timed_flow(|| confidences(a, &b, &to_cur, &from_cur, &p));
             n.conf = resize_conf(&conf, lw, lh);
             n.conf_cur = resize_conf(&conf_cur, lw, lh);
             n.to_cur = to_cur;

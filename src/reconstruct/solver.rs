@@ -79,44 +79,75 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
         .for_each(|(y, x)| y.iter_mut().zip(x).for_each(|(y, &x)| *y += a * x));
 }
 
-fn mul(a: &Plane, b: &Plane) -> Plane {
-    Plane::from_vec(
-        a.width(),
-        a.height(),
-        a.data().iter().zip(b.data()).map(|(x, y)| x * y).collect(),
-    )
+/// `y += x` (the same sums as `axpy` with `a = 1`).
+fn add_into(y: &mut [f32], x: &[f32]) {
+    y.par_chunks_mut(CHUNK)
+        .zip(x.par_chunks(CHUNK))
+        .for_each(|(y, x)| y.iter_mut().zip(x).for_each(|(y, &x)| *y += x));
 }
 
-fn add_into(acc: &mut Plane, x: &Plane) {
-    axpy(acc.data_mut(), 1.0, x.data());
+/// `y += a * b`, elementwise.
+fn add_product(y: &mut [f32], a: &[f32], b: &[f32]) {
+    y.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+        .for_each(|(y, (a, b))| {
+            for ((y, &a), &b) in y.iter_mut().zip(a).zip(b) {
+                *y += a * b;
+            }
+        });
+}
+
+/// `out = a * b`, elementwise.
+fn product(out: &mut [f32], a: &[f32], b: &[f32]) {
+    out.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+        .for_each(|(o, (a, b))| {
+            for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                *o = a * b;
+            }
+        });
 }
 
 /// Lagged TV diffusivity: `lambda / sqrt(|grad x|^2 + eps^2)` per pixel,
 /// forward differences (zero past the last row/column).
 pub fn tv_weights(x: &Plane, lambda: f32, eps: f32) -> Plane {
+    let mut out = Plane::new(x.width(), x.height());
+    tv_weights_into(x, lambda, eps, &mut out);
+    out
+}
+
+fn tv_weights_into(x: &Plane, lambda: f32, eps: f32, out: &mut Plane) {
     let (w, h) = (x.width(), x.height());
     let d = x.data();
-    let mut out = Plane::new(w, h);
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(yy, row)| {
+            let cur = &d[yy * w..(yy + 1) * w];
+            let below = (yy + 1 < h).then(|| &d[(yy + 1) * w..(yy + 2) * w]);
             for (xx, o) in row.iter_mut().enumerate() {
-                let i = yy * w + xx;
-                let gx = if xx + 1 < w { d[i + 1] - d[i] } else { 0.0 };
-                let gy = if yy + 1 < h { d[i + w] - d[i] } else { 0.0 };
+                let gx = if xx + 1 < w {
+                    cur[xx + 1] - cur[xx]
+                } else {
+                    0.0
+                };
+                let gy = below.map_or(0.0, |b| b[xx] - cur[xx]);
                 *o = lambda / (gx * gx + gy * gy + eps * eps).sqrt();
             }
         });
-    out
 }
 
 /// `grad^T (wt * grad x)`: the operator of the linearised TV term.
 pub fn tv_apply(x: &Plane, wt: &Plane) -> Plane {
+    let mut out = Plane::new(x.width(), x.height());
+    tv_apply_into(x, wt, &mut out);
+    out
+}
+
+fn tv_apply_into(x: &Plane, wt: &Plane, out: &mut Plane) {
     let (w, h) = (x.width(), x.height());
     let d = x.data();
     let wd = wt.data();
-    let mut out = Plane::new(w, h);
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
@@ -141,91 +172,162 @@ pub fn tv_apply(x: &Plane, wt: &Plane) -> Plane {
                 *o = acc;
             }
         });
-    out
+}
+
+/// The buffers of one solve, allocated once: the operators write into
+/// them, so the CG loop allocates nothing.
+struct Work {
+    /// HR: the warped estimate, the observation adjoint's output and the
+    /// warp adjoint's output.
+    warped: Plane,
+    up: Plane,
+    back: Plane,
+    /// Scratch of the separable passes: LR width x HR height (degrade) and
+    /// HR width x LR height (adjoint).
+    dmid: Plane,
+    amid: Plane,
+    /// LR: a weighted residual on its way back.
+    lr: Plane,
+}
+
+impl Work {
+    fn new(obs: &Observation) -> Self {
+        let ((hw, hh), (lw, lh)) = (obs.hr_size(), obs.lr_size());
+        Work {
+            warped: Plane::new(hw, hh),
+            up: Plane::new(hw, hh),
+            back: Plane::new(hw, hh),
+            dmid: Plane::new(lw, hh),
+            amid: Plane::new(hw, lh),
+            lr: Plane::new(lw, lh),
+        }
+    }
 }
 
 impl Problem<'_> {
-    fn forward(&self, k: usize, x: &Plane) -> Plane {
+    /// `A W_k x` into `out`.
+    fn forward(&self, k: usize, x: &Plane, warped: &mut Plane, dmid: &mut Plane, out: &mut Plane) {
         match self.frames[k].warp {
-            Some(w) => self.obs.degrade(&w.apply(x)),
-            None => self.obs.degrade(x),
+            Some(w) => {
+                w.apply_into(x, warped);
+                self.obs.degrade_into(warped, dmid, out);
+            }
+            None => self.obs.degrade_into(x, dmid, out),
         }
     }
 
-    fn backward(&self, k: usize, r: &Plane) -> Plane {
-        let up = self.obs.adjoint(r);
+    /// `acc += W_k^T A^T work.lr`.
+    fn backward_add(&self, k: usize, work: &mut Work, acc: &mut Plane) {
+        self.obs
+            .adjoint_into(&work.lr, &mut work.amid, &mut work.up);
         match self.frames[k].warp {
-            Some(w) => w.adjoint(&up),
-            None => up,
+            Some(w) => {
+                w.adjoint_into(&work.up, &mut work.back);
+                add_into(acc.data_mut(), work.back.data());
+            }
+            None => add_into(acc.data_mut(), work.up.data()),
         }
     }
 
-    /// `H x` for the frozen weights `c` (per frame) and TV weights `wt`.
-    fn normal(&self, x: &Plane, c: &[Plane], wt: Option<&Plane>) -> Plane {
-        let mut acc = match wt {
-            Some(wt) => tv_apply(x, wt),
-            None => Plane::new(x.width(), x.height()),
-        };
+    /// `H x` into `out` for the frozen weights `c` (per frame) and TV
+    /// weights `wt`; `fx`, when given, holds `A W_k x` already.
+    fn normal(
+        &self,
+        x: &Plane,
+        fx: Option<&[Plane]>,
+        c: &[Plane],
+        wt: Option<&Plane>,
+        work: &mut Work,
+        out: &mut Plane,
+    ) {
+        match wt {
+            Some(wt) => tv_apply_into(x, wt, out),
+            None => out.data_mut().fill(0.0),
+        }
         for (k, ck) in c.iter().enumerate() {
-            let ax = self.forward(k, x);
-            add_into(&mut acc, &self.backward(k, &mul(&ax, ck)));
-        }
-        for p in &self.priors {
-            add_into(&mut acc, &mul(x, &p.weight));
-        }
-        acc
-    }
-
-    fn rhs(&self, c: &[Plane]) -> Plane {
-        let (w, h) = self.obs.hr_size();
-        let mut acc = Plane::new(w, h);
-        for (k, ck) in c.iter().enumerate() {
-            add_into(&mut acc, &self.backward(k, &mul(self.frames[k].y, ck)));
-        }
-        for p in &self.priors {
-            add_into(&mut acc, &mul(&p.x, &p.weight));
-        }
-        acc
-    }
-
-    /// Per-frame data weights at `x`: confidence times the robust weight.
-    fn data_weights(&self, x: &Plane, robust: f32) -> Vec<Plane> {
-        (0..self.frames.len())
-            .map(|k| {
-                let f = &self.frames[k];
-                if robust <= 0.0 {
-                    return f.confidence.clone();
+            match fx {
+                Some(fx) => product(work.lr.data_mut(), fx[k].data(), ck.data()),
+                None => {
+                    self.forward(k, x, &mut work.warped, &mut work.dmid, &mut work.lr);
+                    let lr = work.lr.data_mut();
+                    lr.par_chunks_mut(CHUNK)
+                        .zip(ck.data().par_chunks(CHUNK))
+                        .for_each(|(l, c)| l.iter_mut().zip(c).for_each(|(l, &c)| *l *= c));
                 }
-                let r = self.forward(k, x);
-                let inv = 1.0 / (robust * robust);
-                Plane::from_vec(
-                    r.width(),
-                    r.height(),
-                    r.data()
-                        .iter()
-                        .zip(f.y.data())
-                        .zip(f.confidence.data())
-                        .map(|((&p, &y), &c)| {
-                            let e = p - y;
-                            c / (1.0 + e * e * inv).sqrt()
-                        })
-                        .collect(),
+            }
+            self.backward_add(k, work, out);
+        }
+        for p in &self.priors {
+            add_product(out.data_mut(), x.data(), p.weight.data());
+        }
+    }
+
+    /// The right-hand side for the weights `c`, into `out`.
+    fn rhs(&self, c: &[Plane], work: &mut Work, out: &mut Plane) {
+        out.data_mut().fill(0.0);
+        for (k, ck) in c.iter().enumerate() {
+            product(work.lr.data_mut(), self.frames[k].y.data(), ck.data());
+            self.backward_add(k, work, out);
+        }
+        for p in &self.priors {
+            add_product(out.data_mut(), p.x.data(), p.weight.data());
+        }
+    }
+
+    /// Per-frame data weights at the prediction `fx` of the current
+    /// estimate: confidence times the robust weight, into `c`.
+    fn data_weights(&self, fx: &[Plane], robust: f32, c: &mut [Plane]) {
+        for ((f, p), c) in self.frames.iter().zip(fx).zip(c) {
+            if robust <= 0.0 {
+                c.data_mut().copy_from_slice(f.confidence.data());
+                continue;
+            }
+            let inv = 1.0 / (robust * robust);
+            c.data_mut()
+                .par_chunks_mut(CHUNK)
+                .zip(p.data().par_chunks(CHUNK))
+                .zip(
+                    f.y.data()
+                        .par_chunks(CHUNK)
+                        .zip(f.confidence.data().par_chunks(CHUNK)),
                 )
-            })
-            .collect()
+                .for_each(|((c, p), (y, conf))| {
+                    for (((c, &p), &y), &conf) in c.iter_mut().zip(p).zip(y).zip(conf) {
+                        let e = p - y;
+                        *c = conf / (1.0 + e * e * inv).sqrt();
+                    }
+                });
+        }
     }
 
     /// Minimises the objective from `x0`.
     pub fn solve(&self, x0: Plane, s: &Settings) -> Plane {
         let mut x = x0;
+        if s.outer == 0 {
+            return x;
+        }
+        let (hw, hh) = (x.width(), x.height());
+        let (lw, lh) = self.obs.lr_size();
+        let n = self.frames.len();
+        let mut work = Work::new(self.obs);
+        let mut fx: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
+        let mut c: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
+        let mut wt = (s.tv > 0.0).then(|| Plane::new(hw, hh));
+        let [mut b, mut hx, mut p, mut hp] = std::array::from_fn(|_| Plane::new(hw, hh));
         for _ in 0..s.outer {
-            let c = self.data_weights(&x, s.robust);
-            let wt = (s.tv > 0.0).then(|| tv_weights(&x, s.tv, s.tv_eps));
-            let b = self.rhs(&c);
-            let hx = self.normal(&x, &c, wt.as_ref());
-            let mut r = b;
+            for (k, fk) in fx.iter_mut().enumerate() {
+                self.forward(k, &x, &mut work.warped, &mut work.dmid, fk);
+            }
+            self.data_weights(&fx, s.robust, &mut c);
+            if let Some(wt) = wt.as_mut() {
+                tv_weights_into(&x, s.tv, s.tv_eps, wt);
+            }
+            self.rhs(&c, &mut work, &mut b);
+            self.normal(&x, Some(&fx), &c, wt.as_ref(), &mut work, &mut hx);
+            // r = b - H x, kept in b.
+            let r = &mut b;
             axpy(r.data_mut(), -1.0, hx.data());
-            let mut p = r.clone();
+            p.data_mut().copy_from_slice(r.data());
             let mut rs = dot(r.data(), r.data());
             // Past f32 precision CG loses orthogonality and drifts: stop
             // once the residual has fallen by ten orders of magnitude.
@@ -234,7 +336,7 @@ impl Problem<'_> {
                 if rs <= stop || rs == 0.0 {
                     break;
                 }
-                let hp = self.normal(&p, &c, wt.as_ref());
+                self.normal(&p, None, &c, wt.as_ref(), &mut work, &mut hp);
                 let php = dot(p.data(), hp.data());
                 if php <= 0.0 {
                     break;

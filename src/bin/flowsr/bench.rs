@@ -21,6 +21,8 @@ struct Run {
     name: String,
     frames: usize,
     process: Duration,
+    /// The engine's own split of `process`.
+    stages: flowsr::engine::StageTimes,
     write: Duration,
     /// Peak resident memory during the run, when the system says.
     peak_rss_kib: Option<u64>,
@@ -85,6 +87,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         )?;
         reset_peak_rss();
         let (mut process, mut write) = (Duration::ZERO, Duration::ZERO);
+        let mut stages = Default::default();
         pool.install(|| -> Result<()> {
             let mut outputs = engine.process(frames.iter().cloned().map(Ok));
             loop {
@@ -96,12 +99,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 sink.write_frame(&hr)?;
                 write += t.elapsed();
             }
+            stages = outputs.stage_times();
             sink.finish()
         })?;
         runs.push(Run {
             name: name.clone(),
             frames: n,
             process,
+            stages,
             write,
             peak_rss_kib: peak_rss_kib(),
         });
@@ -191,7 +196,7 @@ fn report(
             println!(
                 "{{\"clip\":\"{}\",\"size\":\"{size}\",\"frames\":{},\"threads\":{threads},\
                  \"cores\":{cores},\"config\":\"{}\",\"fps\":{:.3},\"read_ms\":{:.3},\
-                 \"process_ms\":{:.3},\"write_ms\":{:.3},\"peak_rss_kib\":{},\
+                 \"process_ms\":{:.3},\"flow_ms\":{:.3},\"reconstruct_ms\":{:.3},\"post_ms\":{:.3},\"write_ms\":{:.3},\"peak_rss_kib\":{},\
                  \"ffmpeg_ratio\":{}}}",
                 esc(clip),
                 r.frames,
@@ -199,6 +204,9 @@ fn report(
                 r.frames as f64 / total.as_secs_f64().max(1e-9),
                 ms_per_frame(read, n),
                 ms_per_frame(r.process, r.frames),
+                ms_per_frame(r.stages.flow, r.frames),
+                ms_per_frame(r.stages.reconstruct, r.frames),
+                ms_per_frame(r.stages.post, r.frames),
                 ms_per_frame(r.write, r.frames),
                 r.peak_rss_kib.map_or("null".into(), |v| v.to_string()),
                 ratio(total).map_or("null".into(), |v| format!("{v:.2}")),
@@ -221,16 +229,19 @@ fn report(
         ms_per_frame(read, n)
     );
     println!(
-        "{:<20} {:>8} {:>11} {:>9} {:>10} {:>9}",
-        "config", "fps", "process ms", "write ms", "peak MiB", "x ffmpeg"
+        "{:<20} {:>8} {:>11} {:>8} {:>8} {:>8} {:>9} {:>10} {:>9}",
+        "config", "fps", "process ms", "flow", "recon", "post", "write ms", "peak MiB", "x ffmpeg"
     );
     for r in runs {
         let total = r.process + r.write;
         println!(
-            "{:<20} {:>8.2} {:>11.2} {:>9.2} {:>10} {:>9}",
+            "{:<20} {:>8.2} {:>11.2} {:>8.2} {:>8.2} {:>8.2} {:>9.2} {:>10} {:>9}",
             r.name,
             r.frames as f64 / total.as_secs_f64().max(1e-9),
             ms_per_frame(r.process, r.frames),
+            ms_per_frame(r.stages.flow, r.frames),
+            ms_per_frame(r.stages.reconstruct, r.frames),
+            ms_per_frame(r.stages.post, r.frames),
             ms_per_frame(r.write, r.frames),
             r.peak_rss_kib
                 .map_or("-".into(), |k| format!("{:.1}", k as f64 / 1024.0)),
