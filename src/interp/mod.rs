@@ -88,9 +88,7 @@ pub fn upscale_frame(frame: &Frame, scale: usize, method: Method, grid: Grid) ->
         .par_iter()
         .zip(sizes)
         .map(|(p, (pw, ph))| {
-            let mut q = resize_plane(p, scale, pw, ph, method, grid);
-            q.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
-            q
+            separable::resize_clamped(p, scale as f64, pw, ph, method, grid, Some(max))
         })
         .collect();
     Frame {

@@ -3,6 +3,8 @@
 //! for integer factors, then vertical). Rows are independent, so they run
 //! in parallel and the result is the same for any number of threads.
 
+use std::sync::{Arc, Mutex};
+
 use super::{Grid, Method};
 use crate::frame::Plane;
 use crate::ops::resample::{Phase, WeightTable, apply_phased};
@@ -60,14 +62,64 @@ pub fn resize(
     method: Method,
     grid: Grid,
 ) -> Plane {
+    resize_clamped(src, scale, out_w, out_h, method, grid, None)
+}
+
+/// [`resize`], each output clamped to `[0, max]` when `max` is given.
+pub fn resize_clamped(
+    src: &Plane,
+    scale: f64,
+    out_w: usize,
+    out_h: usize,
+    method: Method,
+    grid: Grid,
+    max: Option<f32>,
+) -> Plane {
     let (in_w, in_h) = (src.width(), src.height());
     if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
         return Plane::new(out_w, out_h);
     }
+    let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
+    apply_phased(src, &t.tx, &t.ty, t.phases.as_ref(), max)
+}
+
+/// The tables of one resize.
+struct Tables {
+    tx: WeightTable,
+    ty: WeightTable,
+    phases: Option<(usize, Vec<Phase>)>,
+}
+
+/// (input and output sizes, scale bits, method, grid).
+type Key = ((usize, usize, usize, usize), u64, Method, Grid);
+
+/// The tables of the last few resizes: a video resizes the same few plane
+/// sizes every frame, and building a table (a kernel evaluation per tap,
+/// `sin` for Lanczos) cost about 4% of single-frame upscaling.
+static CACHE: Mutex<Vec<(Key, Arc<Tables>)>> = Mutex::new(Vec::new());
+const CACHE_LEN: usize = 32;
+
+fn tables(
+    sizes: (usize, usize, usize, usize),
+    scale: f64,
+    method: Method,
+    grid: Grid,
+) -> Arc<Tables> {
+    let key = (sizes, scale.to_bits(), method, grid);
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, t)) = cache.iter().find(|(k, _)| *k == key) {
+        return t.clone();
+    }
+    let (in_w, in_h, out_w, out_h) = sizes;
     let tx = table(in_w, out_w, scale, method, grid);
     let ty = table(in_h, out_h, scale, method, grid);
-    let ph = phases(&tx, scale, method, grid);
-    apply_phased(src, &tx, &ty, ph)
+    let phases = phases(&tx, scale, method, grid);
+    let t = Arc::new(Tables { tx, ty, phases });
+    if cache.len() == CACHE_LEN {
+        cache.remove(0);
+    }
+    cache.push((key, t.clone()));
+    t
 }
 
 #[cfg(test)]

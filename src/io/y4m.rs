@@ -519,12 +519,9 @@ pub fn pack_plane(plane: &Plane, format: PixelFormat, out: &mut Vec<u8>) {
     let max = format.max_value();
     let start = out.len();
     let data = plane.data();
-    // Sized first and filled by index, so the loop vectorises.
     if format.bytes_per_sample() == 1 {
-        out.resize(start + data.len(), 0);
-        for (o, &v) in out[start..].iter_mut().zip(data) {
-            *o = quantize(v, max) as u8;
-        }
+        // Extended from the samples (vectorised, and nothing is zeroed first).
+        out.extend(data.iter().map(|&v| quantize(v, max) as u8));
     } else {
         out.resize(start + 2 * data.len(), 0);
         for (o, &v) in out[start..].chunks_exact_mut(2).zip(data) {

@@ -133,23 +133,26 @@ pub struct Phase {
 /// Applies separable tables: `out = Ty * src * Tx^T` (rows through `tx`,
 /// columns through `ty`), any sizes, in parallel over rows.
 pub fn apply(src: &Plane, tx: &WeightTable, ty: &WeightTable) -> Plane {
-    apply_phased(src, tx, ty, None)
+    apply_phased(src, tx, ty, None, None)
 }
 
 /// [`apply`], with the horizontal pass optionally in polyphase form: with an
 /// integer factor `s` every output of phase `p` has the same weights, so
 /// each phase is a short convolution over contiguous input that the
 /// compiler vectorises. `phases` must hold exactly `tx`'s weights (the
-/// result is then the same as without them).
+/// result is then the same as without them). With `clamp`, every output
+/// is clamped to `[0, clamp]` as its row is finished (one pass fewer than
+/// clamping afterwards).
 pub fn apply_phased(
     src: &Plane,
     tx: &WeightTable,
     ty: &WeightTable,
-    phases: Option<(usize, Vec<Phase>)>,
+    phases: Option<&(usize, Vec<Phase>)>,
+    clamp: Option<f32>,
 ) -> Plane {
     let mut out = Plane::new(tx.len(), ty.len());
     let mut mid = Plane::new(tx.len(), src.height());
-    apply_phased_into(src, tx, ty, phases.as_ref(), &mut mid, &mut out);
+    apply_phased_into(src, tx, ty, phases, clamp, &mut mid, &mut out);
     out
 }
 
@@ -163,7 +166,7 @@ pub fn apply_into(
     mid: &mut Plane,
     out: &mut Plane,
 ) {
-    apply_phased_into(src, tx, ty, None, mid, out);
+    apply_phased_into(src, tx, ty, None, None, mid, out);
 }
 
 fn apply_phased_into(
@@ -171,6 +174,7 @@ fn apply_phased_into(
     tx: &WeightTable,
     ty: &WeightTable,
     phases: Option<&(usize, Vec<Phase>)>,
+    clamp: Option<f32>,
     mid: &mut Plane,
     out: &mut Plane,
 ) {
@@ -230,6 +234,9 @@ fn apply_phased_into(
         .for_each(|(b, rows)| {
             for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
                 vertical(mid, ty, b * band + i, row);
+                if let Some(max) = clamp {
+                    row.iter_mut().for_each(|v| *v = v.clamp(0.0, max));
+                }
             }
         });
 }

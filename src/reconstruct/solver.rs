@@ -79,24 +79,6 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
         .for_each(|(y, x)| y.iter_mut().zip(x).for_each(|(y, &x)| *y += a * x));
 }
 
-/// `y += x` (the same sums as `axpy` with `a = 1`).
-fn add_into(y: &mut [f32], x: &[f32]) {
-    y.par_chunks_mut(CHUNK)
-        .zip(x.par_chunks(CHUNK))
-        .for_each(|(y, x)| y.iter_mut().zip(x).for_each(|(y, &x)| *y += x));
-}
-
-/// `y += a * b`, elementwise.
-fn add_product(y: &mut [f32], a: &[f32], b: &[f32]) {
-    y.par_chunks_mut(CHUNK)
-        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
-        .for_each(|(y, (a, b))| {
-            for ((y, &a), &b) in y.iter_mut().zip(a).zip(b) {
-                *y += a * b;
-            }
-        });
-}
-
 /// `out = a * b`, elementwise.
 fn product(out: &mut [f32], a: &[f32], b: &[f32]) {
     out.par_chunks_mut(CHUNK)
@@ -191,6 +173,11 @@ struct Work {
 }
 
 impl Work {
+    /// Where [`Problem::backward`] left its result.
+    fn result(&self, warped: bool) -> &Plane {
+        if warped { &self.back } else { &self.up }
+    }
+
     fn new(obs: &Observation) -> Self {
         let ((hw, hh), (lw, lh)) = (obs.hr_size(), obs.lr_size());
         Work {
@@ -216,62 +203,91 @@ impl Problem<'_> {
         }
     }
 
-    /// `acc += W_k^T A^T work.lr`.
-    fn backward_add(&self, k: usize, work: &mut Work, acc: &mut Plane) {
+    /// `W_k^T A^T work.lr`, left in `work` ([`Work::result`]).
+    fn backward(&self, k: usize, work: &mut Work) {
         self.obs
             .adjoint_into(&work.lr, &mut work.amid, &mut work.up);
-        match self.frames[k].warp {
-            Some(w) => {
-                w.adjoint_into(&work.up, &mut work.back);
-                add_into(acc.data_mut(), work.back.data());
-            }
-            None => add_into(acc.data_mut(), work.up.data()),
+        if let Some(w) = self.frames[k].warp {
+            w.adjoint_into(&work.up, &mut work.back);
         }
     }
 
+    /// `out += sum_k` (frame k's backward result, in order) `+ sum_j a_j b_j`,
+    /// one pass, each element summed in the order of separate passes.
+    fn accumulate(&self, works: &[Work], products: &[(&Plane, &Plane)], out: &mut Plane) {
+        let parts: Vec<&[f32]> = works
+            .iter()
+            .enumerate()
+            .map(|(k, w)| w.result(self.frames[k].warp.is_some()).data())
+            .collect();
+        out.data_mut()
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(i, o)| {
+                let r = i * CHUNK..i * CHUNK + o.len();
+                for p in &parts {
+                    for (o, &v) in o.iter_mut().zip(&p[r.clone()]) {
+                        *o += v;
+                    }
+                }
+                for (a, b) in products {
+                    let (a, b) = (&a.data()[r.clone()], &b.data()[r.clone()]);
+                    for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                        *o += a * b;
+                    }
+                }
+            });
+    }
+
     /// `H x` into `out` for the frozen weights `c` (per frame) and TV
-    /// weights `wt`; `fx`, when given, holds `A W_k x` already.
+    /// weights `wt`; `fx`, when given, holds `A W_k x` already. The frames
+    /// run in parallel, each in its own `works[k]`.
+    #[allow(clippy::too_many_arguments)]
     fn normal(
         &self,
         x: &Plane,
         fx: Option<&[Plane]>,
         c: &[Plane],
         wt: Option<&Plane>,
-        work: &mut Work,
+        works: &mut [Work],
         out: &mut Plane,
     ) {
-        match wt {
-            Some(wt) => tv_apply_into(x, wt, out),
-            None => out.data_mut().fill(0.0),
-        }
-        for (k, ck) in c.iter().enumerate() {
-            match fx {
-                Some(fx) => product(work.lr.data_mut(), fx[k].data(), ck.data()),
-                None => {
-                    self.forward(k, x, &mut work.warped, &mut work.dmid, &mut work.lr);
-                    let lr = work.lr.data_mut();
-                    lr.par_chunks_mut(CHUNK)
-                        .zip(ck.data().par_chunks(CHUNK))
-                        .for_each(|(l, c)| l.iter_mut().zip(c).for_each(|(l, &c)| *l *= c));
-                }
-            }
-            self.backward_add(k, work, out);
-        }
-        for p in &self.priors {
-            add_product(out.data_mut(), x.data(), p.weight.data());
-        }
+        rayon::join(
+            || match wt {
+                Some(wt) => tv_apply_into(x, wt, out),
+                None => out.data_mut().fill(0.0),
+            },
+            || {
+                works.par_iter_mut().enumerate().for_each(|(k, work)| {
+                    let ck = &c[k];
+                    match fx {
+                        Some(fx) => product(work.lr.data_mut(), fx[k].data(), ck.data()),
+                        None => {
+                            self.forward(k, x, &mut work.warped, &mut work.dmid, &mut work.lr);
+                            let lr = work.lr.data_mut();
+                            lr.par_chunks_mut(CHUNK)
+                                .zip(ck.data().par_chunks(CHUNK))
+                                .for_each(|(l, c)| l.iter_mut().zip(c).for_each(|(l, &c)| *l *= c));
+                        }
+                    }
+                    self.backward(k, work);
+                })
+            },
+        );
+        let products: Vec<(&Plane, &Plane)> = self.priors.iter().map(|p| (x, &p.weight)).collect();
+        self.accumulate(works, &products, out);
     }
 
     /// The right-hand side for the weights `c`, into `out`.
-    fn rhs(&self, c: &[Plane], work: &mut Work, out: &mut Plane) {
+    fn rhs(&self, c: &[Plane], works: &mut [Work], out: &mut Plane) {
         out.data_mut().fill(0.0);
-        for (k, ck) in c.iter().enumerate() {
-            product(work.lr.data_mut(), self.frames[k].y.data(), ck.data());
-            self.backward_add(k, work, out);
-        }
-        for p in &self.priors {
-            add_product(out.data_mut(), p.x.data(), p.weight.data());
-        }
+        works.par_iter_mut().enumerate().for_each(|(k, work)| {
+            product(work.lr.data_mut(), self.frames[k].y.data(), c[k].data());
+            self.backward(k, work);
+        });
+        let products: Vec<(&Plane, &Plane)> =
+            self.priors.iter().map(|p| (&p.x, &p.weight)).collect();
+        self.accumulate(works, &products, out);
     }
 
     /// Per-frame data weights at the prediction `fx` of the current
@@ -309,21 +325,22 @@ impl Problem<'_> {
         let (hw, hh) = (x.width(), x.height());
         let (lw, lh) = self.obs.lr_size();
         let n = self.frames.len();
-        let mut work = Work::new(self.obs);
+        let mut works: Vec<Work> = (0..n).map(|_| Work::new(self.obs)).collect();
         let mut fx: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
         let mut c: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
         let mut wt = (s.tv > 0.0).then(|| Plane::new(hw, hh));
         let [mut b, mut hx, mut p, mut hp] = std::array::from_fn(|_| Plane::new(hw, hh));
         for _ in 0..s.outer {
-            for (k, fk) in fx.iter_mut().enumerate() {
-                self.forward(k, &x, &mut work.warped, &mut work.dmid, fk);
-            }
+            fx.par_iter_mut()
+                .zip(works.par_iter_mut())
+                .enumerate()
+                .for_each(|(k, (fk, w))| self.forward(k, &x, &mut w.warped, &mut w.dmid, fk));
             self.data_weights(&fx, s.robust, &mut c);
             if let Some(wt) = wt.as_mut() {
                 tv_weights_into(&x, s.tv, s.tv_eps, wt);
             }
-            self.rhs(&c, &mut work, &mut b);
-            self.normal(&x, Some(&fx), &c, wt.as_ref(), &mut work, &mut hx);
+            self.rhs(&c, &mut works, &mut b);
+            self.normal(&x, Some(&fx), &c, wt.as_ref(), &mut works, &mut hx);
             // r = b - H x, kept in b.
             let r = &mut b;
             axpy(r.data_mut(), -1.0, hx.data());
@@ -336,7 +353,7 @@ impl Problem<'_> {
                 if rs <= stop || rs == 0.0 {
                     break;
                 }
-                self.normal(&p, None, &c, wt.as_ref(), &mut work, &mut hp);
+                self.normal(&p, None, &c, wt.as_ref(), &mut works, &mut hp);
                 let php = dot(p.data(), hp.data());
                 if php <= 0.0 {
                     break;
