@@ -54,7 +54,7 @@ fn operators(c: &mut Criterion) {
     let lr = obs.degrade(&x);
     let mut g = c.benchmark_group("operators_1280x960");
     g.bench_function("warp_new", |b| {
-        b.iter(|| WarpOp::new(black_box(&hr_flow()), HR.0, HR.1))
+        b.iter(|| WarpOp::new(black_box(&f), HR.0, HR.1))
     });
     g.bench_function("warp_apply", |b| b.iter(|| warp.apply(black_box(&x))));
     g.bench_function("warp_adjoint", |b| b.iter(|| warp.adjoint(black_box(&x))));

@@ -36,13 +36,20 @@ impl WarpOp {
         let mut base = vec![0u32; n];
         let mut weight = vec![[0f32; 4]; n];
         let (maxx, maxy) = (src_w as f32 - 1.0, src_h as f32 - 1.0);
-        base.par_chunks_mut(w.max(1))
-            .zip(weight.par_chunks_mut(w.max(1)))
+        let rows = w.max(1);
+        base.par_chunks_mut(rows)
+            .zip(weight.par_chunks_mut(rows))
+            .zip(
+                flow.u
+                    .data()
+                    .par_chunks(rows)
+                    .zip(flow.v.data().par_chunks(rows)),
+            )
             .enumerate()
-            .for_each(|(y, (brow, wrow))| {
-                for x in 0..w {
-                    let sx = x as f32 + flow.u.get(x, y);
-                    let sy = y as f32 + flow.v.get(x, y);
+            .for_each(|(y, ((brow, wrow), (ur, vr)))| {
+                for (x, (&u, &v)) in ur.iter().zip(vr).enumerate() {
+                    let sx = x as f32 + u;
+                    let sy = y as f32 + v;
                     // Half a pixel of tolerance at the edges, clamped there.
                     if !(sx >= -0.5 && sy >= -0.5 && sx <= maxx + 0.5 && sy <= maxy + 0.5) {
                         continue;

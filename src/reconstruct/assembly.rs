@@ -70,38 +70,53 @@ impl MultiFrame {
             .map(|n| resize_conf(&n.conf, lw, lh))
             .collect();
 
+        // The backward warps (neighbour HR -> current), each built once for
+        // the fusion and the dynamic prior.
+        let dynamic = p.dynamic > 0.0 && self.prev_hr.is_some();
+        let fuse = start.is_none() && p.fusion.is_some();
+        let backs: Vec<Option<WarpOp>> = neighbours
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (fuse || (dynamic && prev_idx == Some(i))).then(|| back_warp(n)))
+            .collect();
+        // The single-frame interpolation, for the fusion and the anchor.
+        let mut cur_interp = (start.is_none() || p.anchor > 0.0).then(|| interp(y_cur));
+
         let x0 = match (start, p.fusion) {
             (Some(x), _) => x,
             (None, Some(mode)) => {
                 let others: Vec<(Plane, Plane)> = neighbours
                     .iter()
-                    .map(|n| {
-                        let back = back_warp(n);
-                        let c = hr_weight(&n.conf_cur, &back, 1.0);
+                    .zip(&backs)
+                    .map(|(n, back)| {
+                        let back = back.as_ref().expect("built for the fusion");
+                        let c = hr_weight(&n.conf_cur, back, 1.0);
                         (back.apply(&interp(&n.frame.planes[pi])), c)
                     })
                     .collect();
-                fusion::fuse(&interp(y_cur), &others, mode, max, p.fusion_sigma)
+                let base = cur_interp.as_ref().expect("built without a start");
+                fusion::fuse(base, &others, mode, max, p.fusion_sigma)
             }
-            (None, None) => interp(y_cur),
+            (None, None) => cur_interp.clone().expect("built without a start"),
         };
 
         // Dynamic prior: the previous output warped onto this frame.
         let mut priors = Vec::new();
-        if let (Some(prev_hr), Some(n)) = (&self.prev_hr, prev_idx.map(|i| &neighbours[i])) {
+        if let (Some(prev_hr), Some(i)) = (&self.prev_hr, prev_idx) {
             if p.dynamic > 0.0 {
-                let back = back_warp(n);
+                let back = backs[i].as_ref().expect("built for the prior");
                 priors.push(solver::Prior {
                     x: back.apply(&prev_hr.planes[pi]),
-                    weight: hr_weight(&n.conf_cur, &back, p.dynamic),
+                    weight: hr_weight(&neighbours[i].conf_cur, back, p.dynamic),
                 });
             }
         }
+        drop(backs);
         // Anchor: where no frame constrains a pixel, stay near the
         // single-frame interpolation rather than wherever TV drifts.
         if p.anchor > 0.0 {
             priors.push(solver::Prior {
-                x: interp(y_cur),
+                x: cur_interp.take().expect("built for the anchor"),
                 weight: Plane::filled(phw, phh, p.anchor),
             });
         }
