@@ -237,8 +237,14 @@ impl Engine {
 
     /// An engine whose window looks past repeats by `rule`.
     pub fn with_repeats(strategy: Box<dyn Reconstruct>, rule: Repeats) -> Self {
+        let window = Window::with_repeats(rule);
+        let window = if strategy.looks_ahead() {
+            window.with_ahead()
+        } else {
+            window
+        };
         Engine {
-            window: Window::with_repeats(rule),
+            window,
             strategy,
             limits: Limits::default(),
             stream: None,

@@ -23,6 +23,12 @@ pub trait Reconstruct: Send {
     /// `flowsr bench`); a strategy without stages counts it all as
     /// reconstruction.
     fn stage_times(&self) -> StageTimes;
+
+    /// True if the strategy uses [`Triple::ahead`] (the engine's window
+    /// then waits for it: one frame more of latency and memory).
+    fn looks_ahead(&self) -> bool {
+        false
+    }
 }
 
 /// Wall time a strategy spent in each of its stages, summed over frames.

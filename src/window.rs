@@ -4,8 +4,9 @@
 //! in stream order, pop a [`Triple`] for every frame once its successor has
 //! arrived (or the stream has ended), and the window emits exactly one
 //! triple per pushed frame, in order, whatever the clip's length. It holds
-//! at most three frames; frames are shared (`Arc`) so a frame appears in up
-//! to three triples without copies.
+//! at most three frames (four with [`Window::with_ahead`], more only while
+//! it looks past repeats); frames are shared (`Arc`) so a frame appears in
+//! up to three triples without copies.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -19,6 +20,10 @@ pub struct Triple {
     pub prev: Option<Arc<Frame>>,
     pub cur: Arc<Frame>,
     pub next: Option<Arc<Frame>>,
+    /// The next frame's own next neighbour, from a window built
+    /// [`with_ahead`](Window::with_ahead): a strategy may start on the
+    /// pair (next, ahead) while it works on this frame.
+    pub ahead: Option<Arc<Frame>>,
 }
 
 /// Which consecutive frames count as repeats of the one before. A variable
@@ -117,6 +122,8 @@ pub struct Window {
     pending: VecDeque<Entry>,
     flushed: bool,
     repeats: Repeats,
+    /// Wait for the next neighbour's next neighbour too.
+    ahead: bool,
 }
 
 impl Window {
@@ -133,6 +140,25 @@ impl Window {
         }
     }
 
+    /// The same window, whose triples also carry the frame after the next
+    /// neighbour ([`Triple::ahead`]): each triple then waits for one frame
+    /// more (one frame of latency, one frame of memory).
+    pub fn with_ahead(self) -> Self {
+        Window {
+            ahead: true,
+            ..self
+        }
+    }
+
+    /// The most frames the window holds before a triple must be popped.
+    fn capacity(&self) -> usize {
+        if self.ahead {
+            2 * MAX_LOOKAHEAD + 2
+        } else {
+            MAX_LOOKAHEAD + 1
+        }
+    }
+
     /// Adds the next frame. Pop until `NotYet` after each push; a window
     /// that already holds a frame waiting to be popped refuses more, so its
     /// memory stays bounded.
@@ -142,7 +168,7 @@ impl Window {
                 "frame pushed after the end of the stream".into(),
             ));
         }
-        if self.next_index().is_some() || self.pending.len() > MAX_LOOKAHEAD {
+        if self.complete().is_some() || self.pending.len() >= self.capacity() {
             return Err(Error::InvalidArgument(
                 "window is full: pop before pushing more".into(),
             ));
@@ -162,25 +188,45 @@ impl Window {
         self.flushed = true;
     }
 
-    /// Where in `pending` the current frame's next neighbour is, once known:
-    /// the first frame after the current one that is not a repeat, or the
-    /// frame right after it when the look-ahead is full of repeats.
-    fn next_index(&self) -> Option<usize> {
-        let found = (1..self.pending.len()).find(|&i| !self.pending[i].repeat);
-        found.or((self.pending.len() > MAX_LOOKAHEAD).then_some(1))
+    /// Where in `pending` the next neighbour of the frame at `at` is, once
+    /// known: the first later frame that is not a repeat, or the frame
+    /// right after it when the look-ahead is full of repeats.
+    fn next_after(&self, at: usize) -> Option<usize> {
+        let found = (at + 1..self.pending.len()).find(|&i| !self.pending[i].repeat);
+        found.or((self.pending.len() > at + MAX_LOOKAHEAD).then_some(at + 1))
+    }
+
+    /// The indices of the current frame's next neighbour and of the frame
+    /// ahead (when the window looks ahead), once all it waits for is known.
+    fn complete(&self) -> Option<(usize, Option<usize>)> {
+        let next = self.next_after(0)?;
+        if !self.ahead {
+            return Some((next, None));
+        }
+        Some((next, Some(self.next_after(next)?)))
     }
 
     /// The next triple, if it is complete.
     pub fn pop(&mut self) -> Pop<Triple> {
-        let next = match self.next_index() {
-            Some(i) => Some(self.pending[i].frame.clone()),
-            None if self.flushed && !self.pending.is_empty() => None,
+        let at = |i: Option<usize>| i.map(|i| self.pending[i].frame.clone());
+        let (next, ahead) = match self.complete() {
+            Some((next, ahead)) => (at(Some(next)), at(ahead)),
+            // At the end, whatever is known.
+            None if self.flushed && !self.pending.is_empty() => {
+                let next = self.next_after(0);
+                (at(next), at(next.and_then(|n| self.next_after(n))))
+            }
             None if self.flushed => return Pop::Done,
             None => return Pop::NotYet,
         };
         let cur = self.pending.pop_front().expect("checked non-empty").frame;
         let prev = self.prev.replace(cur.clone());
-        Pop::Ready(Triple { prev, cur, next })
+        Pop::Ready(Triple {
+            prev,
+            cur,
+            next,
+            ahead,
+        })
     }
 }
 
@@ -346,6 +392,56 @@ mod tests {
                 assert_eq!(n, Some(k as u64 + 1));
             }
         }
+    }
+
+    /// (cur, next, ahead) of each triple of a window looking ahead.
+    fn run_ahead(rule: Repeats, values: &[f32]) -> Vec<(u64, Option<u64>, Option<u64>)> {
+        let mut w = Window::with_repeats(rule).with_ahead();
+        let mut out = Vec::new();
+        let mut drain = |w: &mut Window| {
+            while let Pop::Ready(t) = w.pop() {
+                let idx = |f: Option<Arc<Frame>>| f.map(|f| f.meta.index);
+                out.push((t.cur.meta.index, idx(t.next), idx(t.ahead)));
+            }
+        };
+        for (i, &v) in values.iter().enumerate() {
+            w.push(valued(i as u64, v)).unwrap();
+            assert!(w.pending.len() <= 2 * MAX_LOOKAHEAD + 2);
+            drain(&mut w);
+        }
+        w.flush();
+        drain(&mut w);
+        out
+    }
+
+    #[test]
+    fn looking_ahead_gives_the_next_frames_neighbour() {
+        let vals = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(
+            run_ahead(Repeats::Off, &vals),
+            vec![
+                (0, Some(1), Some(2)),
+                (1, Some(2), Some(3)),
+                (2, Some(3), None),
+                (3, None, None)
+            ]
+        );
+        assert_eq!(run_ahead(Repeats::Off, &[1.0]), vec![(0, None, None)]);
+        // The frame ahead is the next neighbour's own next neighbour, past
+        // repeats; the triples are otherwise those of a plain window.
+        let vals = [1.0, 1.0, 5.0, 5.0, 9.0, 9.0, 9.0, 2.0];
+        let ahead = run_ahead(Repeats::Exact, &vals);
+        assert_eq!(ahead[0], (0, Some(2), Some(4)));
+        assert_eq!(ahead[2], (2, Some(4), Some(7)));
+        assert_eq!(ahead[4], (4, Some(7), None));
+        let plain = run_values(Repeats::Exact, &vals);
+        assert_eq!(ahead.len(), plain.len());
+        for (a, p) in ahead.iter().zip(&plain) {
+            assert_eq!((a.0, a.1), (p.1, p.2));
+        }
+        // A long still stays bounded (checked on every push) and complete.
+        let still = [3.0; 3 * MAX_LOOKAHEAD + 2];
+        assert_eq!(run_ahead(Repeats::Exact, &still).len(), still.len());
     }
 
     #[test]

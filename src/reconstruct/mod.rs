@@ -46,6 +46,7 @@ use crate::frame::Frame;
 use crate::observe::{Blur, Observation};
 use crate::strategy::StageTimes;
 use crate::window::Triple;
+use motion::flow_pair;
 
 pub use fusion::Fusion;
 pub use solver::Settings;
@@ -103,6 +104,9 @@ pub struct MultiFrame {
     /// (frame a, its next neighbour b, flow a -> b, flow b -> a): the
     /// previous pair of the following frame when that frame is b.
     next_pair: Option<(Arc<Frame>, Arc<Frame>, Flow, Flow)>,
+    /// The same for the pair after it, measured while the previous frame
+    /// was reconstructed: this frame's pair towards its next neighbour.
+    ahead_pair: Option<(Arc<Frame>, Arc<Frame>, Flow, Flow)>,
     /// The previous HR output.
     prev_hr: Option<Frame>,
     models: HashMap<(usize, usize, usize, usize), Observation>,
@@ -119,6 +123,7 @@ impl MultiFrame {
         MultiFrame {
             p,
             next_pair: None,
+            ahead_pair: None,
             prev_hr: None,
             models: HashMap::new(),
             views: HashMap::new(),
@@ -156,8 +161,42 @@ impl crate::strategy::Reconstruct for MultiFrame {
         }
     }
 
+    fn looks_ahead(&self) -> bool {
+        self.p.neighbours
+    }
+
+    /// The frame, with the flows of the next pair (the next frame and the
+    /// one after it, which the following frame needs and which do not
+    /// depend on any HR output) measured beside it.
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
         let start = Instant::now();
+        let ahead = match (&w.next, &w.ahead) {
+            (Some(n), Some(a)) if self.p.neighbours => Some((n.clone(), a.clone())),
+            _ => None,
+        };
+        let solver = self.p.flow;
+        let max = w.cur.format.max_value();
+        let (out, ahead) = rayon::join(
+            || self.reconstruct_frame(w, start),
+            move || {
+                ahead.map(|(a, b)| {
+                    let t = Instant::now();
+                    let (au, bu) = (flow::unit(a.luma(), max), flow::unit(b.luma(), max));
+                    let (ab, ba) = flow_pair(solver, &au, &bu);
+                    (a, b, ab, ba, t.elapsed())
+                })
+            },
+        );
+        if let Some((a, b, ab, ba, t)) = ahead {
+            self.ahead_pair = Some((a, b, ab, ba));
+            self.flow_time.set(self.flow_time.get() + t);
+        }
+        out
+    }
+}
+
+impl MultiFrame {
+    fn reconstruct_frame(&mut self, w: &Triple, start: Instant) -> Result<Frame> {
         let flow_before = self.flow_time.get();
         let cur = &w.cur;
         let p = self.p;

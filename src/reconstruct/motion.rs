@@ -59,6 +59,14 @@ pub(super) fn resize_flow(f: &Flow, w: usize, h: usize) -> Flow {
     }
 }
 
+/// Flows (a -> b, b -> a) between two unit-range luma planes, side by side.
+pub(super) fn flow_pair(solver: Solver, a: &Plane, b: &Plane) -> (Flow, Flow) {
+    rayon::join(
+        || solver.estimate(a, b, None),
+        || solver.estimate(b, a, None),
+    )
+}
+
 impl MultiFrame {
     /// Flows (a -> b, b -> a) between two unit-range luma planes.
     fn flow_pair(&self, a: &Plane, b: &Plane) -> (Flow, Flow) {
@@ -66,12 +74,7 @@ impl MultiFrame {
     }
 
     fn flow_pair_with(&self, solver: Solver, a: &Plane, b: &Plane) -> (Flow, Flow) {
-        self.timed_flow(|| {
-            rayon::join(
-                || solver.estimate(a, b, None),
-                || solver.estimate(b, a, None),
-            )
-        })
+        self.timed_flow(|| flow_pair(solver, a, b))
     }
 
     /// The neighbours of `w.cur` whose motion is trusted (a scene cut drops
@@ -123,7 +126,15 @@ impl MultiFrame {
         if let Some(next) = &w.next {
             if p.neighbours {
                 let next_unit = unit(next);
-                let (from_cur, to_cur) = self.flow_pair(cur_unit, &next_unit);
+                // Measured ahead, while the previous frame was reconstructed?
+                let (from_cur, to_cur) = match self.ahead_pair.take() {
+                    Some((a, b, a_to_b, b_to_a))
+                        if Arc::ptr_eq(&a, cur) && Arc::ptr_eq(&b, next) =>
+                    {
+                        (a_to_b, b_to_a)
+                    }
+                    _ => self.flow_pair(cur_unit, &next_unit),
+                };
                 let (a, b) = (cur.clone(), next.clone());
                 self.next_pair = Some((a, b, from_cur.clone(), to_cur.clone()));
                 let (conf, conf_cur) = conf_pair(self, &next_unit, cur_unit, &to_cur, &from_cur);
