@@ -16,15 +16,32 @@ use crate::ops::kernel::linear2;
 use crate::ops::sample::bilinear_cell;
 
 /// A bilinear backward warp as a sparse operator.
+///
+/// Each target pixel keeps its footprint's top-left index and its two
+/// fractions (12 bytes); the four weights are formed from them where they
+/// are used, with the same arithmetic as a stored table. The solver applies
+/// a warp and its adjoint some twenty times per frame and is bound by
+/// memory traffic, so the operator is kept small.
 #[derive(Clone, Debug)]
 pub struct WarpOp {
     src: (usize, usize),
     dst: (usize, usize),
-    /// Top-left source index of each target pixel's 2x2 footprint.
+    /// Top-left source index of each target pixel's 2x2 footprint;
+    /// [`INVALID`] where the pixel reads outside the source.
     base: Vec<u32>,
-    /// Bilinear weights (top-left, top-right, bottom-left, bottom-right);
-    /// all zero for invalid pixels.
-    weight: Vec<[f32; 4]>,
+    /// The bilinear fractions (x, y) within the footprint.
+    frac: Vec<[f32; 2]>,
+}
+
+/// The base of a target pixel that reads outside the source.
+const INVALID: u32 = u32::MAX;
+
+/// The bilinear weights (top-left, top-right, bottom-left, bottom-right)
+/// of the fractions `f`.
+#[inline]
+fn weights(f: [f32; 2]) -> [f32; 4] {
+    let ([ax, bx], [ay, by]) = (linear2(f[0]), linear2(f[1]));
+    [ax * ay, bx * ay, ax * by, bx * by]
 }
 
 impl WarpOp {
@@ -33,12 +50,13 @@ impl WarpOp {
     pub fn new(flow: &Flow, src_w: usize, src_h: usize) -> Self {
         let (w, h) = (flow.width(), flow.height());
         let n = w * h;
-        let mut base = vec![0u32; n];
-        let mut weight = vec![[0f32; 4]; n];
+        assert!(src_w * src_h < INVALID as usize, "warp source too large");
+        let mut base = vec![INVALID; n];
+        let mut frac = vec![[0f32; 2]; n];
         let (maxx, maxy) = (src_w as f32 - 1.0, src_h as f32 - 1.0);
         let rows = w.max(1);
         base.par_chunks_mut(rows)
-            .zip(weight.par_chunks_mut(rows))
+            .zip(frac.par_chunks_mut(rows))
             .zip(
                 flow.u
                     .data()
@@ -46,7 +64,7 @@ impl WarpOp {
                     .zip(flow.v.data().par_chunks(rows)),
             )
             .enumerate()
-            .for_each(|(y, ((brow, wrow), (ur, vr)))| {
+            .for_each(|(y, ((brow, frow), (ur, vr)))| {
                 for (x, (&u, &v)) in ur.iter().zip(vr).enumerate() {
                     let sx = x as f32 + u;
                     let sy = y as f32 + v;
@@ -56,16 +74,15 @@ impl WarpOp {
                     }
                     let (x0, fx) = bilinear_cell(sx, src_w);
                     let (y0, fy) = bilinear_cell(sy, src_h);
-                    let ([ax, bx], [ay, by]) = (linear2(fx), linear2(fy));
                     brow[x] = (y0 * src_w + x0) as u32;
-                    wrow[x] = [ax * ay, bx * ay, ax * by, bx * by];
+                    frow[x] = [fx, fy];
                 }
             });
         WarpOp {
             src: (src_w, src_h),
             dst: (w, h),
             base,
-            weight,
+            frac,
         }
     }
 
@@ -78,20 +95,12 @@ impl WarpOp {
 
     /// 1 where the target pixel reads inside the source, else 0.
     pub fn valid(&self) -> Plane {
-        Plane::from_vec(
-            self.dst.0,
-            self.dst.1,
-            self.weight
-                .iter()
-                .map(|w| {
-                    if w.iter().any(|&v| v != 0.0) {
-                        1.0
-                    } else {
-                        0.0
-                    }
-                })
-                .collect(),
-        )
+        let data = self
+            .base
+            .iter()
+            .map(|&b| if b == INVALID { 0.0 } else { 1.0 })
+            .collect();
+        Plane::from_vec(self.dst.0, self.dst.1, data)
     }
 
     /// `W x`.
@@ -101,19 +110,23 @@ impl WarpOp {
         out
     }
 
-    /// `W x` into `out` (the target size).
+    /// `W x` into `out` (the target size); invalid pixels read 0.
     pub fn apply_into(&self, x: &Plane, out: &mut Plane) {
         assert_eq!((x.width(), x.height()), self.src, "warp source size");
         assert_eq!((out.width(), out.height()), self.dst, "warp target size");
         let off = self.offsets();
         let src = x.data();
-        let w = self.dst.0.max(1);
+        let rows = self.dst.0.max(1);
         out.data_mut()
-            .par_chunks_mut(w)
-            .zip(self.base.par_chunks(w).zip(self.weight.par_chunks(w)))
-            .for_each(|(o, (b, wt))| {
-                for ((o, &b), w) in o.iter_mut().zip(b).zip(wt) {
-                    let b = b as usize;
+            .par_chunks_mut(rows)
+            .zip(self.base.par_chunks(rows).zip(self.frac.par_chunks(rows)))
+            .for_each(|(o, (b, f))| {
+                for ((o, &b), &f) in o.iter_mut().zip(b).zip(f) {
+                    if b == INVALID {
+                        *o = 0.0;
+                        continue;
+                    }
+                    let (b, w) = (b as usize, weights(f));
                     *o = w[0] * src[b + off[0]]
                         + w[1] * src[b + off[1]]
                         + w[2] * src[b + off[2]]
@@ -136,8 +149,11 @@ impl WarpOp {
         let off = self.offsets();
         let o = out.data_mut();
         o.fill(0.0);
-        for ((&b, w), &v) in self.base.iter().zip(&self.weight).zip(r.data()) {
-            let b = b as usize;
+        for ((&b, &f), &v) in self.base.iter().zip(&self.frac).zip(r.data()) {
+            if b == INVALID {
+                continue;
+            }
+            let (b, w) = (b as usize, weights(f));
             for k in 0..4 {
                 o[b + off[k]] += w[k] * v;
             }
