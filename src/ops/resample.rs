@@ -31,6 +31,18 @@ pub struct WeightTable {
     pub index: Vec<u32>,
     /// `taps` weights per output sample, summing to one.
     pub weight: Vec<f32>,
+    /// Set when every output has the same weights and output `o` starts
+    /// at input `stride * o + first` (an integer-factor downscale): the
+    /// horizontal pass then runs as contiguous convolutions.
+    uniform: Option<Uniform>,
+}
+
+/// The shape of a table whose outputs are all alike: output `o`, tap `k`
+/// reads input `stride * o + first + k` (clamped).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Uniform {
+    stride: usize,
+    first: i64,
 }
 
 impl WeightTable {
@@ -50,9 +62,11 @@ impl WeightTable {
         let mut weight = Vec::with_capacity(n_out * taps);
         let last = n_in as i64 - 1;
         let mut ws = vec![0f64; taps];
+        let mut lefts = Vec::with_capacity(n_out);
         for o in 0..n_out {
             let c = centre(o);
             let left = (c - radius).floor() as i64 + 1;
+            lefts.push(left);
             for (k, w) in ws.iter_mut().enumerate() {
                 *w = kernel(c - (left + k as i64) as f64);
             }
@@ -62,10 +76,27 @@ impl WeightTable {
                 weight.push((w / sum) as f32);
             }
         }
+        // Alike outputs: the same weights (bit for bit) and a constant step.
+        let stride = lefts.get(1).map_or(1, |l| l - lefts[0]);
+        let alike = taps > 0
+            && stride >= 1
+            && lefts
+                .iter()
+                .enumerate()
+                .all(|(o, &l)| l == lefts[0] + stride * o as i64)
+            && weight.chunks_exact(taps).all(|w| {
+                w.iter()
+                    .zip(&weight[..taps])
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            });
         WeightTable {
             taps,
             index,
             weight,
+            uniform: alike.then_some(Uniform {
+                stride: stride as usize,
+                first: lefts.first().copied().unwrap_or(0),
+            }),
         }
     }
 
@@ -112,6 +143,7 @@ impl WeightTable {
             taps,
             index,
             weight,
+            uniform: None,
         }
     }
 
@@ -214,16 +246,30 @@ fn apply_phased_into(
                     }
                 });
         }
-        None => {
-            mid.data_mut()
-                .par_chunks_mut(out_w * band)
-                .enumerate()
-                .for_each(|(b, rows)| {
-                    for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                        horizontal(src.row(b * band + i), tx, row);
-                    }
-                });
-        }
+        None => match tx.uniform {
+            Some(u) => {
+                mid.data_mut()
+                    .par_chunks_mut(out_w * band)
+                    .enumerate()
+                    .for_each(|(b, rows)| {
+                        let reach = tx.taps.div_ceil(u.stride) + 1;
+                        let mut phases = vec![0f32; u.stride * (out_w + reach)];
+                        for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                            horizontal_uniform(src.row(b * band + i), tx, u, &mut phases, row);
+                        }
+                    });
+            }
+            None => {
+                mid.data_mut()
+                    .par_chunks_mut(out_w * band)
+                    .enumerate()
+                    .for_each(|(b, rows)| {
+                        for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                            horizontal(src.row(b * band + i), tx, row);
+                        }
+                    });
+            }
+        },
     }
 
     let band = (out_h / 32).clamp(1, 16);
@@ -265,6 +311,35 @@ fn horizontal(line: &[f32], tx: &WeightTable, row: &mut [f32]) {
             acc += wk * line[i as usize];
         }
         *o = acc;
+    }
+}
+
+/// The same sums as [`horizontal`] for a table of alike outputs: the
+/// clamped line is split into `stride` phases, so tap `k` of every output
+/// is one contiguous slice of a phase and each tap is one vectorised
+/// multiply-add over the row (per output, the taps in the same order).
+fn horizontal_uniform(
+    line: &[f32],
+    tx: &WeightTable,
+    u: Uniform,
+    phases: &mut [f32],
+    row: &mut [f32],
+) {
+    let s = u.stride;
+    let len = phases.len() / s;
+    let last = line.len() as i64 - 1;
+    for (p, ph) in phases.chunks_exact_mut(len).enumerate() {
+        for (j, v) in ph.iter_mut().enumerate() {
+            *v = line[(u.first + (s * j + p) as i64).clamp(0, last) as usize];
+        }
+    }
+    row.fill(0.0);
+    for (k, &wk) in tx.weight[..tx.taps].iter().enumerate() {
+        let ph = &phases[(k % s) * len..(k % s + 1) * len];
+        let src = &ph[k / s..k / s + row.len()];
+        for (o, &v) in row.iter_mut().zip(src) {
+            *o += wk * v;
+        }
     }
 }
 
@@ -364,6 +439,45 @@ mod tests {
         let lhs: f32 = ta.iter().zip(&b).map(|(x, y)| x * y).sum();
         let rhs: f32 = a.iter().zip(&ttb).map(|(x, y)| x * y).sum();
         assert!((lhs - rhs).abs() < 1e-4, "{lhs} vs {rhs}");
+    }
+
+    #[test]
+    fn alike_outputs_take_the_contiguous_path_with_the_same_sums() {
+        // Downscales by 2 and 3 with a Keys kernel (alike outputs), on a
+        // plane whose edges clamp: the contiguous path must give exactly
+        // the per-output gather's sums.
+        let src = Plane::from_fn(23, 5, |x, y| ((x * 13 + y * 7) % 17) as f32 * 1.3 - 4.0);
+        for s in [2usize, 3] {
+            let sf = s as f64;
+            let n_out = 23 / s;
+            let t = WeightTable::build(
+                23,
+                n_out,
+                4 * s + 1,
+                2.0 * sf,
+                |o| (o as f64 + 0.5) * sf - 0.5,
+                |d| keys(d / sf, -0.5),
+            );
+            assert_eq!(t.uniform.map(|u| u.stride), Some(s));
+            let ty = WeightTable::build(5, 5, 1, 0.5, |o| o as f64, |_| 1.0);
+            let gather = WeightTable {
+                uniform: None,
+                ..t.clone()
+            };
+            let (a, b) = (apply(&src, &t, &ty), apply(&src, &gather, &ty));
+            let bits = |p: &Plane| p.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b), "x{s}");
+        }
+        // An upscaling table's outputs are not alike.
+        let up = WeightTable::build(
+            5,
+            10,
+            4,
+            2.0,
+            |o| (o as f64 + 0.5) / 2.0 - 0.5,
+            |d| keys(d, -0.5),
+        );
+        assert!(up.uniform.is_none());
     }
 
     #[test]

@@ -101,20 +101,29 @@ pub fn tv_weights(x: &Plane, lambda: f32, eps: f32) -> Plane {
 fn tv_weights_into(x: &Plane, lambda: f32, eps: f32, out: &mut Plane) {
     let (w, h) = (x.width(), x.height());
     let d = x.data();
+    let e2 = eps * eps;
+    let weight = |gx: f32, gy: f32| lambda / (gx * gx + gy * gy + e2).sqrt();
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(yy, row)| {
             let cur = &d[yy * w..(yy + 1) * w];
-            let below = (yy + 1 < h).then(|| &d[(yy + 1) * w..(yy + 2) * w]);
-            for (xx, o) in row.iter_mut().enumerate() {
-                let gx = if xx + 1 < w {
-                    cur[xx + 1] - cur[xx]
-                } else {
-                    0.0
-                };
-                let gy = below.map_or(0.0, |b| b[xx] - cur[xx]);
-                *o = lambda / (gx * gx + gy * gy + eps * eps).sqrt();
+            let Some(last) = w.checked_sub(1) else { return };
+            match (yy + 1 < h).then(|| &d[(yy + 1) * w..(yy + 2) * w]) {
+                // Branch-free over the row (it vectorises), the last
+                // column without its right neighbour.
+                Some(below) => {
+                    for (xx, o) in row[..last].iter_mut().enumerate() {
+                        *o = weight(cur[xx + 1] - cur[xx], below[xx] - cur[xx]);
+                    }
+                    row[last] = weight(0.0, below[last] - cur[last]);
+                }
+                None => {
+                    for (xx, o) in row[..last].iter_mut().enumerate() {
+                        *o = weight(cur[xx + 1] - cur[xx], 0.0);
+                    }
+                    row[last] = weight(0.0, 0.0);
+                }
             }
         });
 }
@@ -130,29 +139,56 @@ fn tv_apply_into(x: &Plane, wt: &Plane, out: &mut Plane) {
     let (w, h) = (x.width(), x.height());
     let d = x.data();
     let wd = wt.data();
+    // Pixel i with its edges to the right and below (weighted by its own
+    // weight) and from the left and above (weighted by theirs), each term
+    // only where the edge exists, summed in that order.
+    let general = |xx: usize, yy: usize| {
+        let i = yy * w + xx;
+        let mut acc = 0.0;
+        if xx + 1 < w {
+            acc += wd[i] * (d[i] - d[i + 1]);
+        }
+        if yy + 1 < h {
+            acc += wd[i] * (d[i] - d[i + w]);
+        }
+        if xx > 0 {
+            acc += wd[i - 1] * (d[i] - d[i - 1]);
+        }
+        if yy > 0 {
+            acc += wd[i - w] * (d[i] - d[i - w]);
+        }
+        acc
+    };
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(yy, row)| {
-            for (xx, o) in row.iter_mut().enumerate() {
-                let i = yy * w + xx;
-                let mut acc = 0.0;
-                // Edge to the right / below, weighted by this pixel's weight.
-                if xx + 1 < w {
-                    acc += wd[i] * (d[i] - d[i + 1]);
+            if yy == 0 || yy + 1 >= h || w < 3 {
+                for (xx, o) in row.iter_mut().enumerate() {
+                    *o = general(xx, yy);
                 }
-                if yy + 1 < h {
-                    acc += wd[i] * (d[i] - d[i + w]);
-                }
-                // Edges from the left / above, weighted by that pixel's weight.
-                if xx > 0 {
-                    acc += wd[i - 1] * (d[i] - d[i - 1]);
-                }
-                if yy > 0 {
-                    acc += wd[i - w] * (d[i] - d[i - w]);
-                }
-                *o = acc;
+                return;
             }
+            // Interior rows: every edge exists between the first and last
+            // columns, so the same sums run branch-free (and vectorise).
+            let r = yy * w..(yy + 1) * w;
+            let (up, cur, down) = (
+                &d[r.start - w..r.end - w],
+                &d[r.clone()],
+                &d[r.start + w..r.end + w],
+            );
+            let (wup, wcur) = (&wd[r.start - w..r.end - w], &wd[r]);
+            for xx in 1..w - 1 {
+                let c = cur[xx];
+                let mut acc = 0.0;
+                acc += wcur[xx] * (c - cur[xx + 1]);
+                acc += wcur[xx] * (c - down[xx]);
+                acc += wcur[xx - 1] * (c - cur[xx - 1]);
+                acc += wup[xx] * (c - up[xx]);
+                row[xx] = acc;
+            }
+            row[0] = general(0, yy);
+            row[w - 1] = general(w - 1, yy);
         });
 }
 
@@ -389,6 +425,56 @@ mod tests {
         assert!((lhs - rhs).abs() < 1e-3, "{lhs} {rhs}");
         let c = Plane::filled(9, 7, 4.0);
         assert!(tv_apply(&c, &wt).data().iter().all(|v| v.abs() < 1e-6));
+    }
+
+    #[test]
+    fn tv_kernels_match_the_per_pixel_definition() {
+        // The definitions, pixel by pixel with every edge test: the
+        // row-sliced kernels must give exactly the same sums.
+        for (w, h) in [(9, 7), (2, 5), (1, 1), (33, 2)] {
+            let x = Plane::from_fn(w, h, |a, b| ((a * 37 + b * 11) % 23) as f32 * 1.7 - 9.0);
+            let (lambda, eps) = (0.7, 1.3);
+            let wt = tv_weights(&x, lambda, eps);
+            let d = x.data();
+            for yy in 0..h {
+                for xx in 0..w {
+                    let i = yy * w + xx;
+                    let gx = if xx + 1 < w { d[i + 1] - d[i] } else { 0.0 };
+                    let gy = if yy + 1 < h { d[i + w] - d[i] } else { 0.0 };
+                    let want = lambda / (gx * gx + gy * gy + eps * eps).sqrt();
+                    assert_eq!(
+                        wt.get(xx, yy).to_bits(),
+                        want.to_bits(),
+                        "weight at {xx},{yy}"
+                    );
+                }
+            }
+            let out = tv_apply(&x, &wt);
+            let wd = wt.data();
+            for yy in 0..h {
+                for xx in 0..w {
+                    let i = yy * w + xx;
+                    let mut acc = 0.0;
+                    if xx + 1 < w {
+                        acc += wd[i] * (d[i] - d[i + 1]);
+                    }
+                    if yy + 1 < h {
+                        acc += wd[i] * (d[i] - d[i + w]);
+                    }
+                    if xx > 0 {
+                        acc += wd[i - 1] * (d[i] - d[i - 1]);
+                    }
+                    if yy > 0 {
+                        acc += wd[i - w] * (d[i] - d[i - w]);
+                    }
+                    assert_eq!(
+                        out.get(xx, yy).to_bits(),
+                        acc.to_bits(),
+                        "operator at {xx},{yy}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
