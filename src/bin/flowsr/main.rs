@@ -39,7 +39,25 @@ impl log::Log for StderrLog {
     fn flush(&self) {}
 }
 
+/// Keeps freed memory in the process. glibc's malloc serves large blocks
+/// (a 1280x960 plane is 5 MB) from fresh mappings and hands freed heap
+/// tops back to the kernel, so every frame faulted its buffers in again
+/// and zeroed them: with blocks up to 32 MB from the heap and no trimming,
+/// a run reuses its own pages (peak memory is unchanged; it is simply not
+/// returned before exit). Measured: --interp lanczos on 300 frames of
+/// vtest spent 0.49 s in the kernel, 0.32 s with these settings.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters; it is called before
+    // any thread exists, and a refused setting leaves the default.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     static LOG: StderrLog = StderrLog;
     if log::set_logger(&LOG).is_ok() {
         log::set_max_level(log::LevelFilter::Warn);
