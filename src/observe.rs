@@ -28,7 +28,8 @@ use crate::error::Error;
 use crate::frame::Plane;
 use crate::interp::Grid;
 use crate::ops::kernel::{boxcar, gaussian, keys};
-use crate::ops::resample::{WeightTable, apply, apply_into};
+use crate::ops::resample::{Rows, WeightTable, apply, apply_into, apply_rows_into};
+use crate::warp::WarpOp;
 
 /// The blur of the observation model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -243,6 +244,22 @@ impl Observation {
     /// width x HR height) as scratch.
     pub fn degrade_into(&self, x: &Plane, mid: &mut Plane, out: &mut Plane) {
         apply_into(x, &self.tx, &self.ty, mid, out);
+    }
+
+    /// `D B W x` (the frame `warp` reads from `x`, degraded) into `out`:
+    /// the same as [`degrade_into`](Self::degrade_into) of `warp.apply(x)`,
+    /// with each warped row made where the horizontal pass reads it rather
+    /// than stored as a whole plane first.
+    pub fn degrade_warped_into(&self, warp: &WarpOp, x: &Plane, mid: &mut Plane, out: &mut Plane) {
+        let (width, height) = warp.target_size();
+        debug_assert_eq!((width, height), self.hr);
+        let row = |y: usize, buf: &mut [f32]| warp.apply_row(x, y, buf);
+        let rows = Rows::Made {
+            width,
+            height,
+            row: &row,
+        };
+        apply_rows_into(rows, &self.tx, &self.ty, mid, out);
     }
 
     /// [`adjoint`](Self::adjoint) into `out` (HR size), with `mid` (HR

@@ -112,27 +112,37 @@ impl WarpOp {
 
     /// `W x` into `out` (the target size); invalid pixels read 0.
     pub fn apply_into(&self, x: &Plane, out: &mut Plane) {
-        assert_eq!((x.width(), x.height()), self.src, "warp source size");
         assert_eq!((out.width(), out.height()), self.dst, "warp target size");
-        let off = self.offsets();
-        let src = x.data();
         let rows = self.dst.0.max(1);
         out.data_mut()
             .par_chunks_mut(rows)
-            .zip(self.base.par_chunks(rows).zip(self.frac.par_chunks(rows)))
-            .for_each(|(o, (b, f))| {
-                for ((o, &b), &f) in o.iter_mut().zip(b).zip(f) {
-                    if b == INVALID {
-                        *o = 0.0;
-                        continue;
-                    }
-                    let (b, w) = (b as usize, weights(f));
-                    *o = w[0] * src[b + off[0]]
-                        + w[1] * src[b + off[1]]
-                        + w[2] * src[b + off[2]]
-                        + w[3] * src[b + off[3]];
-                }
-            });
+            .enumerate()
+            .for_each(|(y, o)| self.apply_row(x, y, o));
+    }
+
+    /// Row `y` of `W x` into `out` (one target row).
+    pub fn apply_row(&self, x: &Plane, y: usize, out: &mut [f32]) {
+        assert_eq!((x.width(), x.height()), self.src, "warp source size");
+        let off = self.offsets();
+        let src = x.data();
+        let r = y * self.dst.0..(y + 1) * self.dst.0;
+        let (b, f) = (&self.base[r.clone()], &self.frac[r]);
+        for ((o, &b), &f) in out.iter_mut().zip(b).zip(f) {
+            if b == INVALID {
+                *o = 0.0;
+                continue;
+            }
+            let (b, w) = (b as usize, weights(f));
+            *o = w[0] * src[b + off[0]]
+                + w[1] * src[b + off[1]]
+                + w[2] * src[b + off[2]]
+                + w[3] * src[b + off[3]];
+        }
+    }
+
+    /// The target size.
+    pub fn target_size(&self) -> (usize, usize) {
+        self.dst
     }
 
     /// `W^T r`: spreads `r` back onto the source grid.

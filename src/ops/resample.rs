@@ -184,7 +184,7 @@ pub fn apply_phased(
 ) -> Plane {
     let mut out = Plane::new(tx.len(), ty.len());
     let mut mid = Plane::new(tx.len(), src.height());
-    apply_phased_into(src, tx, ty, phases, clamp, &mut mid, &mut out);
+    apply_phased_into(Rows::Plane(src), tx, ty, phases, clamp, &mut mid, &mut out);
     out
 }
 
@@ -198,11 +198,58 @@ pub fn apply_into(
     mid: &mut Plane,
     out: &mut Plane,
 ) {
+    apply_phased_into(Rows::Plane(src), tx, ty, None, None, mid, out);
+}
+
+/// Where the horizontal pass reads its input rows.
+#[derive(Clone, Copy)]
+pub enum Rows<'a> {
+    /// The rows of a plane.
+    Plane(&'a Plane),
+    /// Rows made on demand (a `width` x `height` input whose row `y` the
+    /// function writes into its buffer): an input that is itself the
+    /// output of a row-wise operator (a warp) is then never stored whole.
+    Made {
+        width: usize,
+        height: usize,
+        row: &'a (dyn Fn(usize, &mut [f32]) + Sync),
+    },
+}
+
+impl Rows<'_> {
+    fn size(&self) -> (usize, usize) {
+        match *self {
+            Rows::Plane(p) => (p.width(), p.height()),
+            Rows::Made { width, height, .. } => (width, height),
+        }
+    }
+
+    /// Row `y`, made in `buf` if it has to be.
+    fn row<'b>(&'b self, y: usize, buf: &'b mut [f32]) -> &'b [f32] {
+        match *self {
+            Rows::Plane(p) => p.row(y),
+            Rows::Made { row, .. } => {
+                row(y, buf);
+                buf
+            }
+        }
+    }
+}
+
+/// [`apply_into`] on rows from `src` ([`Rows::Made`] lets a row-wise
+/// operator feed the horizontal pass directly).
+pub fn apply_rows_into(
+    src: Rows,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    mid: &mut Plane,
+    out: &mut Plane,
+) {
     apply_phased_into(src, tx, ty, None, None, mid, out);
 }
 
 fn apply_phased_into(
-    src: &Plane,
+    src: Rows,
     tx: &WeightTable,
     ty: &WeightTable,
     phases: Option<&(usize, Vec<Phase>)>,
@@ -210,7 +257,7 @@ fn apply_phased_into(
     mid: &mut Plane,
     out: &mut Plane,
 ) {
-    let (in_w, in_h) = (src.width(), src.height());
+    let (in_w, in_h) = src.size();
     let (out_w, out_h) = (tx.len(), ty.len());
     assert_eq!((out.width(), out.height()), (out_w, out_h), "output size");
     assert_eq!(
@@ -224,6 +271,11 @@ fn apply_phased_into(
     }
 
     let band = (in_h / 32).clamp(1, 16);
+    // The buffer a made row is written into (empty for a plane's rows).
+    let line_buf = || match src {
+        Rows::Plane(_) => Vec::new(),
+        Rows::Made { .. } => vec![0f32; in_w],
+    };
     match phases {
         Some(&(s, ref ph)) => {
             let pad = tx.taps + 1;
@@ -233,9 +285,10 @@ fn apply_phased_into(
                 .for_each(|(b, rows)| {
                     let mut padded = vec![0f32; in_w + 2 * pad + s];
                     let mut acc = vec![0f32; out_w.div_ceil(s)];
+                    let mut buf = line_buf();
                     for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
                         horizontal_polyphase(
-                            src.row(b * band + i),
+                            src.row(b * band + i, &mut buf),
                             s,
                             ph,
                             pad,
@@ -254,8 +307,10 @@ fn apply_phased_into(
                     .for_each(|(b, rows)| {
                         let reach = tx.taps.div_ceil(u.stride) + 1;
                         let mut phases = vec![0f32; u.stride * (out_w + reach)];
+                        let mut buf = line_buf();
                         for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                            horizontal_uniform(src.row(b * band + i), tx, u, &mut phases, row);
+                            let line = src.row(b * band + i, &mut buf);
+                            horizontal_uniform(line, tx, u, &mut phases, row);
                         }
                     });
             }
@@ -264,8 +319,9 @@ fn apply_phased_into(
                     .par_chunks_mut(out_w * band)
                     .enumerate()
                     .for_each(|(b, rows)| {
+                        let mut buf = line_buf();
                         for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                            horizontal(src.row(b * band + i), tx, row);
+                            horizontal(src.row(b * band + i, &mut buf), tx, row);
                         }
                     });
             }

@@ -195,9 +195,8 @@ fn tv_apply_into(x: &Plane, wt: &Plane, out: &mut Plane) {
 /// The buffers of one solve, allocated once: the operators write into
 /// them, so the CG loop allocates nothing.
 struct Work {
-    /// HR: the warped estimate, the observation adjoint's output and the
-    /// warp adjoint's output.
-    warped: Plane,
+    /// HR: the observation adjoint's output and the warp adjoint's output
+    /// (the forward warp feeds the degrade's rows directly).
     up: Plane,
     back: Plane,
     /// Scratch of the separable passes: LR width x HR height (degrade) and
@@ -217,7 +216,6 @@ impl Work {
     fn new(obs: &Observation) -> Self {
         let ((hw, hh), (lw, lh)) = (obs.hr_size(), obs.lr_size());
         Work {
-            warped: Plane::new(hw, hh),
             up: Plane::new(hw, hh),
             back: Plane::new(hw, hh),
             dmid: Plane::new(lw, hh),
@@ -229,12 +227,9 @@ impl Work {
 
 impl Problem<'_> {
     /// `A W_k x` into `out`.
-    fn forward(&self, k: usize, x: &Plane, warped: &mut Plane, dmid: &mut Plane, out: &mut Plane) {
+    fn forward(&self, k: usize, x: &Plane, dmid: &mut Plane, out: &mut Plane) {
         match self.frames[k].warp {
-            Some(w) => {
-                w.apply_into(x, warped);
-                self.obs.degrade_into(warped, dmid, out);
-            }
+            Some(w) => self.obs.degrade_warped_into(w, x, dmid, out),
             None => self.obs.degrade_into(x, dmid, out),
         }
     }
@@ -299,7 +294,7 @@ impl Problem<'_> {
                     match fx {
                         Some(fx) => product(work.lr.data_mut(), fx[k].data(), ck.data()),
                         None => {
-                            self.forward(k, x, &mut work.warped, &mut work.dmid, &mut work.lr);
+                            self.forward(k, x, &mut work.dmid, &mut work.lr);
                             let lr = work.lr.data_mut();
                             lr.par_chunks_mut(CHUNK)
                                 .zip(ck.data().par_chunks(CHUNK))
@@ -370,7 +365,7 @@ impl Problem<'_> {
             fx.par_iter_mut()
                 .zip(works.par_iter_mut())
                 .enumerate()
-                .for_each(|(k, (fk, w))| self.forward(k, &x, &mut w.warped, &mut w.dmid, fk));
+                .for_each(|(k, (fk, w))| self.forward(k, &x, &mut w.dmid, fk));
             self.data_weights(&fx, s.robust, &mut c);
             if let Some(wt) = wt.as_mut() {
                 tv_weights_into(&x, s.tv, s.tv_eps, wt);
