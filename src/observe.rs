@@ -305,6 +305,28 @@ mod tests {
     }
 
     #[test]
+    fn degrading_a_warp_row_by_row_is_the_same_as_warping_first() {
+        let (w, h) = (26, 18);
+        let x = pattern(w, h);
+        let flow = crate::flow::Flow {
+            u: Plane::from_fn(w, h, |a, b| ((a * 3 + b) % 5) as f32 * 0.3 - 0.6),
+            v: Plane::from_fn(w, h, |a, b| ((a + b * 7) % 4) as f32 * 0.45 - 0.9),
+        };
+        let warp = WarpOp::new(&flow, w, h);
+        for blur in [Blur::Bicubic, Blur::None, Blur::Box] {
+            for s in [2, 3] {
+                let obs = Observation::new(w, h, s, blur);
+                let want = obs.degrade(&warp.apply(&x));
+                let (lw, lh) = obs.lr_size();
+                let (mut mid, mut got) = (Plane::new(lw, h), Plane::new(lw, lh));
+                obs.degrade_warped_into(&warp, &x, &mut mid, &mut got);
+                let bits = |p: &Plane| p.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "{blur} x{s}");
+            }
+        }
+    }
+
+    #[test]
     fn decimation_keeps_top_left_samples() {
         let x = pattern(10, 6);
         let y = Observation::new(10, 6, 2, Blur::None).degrade(&x);

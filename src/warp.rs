@@ -160,7 +160,9 @@ impl WarpOp {
         let o = out.data_mut();
         o.fill(0.0);
         for ((&b, &f), &v) in self.base.iter().zip(&self.frac).zip(r.data()) {
-            if b == INVALID {
+            // A zero spreads nothing (the adjoint of decimation is zero at
+            // three HR samples in four).
+            if b == INVALID || v == 0.0 {
                 continue;
             }
             let (b, w) = (b as usize, weights(f));

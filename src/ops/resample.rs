@@ -276,6 +276,14 @@ fn apply_phased_into(
         Rows::Plane(_) => Vec::new(),
         Rows::Made { .. } => vec![0f32; in_w],
     };
+    // Input rows no output reads (decimation reads one row in s) are not
+    // made: nothing depends on their intermediate rows.
+    let made = matches!(src, Rows::Made { .. });
+    let mut read = vec![!made; in_h];
+    if made {
+        ty.index.iter().for_each(|&i| read[i as usize] = true);
+    }
+    let read = &read;
     match phases {
         Some(&(s, ref ph)) => {
             let pad = tx.taps + 1;
@@ -287,6 +295,9 @@ fn apply_phased_into(
                     let mut acc = vec![0f32; out_w.div_ceil(s)];
                     let mut buf = line_buf();
                     for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                        if !read[b * band + i] {
+                            continue;
+                        }
                         horizontal_polyphase(
                             src.row(b * band + i, &mut buf),
                             s,
@@ -309,6 +320,9 @@ fn apply_phased_into(
                         let mut phases = vec![0f32; u.stride * (out_w + reach)];
                         let mut buf = line_buf();
                         for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                            if !read[b * band + i] {
+                                continue;
+                            }
                             let line = src.row(b * band + i, &mut buf);
                             horizontal_uniform(line, tx, u, &mut phases, row);
                         }
@@ -321,6 +335,9 @@ fn apply_phased_into(
                     .for_each(|(b, rows)| {
                         let mut buf = line_buf();
                         for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+                            if !read[b * band + i] {
+                                continue;
+                            }
                             horizontal(src.row(b * band + i, &mut buf), tx, row);
                         }
                     });
