@@ -2,6 +2,8 @@
 //! does not return to the start, the match is unreliable (occlusion,
 //! mismatch).
 
+use rayon::prelude::*;
+
 use super::Flow;
 use crate::frame::Plane;
 use crate::ops::sample::sample_bilinear;
@@ -10,18 +12,7 @@ use crate::ops::sample::sample_bilinear;
 /// `exp(-e^2 / (2 sigma^2))` with `e = |fwd(x) + bwd(x + fwd(x))|`, and 0
 /// where `x + fwd(x)` leaves the frame.
 pub fn confidence(fwd: &Flow, bwd: &Flow, sigma: f32) -> Plane {
-    let (w, h) = (fwd.width(), fwd.height());
-    let k = 1.0 / (2.0 * sigma * sigma);
-    Plane::from_fn(w, h, |x, y| {
-        let (u, v) = (fwd.u.get(x, y), fwd.v.get(x, y));
-        let (tx, ty) = (x as f32 + u, y as f32 + v);
-        if tx < -0.5 || ty < -0.5 || tx > w as f32 - 0.5 || ty > h as f32 - 0.5 {
-            return 0.0;
-        }
-        let eu = u + sample_bilinear(&bwd.u, tx, ty);
-        let ev = v + sample_bilinear(&bwd.v, tx, ty);
-        (-(eu * eu + ev * ev) * k).exp()
-    })
+    confidence_with(fwd, bwd, sigma, None)
 }
 
 /// [`confidence`] times a photometric check: `exp(-r^2 / (2 sigma_ph^2))`
@@ -35,16 +26,43 @@ pub fn confidence_photometric(
     sigma: f32,
     sigma_ph: f32,
 ) -> Plane {
-    let mut c = confidence(fwd, bwd, sigma);
-    let k = 1.0 / (2.0 * sigma_ph * sigma_ph);
-    let w = c.width();
-    c.data_mut().iter_mut().enumerate().for_each(|(i, v)| {
-        let (x, y) = (i % w, i / w);
-        let tx = x as f32 + fwd.u.get(x, y);
-        let ty = y as f32 + fwd.v.get(x, y);
-        let r = a.get(x, y) - sample_bilinear(b, tx, ty);
-        *v *= (-r * r * k).exp();
-    });
+    confidence_with(fwd, bwd, sigma, Some((a, b, sigma_ph)))
+}
+
+/// Both confidences in one pass over the rows, in parallel (each pixel's
+/// value is the same product as computing them one after the other).
+fn confidence_with(
+    fwd: &Flow,
+    bwd: &Flow,
+    sigma: f32,
+    photo: Option<(&Plane, &Plane, f32)>,
+) -> Plane {
+    let (w, h) = (fwd.width(), fwd.height());
+    let k = 1.0 / (2.0 * sigma * sigma);
+    let mut c = Plane::new(w, h);
+    c.data_mut()
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            for (x, o) in row.iter_mut().enumerate() {
+                let (u, v) = (fwd.u.get(x, y), fwd.v.get(x, y));
+                let (tx, ty) = (x as f32 + u, y as f32 + v);
+                let mut conf =
+                    if tx < -0.5 || ty < -0.5 || tx > w as f32 - 0.5 || ty > h as f32 - 0.5 {
+                        0.0
+                    } else {
+                        let eu = u + sample_bilinear(&bwd.u, tx, ty);
+                        let ev = v + sample_bilinear(&bwd.v, tx, ty);
+                        (-(eu * eu + ev * ev) * k).exp()
+                    };
+                if let Some((a, b, sigma_ph)) = photo {
+                    let kp = 1.0 / (2.0 * sigma_ph * sigma_ph);
+                    let r = a.get(x, y) - sample_bilinear(b, tx, ty);
+                    conf *= (-r * r * kp).exp();
+                }
+                *o = conf;
+            }
+        });
     c
 }
 
