@@ -25,11 +25,19 @@ pub fn gaussian_blur(p: &Plane, sigma: f32) -> Plane {
         .enumerate()
         .for_each(|(y, row)| {
             let src = p.row(y);
+            let ru = r as usize;
             for (x, o) in row.iter_mut().enumerate() {
                 let mut acc = 0.0;
-                for (j, &kv) in k.iter().enumerate() {
-                    let xx = (x as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
-                    acc += kv * src[xx];
+                if x >= ru && x + ru < w {
+                    // Interior: the same sum without the clamps.
+                    for (&kv, &sv) in k.iter().zip(&src[x - ru..=x + ru]) {
+                        acc += kv * sv;
+                    }
+                } else {
+                    for (j, &kv) in k.iter().enumerate() {
+                        let xx = (x as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
+                        acc += kv * src[xx];
+                    }
                 }
                 *o = acc;
             }

@@ -19,7 +19,7 @@
 
 use rayon::prelude::*;
 
-use super::sample::sample_bilinear;
+use super::sample::bilinear_cell;
 use crate::frame::Plane;
 
 /// For each output coordinate: the clamped input indices and the weights.
@@ -453,18 +453,33 @@ fn horizontal_polyphase(
 }
 
 /// Resamples to `width` x `height` bilinearly on the centred grid
-/// (`f32` coordinates, any size ratio, per axis).
+/// (`f32` coordinates, any size ratio, per axis): the same arithmetic as
+/// [`super::sample::sample_bilinear`] at each output centre, with each column's cell
+/// found once rather than per row.
 pub fn resize_bilinear(p: &Plane, width: usize, height: usize) -> Plane {
-    let sx = p.width() as f32 / width as f32;
-    let sy = p.height() as f32 / height as f32;
+    let (iw, ih) = (p.width(), p.height());
+    let sx = iw as f32 / width as f32;
+    let sy = ih as f32 / height as f32;
     let mut out = Plane::new(width, height);
+    if iw == 0 || ih == 0 {
+        return out;
+    }
+    let cols: Vec<(usize, usize, f32)> = (0..width)
+        .map(|x| {
+            let (x0, fx) = bilinear_cell((x as f32 + 0.5) * sx - 0.5, iw);
+            (x0, (x0 + 1).min(iw - 1), fx)
+        })
+        .collect();
     out.data_mut()
         .par_chunks_mut(width.max(1))
         .enumerate()
         .for_each(|(y, row)| {
-            let yy = (y as f32 + 0.5) * sy - 0.5;
-            for (x, o) in row.iter_mut().enumerate() {
-                *o = sample_bilinear(p, (x as f32 + 0.5) * sx - 0.5, yy);
+            let (y0, fy) = bilinear_cell((y as f32 + 0.5) * sy - 0.5, ih);
+            let (r0, r1) = (p.row(y0), p.row((y0 + 1).min(ih - 1)));
+            for (o, &(x0, x1, fx)) in row.iter_mut().zip(&cols) {
+                let a = r0[x0] + fx * (r0[x1] - r0[x0]);
+                let b = r1[x0] + fx * (r1[x1] - r1[x0]);
+                *o = a + fy * (b - a);
             }
         });
     out
@@ -474,6 +489,30 @@ pub fn resize_bilinear(p: &Plane, width: usize, height: usize) -> Plane {
 mod tests {
     use super::*;
     use crate::ops::kernel::keys;
+    use crate::ops::sample::sample_bilinear;
+
+    #[test]
+    fn resize_bilinear_is_sample_bilinear_at_each_centre() {
+        let p = Plane::from_fn(13, 7, |x, y| ((x * 31 + y * 17) % 23) as f32 * 0.37);
+        for (w, h) in [(26, 14), (5, 3), (13, 7), (40, 9), (1, 1)] {
+            let out = resize_bilinear(&p, w, h);
+            let (sx, sy) = (13.0 / w as f32, 7.0 / h as f32);
+            for y in 0..h {
+                for x in 0..w {
+                    let want = sample_bilinear(
+                        &p,
+                        (x as f32 + 0.5) * sx - 0.5,
+                        (y as f32 + 0.5) * sy - 0.5,
+                    );
+                    assert_eq!(
+                        out.get(x, y).to_bits(),
+                        want.to_bits(),
+                        "{w}x{h} at {x},{y}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn transpose_is_the_adjoint() {
