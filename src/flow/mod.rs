@@ -117,6 +117,11 @@ impl Solver {
             Solver::Dis(p) => dis::flow(a, b, p, init),
         }
     }
+
+    /// Flows `a -> b` and `b -> a`, side by side.
+    pub fn pair(&self, a: &Plane, b: &Plane) -> (Flow, Flow) {
+        rayon::join(|| self.estimate(a, b, None), || self.estimate(b, a, None))
+    }
 }
 
 /// Scales a plane of codes to the unit range.

@@ -46,7 +46,6 @@ use crate::frame::Frame;
 use crate::observe::{Blur, Observation};
 use crate::strategy::StageTimes;
 use crate::window::Triple;
-use motion::flow_pair;
 
 pub use fusion::Fusion;
 pub use solver::Settings;
@@ -182,7 +181,7 @@ impl crate::strategy::Reconstruct for MultiFrame {
                 ahead.map(|(a, b)| {
                     let t = Instant::now();
                     let (au, bu) = (flow::unit(a.luma(), max), flow::unit(b.luma(), max));
-                    let (ab, ba) = flow_pair(solver, &au, &bu);
+                    let (ab, ba) = solver.pair(&au, &bu);
                     (a, b, ab, ba, t.elapsed())
                 })
             },

@@ -59,14 +59,6 @@ pub(super) fn resize_flow(f: &Flow, w: usize, h: usize) -> Flow {
     }
 }
 
-/// Flows (a -> b, b -> a) between two unit-range luma planes, side by side.
-pub(super) fn flow_pair(solver: Solver, a: &Plane, b: &Plane) -> (Flow, Flow) {
-    rayon::join(
-        || solver.estimate(a, b, None),
-        || solver.estimate(b, a, None),
-    )
-}
-
 impl MultiFrame {
     /// Flows (a -> b, b -> a) between two unit-range luma planes.
     fn flow_pair(&self, a: &Plane, b: &Plane) -> (Flow, Flow) {
@@ -74,7 +66,7 @@ impl MultiFrame {
     }
 
     fn flow_pair_with(&self, solver: Solver, a: &Plane, b: &Plane) -> (Flow, Flow) {
-        self.timed_flow(|| flow_pair(solver, a, b))
+        self.timed_flow(|| solver.pair(a, b))
     }
 
     /// The neighbours of `w.cur` whose motion is trusted (a scene cut drops
