@@ -10,9 +10,10 @@ use crate::error::{ConfigError, Error, Result};
 use crate::frame::{Frame, Limits, PixelFormat};
 use crate::interp::{self, Method};
 use crate::io::StreamInfo;
+use crate::merge::Realtime;
 use crate::observe::Blur;
 pub use crate::presets::{FlowChoice, Preset, Tuning};
-use crate::reconstruct::{MultiFrame, Params};
+use crate::reconstruct::{ChromaMode, MultiFrame, Params};
 pub use crate::strategy::{Reconstruct, SingleFrame, StageTimes};
 use crate::window::{Pop, Repeats, Window};
 
@@ -180,6 +181,31 @@ impl Config {
                 format!("noise-to-signal ratio {k} is not in (0, 1]"),
             ));
         }
+        if self.preset == Preset::Realtime && self.interp.is_none() {
+            // The one-pass merge has no solver, fusion or post-steps.
+            let knob = |set: bool, name: &'static str| set.then_some(name);
+            let unused = [
+                knob(t.flow == Some(FlowChoice::Variational), "flow"),
+                knob(t.fusion.is_some(), "fusion"),
+                knob(t.outer.is_some(), "iterations"),
+                knob(t.cg.is_some(), "cg"),
+                knob(t.tv.is_some(), "tv"),
+                knob(t.robust.is_some(), "robust"),
+                knob(t.chroma == Some(ChromaMode::Motion), "chroma"),
+                knob(t.deblur.is_some(), "deblur"),
+                knob(t.denoise.is_some(), "denoise"),
+                knob(t.register.is_some(), "register"),
+                knob(t.anchor.is_some(), "anchor"),
+            ];
+            if let Some(name) = unused.into_iter().flatten().next() {
+                return Err(ConfigError::new(
+                    name,
+                    "does not apply to the realtime preset (a one-pass merge: only \
+                     --no-neighbours and --dynamic change it)"
+                        .to_string(),
+                ));
+            }
+        }
         let max_r = crate::reconstruct::post::MAX_MEDIAN_RADIUS;
         if let Some(Some(r)) = t.denoise
             && !(1..=max_r).contains(&r)
@@ -204,6 +230,9 @@ impl Config {
         self.validate()?;
         Ok(match self.interp {
             Some(method) => Box::new(SingleFrame::new(self.scale, method, self.blur.grid())),
+            None if self.preset == Preset::Realtime => Box::new(Realtime::new(
+                crate::presets::realtime(self.scale, self.blur, &self.tuning),
+            )),
             None => Box::new(MultiFrame::new(self.params())),
         })
     }

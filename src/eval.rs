@@ -119,6 +119,7 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
         });
     }
     for (name, p) in [
+        ("realtime", Preset::Realtime),
         ("fast", Preset::Fast),
         ("balanced", Preset::Balanced),
         ("quality", Preset::Quality),

@@ -24,6 +24,7 @@
 //! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation), its adjoint and PSF |
 //! | [`ops`] | plane operations shared by the above: kernels, resampling tables, blur, gradients, sampling, warps |
 //! | [`reconstruct`] | multi-frame SR: motion (flows, confidences, cuts, re-registration), assembly of each plane's problem, fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
+//! | [`merge`] | the real-time tier: one-pass kernel-regression merge of the window (footprints from the local structure, residuals against the interpolated frame, the dynamic prior), a fixed Wiener restoration |
 //! | [`window`] | the previous/current/next window state machine, repeated frames |
 //! | [`strategy`] | the `Reconstruct` trait (how a window becomes an HR frame) and `SingleFrame` |
 //! | [`presets`] | every preset and tuned constant, with the measurement that chose it |
@@ -32,8 +33,8 @@
 //! | [`pipeline`] | reader / processing / writer threads, bounded channels, errors |
 //! | [`metrics`] | PSNR and SSIM per plane, mean over frames |
 //!
-//! Dependencies run one way: `engine` uses `presets`, `strategy` and
-//! `reconstruct`; `reconstruct` uses `strategy`, `flow`, `observe`, `warp`
+//! Dependencies run one way: `engine` uses `presets`, `strategy`,
+//! `reconstruct` and `merge` (which uses `flow`, `observe` and `ops`); `reconstruct` uses `strategy`, `flow`, `observe`, `warp`
 //! and `ops`; `ops` uses only `frame`. The binary (`src/bin/flowsr/`,
 //! feature `cli`) is apart: `args.rs`, one file per command, `progress.rs`.
 //! Features: `cli` (default; clap, indicatif, signal-hook), `ffmpeg`
@@ -65,6 +66,7 @@ pub mod flow;
 pub mod frame;
 pub mod interp;
 pub mod io;
+pub mod merge;
 pub mod metrics;
 pub mod observe;
 pub mod ops;

@@ -6,6 +6,8 @@
 //! beside the figures that justify it.
 
 use crate::flow::{Solver, dis, variational};
+use crate::merge;
+use crate::merge::shape::ShapeParams;
 use crate::observe::Blur;
 use crate::reconstruct::{ChromaMode, Fusion, Params, Settings};
 
@@ -16,6 +18,8 @@ pub enum Preset {
     Fast,
     Balanced,
     Quality,
+    /// One pass, no iterative solve ([`crate::merge`]).
+    Realtime,
 }
 
 /// Which flow solver a preset or the user picks.
@@ -59,7 +63,7 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
     let (mut outer, mut cg, mut refine) = match preset {
         Preset::Fast => (2, 4, 2),
         Preset::Balanced => (3, 5, 2),
-        Preset::Quality => (4, 8, 4),
+        Preset::Quality | Preset::Realtime => (4, 8, 4),
     };
     // (tv, anchor, dynamic, robust, re-registration passes of the next frame)
     let (mut tv, mut anchor, mut dynamic, mut robust, mut register) = (0.5, 0.0, 0.05, 6.0, 0);
@@ -81,7 +85,7 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         register = match preset {
             Preset::Fast => 1,
             Preset::Balanced => 2,
-            Preset::Quality => 3,
+            Preset::Quality | Preset::Realtime => 3,
         };
     }
     let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
@@ -135,5 +139,52 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         denoise: t.denoise.unwrap_or(None),
         register: Some(t.register.unwrap_or(register)).filter(|&n| n > 0),
         anchor: t.anchor.unwrap_or(anchor),
+    }
+}
+
+/// The real-time preset's parameters, with the overrides that apply to it
+/// (`neighbours`, `dynamic`).
+///
+/// Flow runs at DIS's half-resolution operating point (finest level 1, 8
+/// Gauss-Newton steps, bilinear sampling, patches every 6 pixels, no
+/// variational refinement): on carphone (`bi`, 40 frames) 0.19 dB below
+/// the full-resolution search of the other presets, at 0.4x its flow time
+/// at 640x480. Footprints of 0.7 LR pixels stretched along edges: round
+/// ones lost 0.15 dB under `bi` and 0.1 to 0.4 under `dec` on carphone.
+/// The rest was chosen on the tuning clips (bikes, realshort and the five
+/// videos of `shared/data/train/video`, halved; first 20 frames, x2; none
+/// of the four evaluation clips), mean Y-PSNR: a weight floor of 0.2
+/// (0.05: -0.05 dB under `bi`, -0.04 under `dec`); the dynamic prior at
+/// 0.5 (under `dec` +0.13 dB over none and +0.11 over 1; under `bi` 0.04
+/// below none, kept for one setting across models); the Wiener ratio 0.05
+/// (0.02: -0.12, 0.1: -0.06 dB). The base is Lanczos-3 on the centred grid
+/// (bicubic: -0.06 dB on five tuning clips) and bicubic on the decimation
+/// grid.
+pub fn realtime(scale: usize, blur: Blur, t: &Tuning) -> merge::Params {
+    merge::Params {
+        scale,
+        blur,
+        flow: dis::Params {
+            finest: 1,
+            iters: 8,
+            bicubic: false,
+            stride: 6,
+            refine_outer: 0,
+            ..dis::Params::default()
+        },
+        shape: ShapeParams {
+            radius: 0.7,
+            stretch: 1.5,
+            shrink: 1.0,
+            strength: 0.05,
+        },
+        floor: 0.2,
+        neighbours: t.neighbours.unwrap_or(true),
+        dynamic: t.dynamic.unwrap_or(0.5),
+        fb_sigma: 0.5,
+        photo_sigma: 0.06,
+        cut: 0.2,
+        restore_radius: 4,
+        restore_k: 0.05,
     }
 }

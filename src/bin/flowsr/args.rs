@@ -49,7 +49,7 @@ pub enum Command {
 pub struct BenchArgs {
     /// The clip (default: the committed sample, samples/carphone_qcif_30f.y4m).
     pub clip: Option<String>,
-    /// Presets to time (repeatable or comma-separated; default: all three).
+    /// Presets to time (repeatable or comma-separated; default: all four).
     #[arg(long, value_enum, value_delimiter = ',')]
     pub preset: Vec<PresetArg>,
     /// Single-frame methods to time as well (comma-separated).
@@ -131,7 +131,9 @@ pub struct UpscaleArgs {
     pub scale: usize,
     /// Speed/quality trade-off of the multi-frame SR: fast (2x4 solver
     /// steps, short flow refinement), balanced (3x5), quality (4x8, longer
-    /// flow refinement). All use DIS flow; see the SR flags to change any part.
+    /// flow refinement), realtime (one pass: a kernel-regression merge of
+    /// the window, no solver). All use DIS flow; see the SR flags to change
+    /// any part (realtime takes only --no-neighbours and --dynamic).
     #[arg(long, value_enum, default_value_t = PresetArg::Balanced)]
     pub preset: PresetArg,
     /// Force single-frame interpolation with this method.
@@ -381,6 +383,7 @@ pub enum PresetArg {
     Fast,
     Balanced,
     Quality,
+    Realtime,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -397,6 +400,7 @@ impl From<PresetArg> for Preset {
             PresetArg::Fast => Preset::Fast,
             PresetArg::Balanced => Preset::Balanced,
             PresetArg::Quality => Preset::Quality,
+            PresetArg::Realtime => Preset::Realtime,
         }
     }
 }

@@ -57,7 +57,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
 
     let mut configs: Vec<(String, Config)> = Vec::new();
     let presets = if args.preset.is_empty() && args.interp.is_empty() {
-        vec![PresetArg::Fast, PresetArg::Balanced, PresetArg::Quality]
+        vec![
+            PresetArg::Realtime,
+            PresetArg::Fast,
+            PresetArg::Balanced,
+            PresetArg::Quality,
+        ]
     } else {
         args.preset.clone()
     };
