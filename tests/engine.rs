@@ -6,28 +6,16 @@ mod common;
 use flowsr::engine::{Config, Engine, Preset};
 use flowsr::{Chroma, Frame, FrameMeta, PixelFormat, Plane};
 
-/// Frame `k` of the sample as a 4:2:0 frame; `mirror` flips it left-right
-/// and moves it, giving unrelated content at every position.
+/// Frame `k` of the sample; `mirror` flips it left-right and moves it,
+/// giving unrelated content at every position.
 fn frame(k: usize, index: u64, mirror: bool) -> Frame {
-    let y4m = common::sample(k + 1);
-    let (y, u, v) = common::sample_planes(&y4m.frames[k]);
-    let plane = |d: &[u8], w: usize, h: usize| {
-        Plane::from_fn(w, h, |x, yy| {
-            let x = if mirror { (w - 1 - x + w / 3) % w } else { x };
-            d[yy * w + x] as f32
-        })
-    };
-    Frame::from_planes(
-        PixelFormat::new(Chroma::C420, 8).unwrap(),
-        176,
-        144,
-        vec![plane(y, 176, 144), plane(u, 88, 72), plane(v, 88, 72)],
-        FrameMeta {
-            index,
-            pts: Some(index as i64),
+    common::sample_frame(
+        k,
+        index,
+        |w, x| {
+            if mirror { (w - 1 - x + w / 3) % w } else { x }
         },
     )
-    .unwrap()
 }
 
 fn run(cfg: &Config, frames: Vec<Frame>) -> Vec<Frame> {

@@ -13,22 +13,9 @@ use flowsr::merge::regress::{Geometry, Source, merge_into, residuals};
 use flowsr::merge::shape::{ShapeParams, Shapes};
 use flowsr::metrics::psnr;
 use flowsr::observe::Blur;
-use flowsr::{Chroma, Frame, FrameMeta, PixelFormat, Plane};
+use flowsr::{Frame, Plane};
 
-/// The sample's first luma frame (176x144).
-fn truth() -> Plane {
-    let y4m = common::sample(1);
-    let (y, _, _) = common::sample_planes(&y4m.frames[0]);
-    Plane::from_fn(176, 144, |x, yy| y[yy * 176 + x] as f32)
-}
-
-/// The frame seen by a camera displaced by (dx, dy) HR pixels under
-/// decimation: LR pixel (i, j) = HR pixel (2i + dx, 2j + dy), edges clamped.
-fn observe(x: &Plane, dx: usize, dy: usize) -> Plane {
-    Plane::from_fn(88, 72, |i, j| {
-        x.get_clamped((2 * i + dx) as isize, (2 * j + dy) as isize)
-    })
-}
+use common::{decimated as observe, sample_luma as truth};
 
 /// The current frame (shift 0) merged with the other three phases, each
 /// with its exact motion, under `shape`.
@@ -101,24 +88,8 @@ fn exact_shifts_merge_to_the_frame() {
 }
 
 fn sample_frames(n: usize) -> Vec<Frame> {
-    let y4m = common::sample(n);
     (0..n)
-        .map(|k| {
-            let (y, u, v) = common::sample_planes(&y4m.frames[k]);
-            let plane =
-                |d: &[u8], w: usize, h: usize| Plane::from_fn(w, h, |x, yy| d[yy * w + x] as f32);
-            Frame::from_planes(
-                PixelFormat::new(Chroma::C420, 8).unwrap(),
-                176,
-                144,
-                vec![plane(y, 176, 144), plane(u, 88, 72), plane(v, 88, 72)],
-                FrameMeta {
-                    index: k as u64,
-                    pts: Some(k as i64),
-                },
-            )
-            .unwrap()
-        })
+        .map(|k| common::sample_frame(k, k as u64, |_, x| x))
         .collect()
 }
 

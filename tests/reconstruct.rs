@@ -14,19 +14,7 @@ use flowsr::observe::{Blur, Observation};
 use flowsr::reconstruct::solver::{Observed, Problem, Settings};
 use flowsr::warp::WarpOp;
 
-fn truth() -> Plane {
-    let y4m = common::sample(1);
-    let (y, _, _) = common::sample_planes(&y4m.frames[0]);
-    Plane::from_fn(176, 144, |x, yy| y[yy * 176 + x] as f32)
-}
-
-/// The frame seen by a camera displaced by (dx, dy) HR pixels: LR pixel
-/// (i, j) = HR pixel (2i + dx, 2j + dy), edges clamped.
-fn observe(x: &Plane, dx: usize, dy: usize) -> Plane {
-    Plane::from_fn(88, 72, |i, j| {
-        x.get_clamped((2 * i + dx) as isize, (2 * j + dy) as isize)
-    })
-}
+use common::{decimated as observe, sample_luma as truth};
 
 const SHIFTS: [(usize, usize); 4] = [(0, 0), (1, 0), (0, 1), (1, 1)];
 

@@ -136,6 +136,45 @@ pub fn sample_planes(frame: &[u8]) -> (&[u8], &[u8], &[u8]) {
     (y, u, v)
 }
 
+/// Frame `k` of the sample as a 4:2:0 frame numbered `index`; each plane's
+/// column `x` is read from column `column(width, x)` (the identity, or a
+/// mirror giving unrelated content).
+pub fn sample_frame(k: usize, index: u64, column: impl Fn(usize, usize) -> usize) -> flowsr::Frame {
+    use flowsr::{Chroma, Frame, FrameMeta, PixelFormat, Plane};
+    let y4m = sample(k + 1);
+    let (y, u, v) = sample_planes(&y4m.frames[k]);
+    let plane = |d: &[u8], w: usize, h: usize| {
+        Plane::from_fn(w, h, |x, yy| d[yy * w + column(w, x)] as f32)
+    };
+    Frame::from_planes(
+        PixelFormat::new(Chroma::C420, 8).unwrap(),
+        176,
+        144,
+        vec![plane(y, 176, 144), plane(u, 88, 72), plane(v, 88, 72)],
+        FrameMeta {
+            index,
+            pts: Some(index as i64),
+        },
+    )
+    .unwrap()
+}
+
+/// The sample's first luma frame (176x144).
+pub fn sample_luma() -> flowsr::Plane {
+    let y4m = sample(1);
+    let (y, _, _) = sample_planes(&y4m.frames[0]);
+    flowsr::Plane::from_fn(176, 144, |x, yy| y[yy * 176 + x] as f32)
+}
+
+/// `x` (176x144) seen by a camera displaced by (dx, dy) HR pixels under
+/// x2 decimation: LR pixel (i, j) = HR pixel (2i + dx, 2j + dy), edges
+/// clamped.
+pub fn decimated(x: &flowsr::Plane, dx: usize, dy: usize) -> flowsr::Plane {
+    flowsr::Plane::from_fn(88, 72, |i, j| {
+        x.get_clamped((2 * i + dx) as isize, (2 * j + dy) as isize)
+    })
+}
+
 /// Crops a plane stored `w` wide to `cw` x `ch` at the top left.
 pub fn crop(p: &[u8], w: usize, cw: usize, ch: usize) -> Vec<u8> {
     (0..ch)
