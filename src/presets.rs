@@ -147,9 +147,10 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
 ///
 /// Flow runs at DIS's half-resolution operating point (finest level 1, 8
 /// Gauss-Newton steps, bilinear sampling, patches every 6 pixels, no
-/// variational refinement): on carphone (`bi`, 40 frames) 0.19 dB below
-/// the full-resolution search of the other presets, at 0.4x its flow time
-/// at 640x480. Footprints of 0.7 LR pixels stretched along edges: round
+/// variational refinement): 0.18 dB below the full-resolution search
+/// (finest level 0, 12 bicubic steps, patches every 4 pixels) on carphone
+/// (`bi`, 40 frames) and 0.09 to 0.14 dB on two tuning clips, at 0.4x its
+/// flow time at 640x480. Footprints of 0.7 LR pixels stretched along edges: round
 /// ones lost 0.15 dB under `bi` and 0.1 to 0.4 under `dec` on carphone.
 /// The rest was chosen on the tuning clips (bikes, realshort and the five
 /// videos of `shared/data/train/video`, halved; first 20 frames, x2; none
