@@ -186,10 +186,16 @@ impl Realtime {
         // 1. Motion: the link from the previous frame (measured last time
         // unless the window looked past a repeat), the link to the next
         // (its flows measured ahead).
-        let prev_link = w.prev.as_ref().map(|pf| match self.next_link.take() {
-            Some(l) if Arc::ptr_eq(&l.a, pf) && Arc::ptr_eq(&l.b, cur) => l,
-            _ => self.link(pf, cur, &flow::unit(pf.luma(), max), &cur_unit, None),
-        });
+        // (The previous frame is needed for its samples or for the prior.)
+        let want_prev = p.neighbours || p.dynamic > 0.0;
+        let prev_link =
+            w.prev
+                .as_ref()
+                .filter(|_| want_prev)
+                .map(|pf| match self.next_link.take() {
+                    Some(l) if Arc::ptr_eq(&l.a, pf) && Arc::ptr_eq(&l.b, cur) => l,
+                    _ => self.link(pf, cur, &flow::unit(pf.luma(), max), &cur_unit, None),
+                });
         let next_link = w.next.as_ref().filter(|_| p.neighbours).map(|nf| {
             let flows = match self.ahead_pair.take() {
                 Some((a, b, ab, ba)) if Arc::ptr_eq(&a, cur) && Arc::ptr_eq(&b, nf) => {

@@ -44,16 +44,6 @@ impl Geometry {
     pub fn lr_of_hr(self, o: usize) -> f32 {
         self.grid.centre(o, self.scale as f64) as f32
     }
-
-    /// HR coordinate of LR coordinate `p`.
-    #[inline]
-    pub fn hr_of_lr(self, p: f32) -> f32 {
-        let s = self.scale as f32;
-        match self.grid {
-            Grid::Centred => (p + 0.5) * s - 0.5,
-            Grid::Dec => p * s,
-        }
-    }
 }
 
 /// One frame's samples as the merge sees them.
@@ -268,16 +258,6 @@ fn gather(src: &Source, q: [f32; 3], qx: f32, qy: f32, num: &mut f32, den: &mut 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn geometry_round_trips() {
-        for grid in [Grid::Centred, Grid::Dec] {
-            let g = Geometry { scale: 3, grid };
-            for o in 0..10 {
-                assert!((g.hr_of_lr(g.lr_of_hr(o)) - o as f32).abs() < 1e-5);
-            }
-        }
-    }
 
     #[test]
     fn no_samples_keep_the_base() {
