@@ -6,7 +6,7 @@ use rayon::prelude::*;
 
 use super::Flow;
 use crate::frame::Plane;
-use crate::ops::sample::sample_bilinear;
+use crate::ops::sample::BilinearCell;
 
 /// Per-pixel confidence in `[0, 1]` of `fwd` (A->B) given `bwd` (B->A):
 /// `exp(-e^2 / (2 sigma^2))` with `e = |fwd(x) + bwd(x + fwd(x))|`, and 0
@@ -39,25 +39,28 @@ fn confidence_with(
 ) -> Plane {
     let (w, h) = (fwd.width(), fwd.height());
     let k = 1.0 / (2.0 * sigma * sigma);
+    let kp = photo.map(|(_, _, sigma_ph)| 1.0 / (2.0 * sigma_ph * sigma_ph));
     let mut c = Plane::new(w, h);
     c.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(y, row)| {
+            let (ur, vr) = (fwd.u.row(y), fwd.v.row(y));
             for (x, o) in row.iter_mut().enumerate() {
-                let (u, v) = (fwd.u.get(x, y), fwd.v.get(x, y));
+                let (u, v) = (ur[x], vr[x]);
                 let (tx, ty) = (x as f32 + u, y as f32 + v);
+                // The three planes sampled at the target share one cell.
+                let cell = BilinearCell::new(w, h, tx, ty);
                 let mut conf =
                     if tx < -0.5 || ty < -0.5 || tx > w as f32 - 0.5 || ty > h as f32 - 0.5 {
                         0.0
                     } else {
-                        let eu = u + sample_bilinear(&bwd.u, tx, ty);
-                        let ev = v + sample_bilinear(&bwd.v, tx, ty);
+                        let eu = u + cell.sample(&bwd.u);
+                        let ev = v + cell.sample(&bwd.v);
                         (-(eu * eu + ev * ev) * k).exp()
                     };
-                if let Some((a, b, sigma_ph)) = photo {
-                    let kp = 1.0 / (2.0 * sigma_ph * sigma_ph);
-                    let r = a.get(x, y) - sample_bilinear(b, tx, ty);
+                if let (Some((a, b, _)), Some(kp)) = (photo, kp) {
+                    let r = a.row(y)[x] - cell.sample(b);
                     conf *= (-r * r * kp).exp();
                 }
                 *o = conf;

@@ -105,8 +105,28 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
     if width == 0 || height == 0 {
         return Flow::zero(width, height);
     }
-    let pa = pyramid::build(a, 0.5, p.min_size.max(1), 64);
-    let pb = pyramid::build(b, 0.5, p.min_size.max(1), 64);
+    flow_on(&pyramid_of(a, p), &pyramid_of(b, p), p, init)
+}
+
+/// Flows `a -> b` and `b -> a` (as two calls of [`flow`] without `init`),
+/// each frame's pyramid built once for both, the two searches side by side.
+pub fn pair(a: &Plane, b: &Plane, p: &Params) -> (Flow, Flow) {
+    let (width, height) = (a.width(), a.height());
+    if width == 0 || height == 0 {
+        return (Flow::zero(width, height), Flow::zero(width, height));
+    }
+    let (pa, pb) = rayon::join(|| pyramid_of(a, p), || pyramid_of(b, p));
+    rayon::join(|| flow_on(&pa, &pb, p, None), || flow_on(&pb, &pa, p, None))
+}
+
+/// The search pyramid of a frame.
+fn pyramid_of(a: &Plane, p: &Params) -> Vec<Plane> {
+    pyramid::build(a, 0.5, p.min_size.max(1), 64)
+}
+
+/// [`flow`] on the two frames' pyramids.
+fn flow_on(pa: &[Plane], pb: &[Plane], p: &Params, init: Option<&Flow>) -> Flow {
+    let (width, height) = (pa[0].width(), pa[0].height());
     let finest = p.finest.min(pa.len() - 1);
     let coarsest = pa.last().expect("a pyramid has a level");
     let mut w = match init {
@@ -122,7 +142,7 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
         median: p.refine_median,
         ..variational::Params::default()
     };
-    for (la, lb) in pa.iter().zip(&pb).skip(finest).rev() {
+    for (la, lb) in pa.iter().zip(pb).skip(finest).rev() {
         if (w.width(), w.height()) != (la.width(), la.height()) {
             w = w.resized(la.width(), la.height());
         }
@@ -441,6 +461,21 @@ mod tests {
                 + 0.15 * (0.4 * x - 0.9 * y).sin()
                 + 0.1 * (0.25 * x + 0.55 * y + 1.0).cos()
         })
+    }
+
+    #[test]
+    fn a_pair_is_the_two_flows() {
+        let a = waves(40, 30, 0.0, 0.0);
+        let b = waves(40, 30, 1.3, -0.6);
+        for finest in [0, 1] {
+            let p = Params {
+                finest,
+                ..Params::default()
+            };
+            let (ab, ba) = pair(&a, &b, &p);
+            assert_eq!(ab, flow(&a, &b, &p, None));
+            assert_eq!(ba, flow(&b, &a, &p, None));
+        }
     }
 
     #[test]

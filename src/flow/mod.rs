@@ -118,9 +118,13 @@ impl Solver {
         }
     }
 
-    /// Flows `a -> b` and `b -> a`, side by side.
+    /// Flows `a -> b` and `b -> a`, side by side (the same flows as two
+    /// [`Solver::estimate`] calls; DIS builds each frame's pyramid once).
     pub fn pair(&self, a: &Plane, b: &Plane) -> (Flow, Flow) {
-        rayon::join(|| self.estimate(a, b, None), || self.estimate(b, a, None))
+        match self {
+            Solver::Dis(p) => dis::pair(a, b, p),
+            _ => rayon::join(|| self.estimate(a, b, None), || self.estimate(b, a, None)),
+        }
     }
 }
 

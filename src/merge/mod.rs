@@ -37,7 +37,7 @@ use crate::interp::{Grid, Method, resize_plane};
 use crate::observe::{Blur, psf};
 use crate::strategy::{Reconstruct, StageTimes};
 use crate::window::Triple;
-use regress::{Geometry, Prior, Source};
+use regress::{Geometry, Merger, Prior, Source};
 use restore::Restore;
 use shape::{ShapeParams, Shapes};
 
@@ -104,6 +104,7 @@ pub struct Realtime {
     /// The previous merged luma (before restoration).
     prev_z: Option<Plane>,
     restore: Restore,
+    merger: Merger,
     times: StageTimes,
 }
 
@@ -117,6 +118,7 @@ impl Realtime {
             ahead_pair: None,
             prev_z: None,
             restore: Restore::new(taps),
+            merger: Merger::default(),
             times: StageTimes::default(),
         }
     }
@@ -259,7 +261,8 @@ impl Realtime {
             _ => None,
         };
         let mut z = Plane::new(hw, hh);
-        regress::merge_into(&base, &sources, prior.as_ref(), &shapes, g, p.floor, &mut z);
+        self.merger
+            .run(&base, &sources, prior.as_ref(), &shapes, g, p.floor, &mut z);
 
         // 4. The correction, then chroma.
         let t2 = Instant::now();

@@ -87,15 +87,7 @@ pub fn residuals(y: &Plane, to_cur: &Flow, cur: &Plane, out: &mut Plane) {
 
 /// The merged plane (see the module docs) into `out`, the size of `base`
 /// (`scale` times the LR size); `floor` is the constant weight that holds
-/// a pixel at the base.
-///
-/// The work is organised by LR cell: the `scale x scale` HR pixels of LR
-/// pixel (i, j) share its footprint and read its flows (the flows are
-/// smooth on this scale), and each HR pixel gathers the 2 x 2 samples
-/// around its position in each neighbour. The current frame's own samples
-/// (the 3 x 3 around the cell) enter with zero residual: the base
-/// interpolates them, so they only hold the pixels near them to it. The
-/// previous merged plane is read bicubically where the flow puts the pixel.
+/// a pixel at the base. A one-off [`Merger::run`].
 pub fn merge_into(
     base: &Plane,
     sources: &[Source],
@@ -105,96 +97,280 @@ pub fn merge_into(
     floor: f32,
     out: &mut Plane,
 ) {
-    let (hw, hh) = (base.width(), base.height());
-    let (lw, lh) = (shapes.width(), shapes.height());
-    let s = g.scale;
-    debug_assert_eq!((hw, hh), (lw * s, lh * s));
-    if hw == 0 || hh == 0 {
-        return;
+    Merger::default().run(base, sources, prior, shapes, g, floor, out);
+}
+
+/// The merge with its working buffers, kept from one frame to the next
+/// (a video's frames have one size, so they are allocated once).
+///
+/// The work is organised by LR cell: the `scale x scale` HR pixels of LR
+/// pixel (i, j) share its footprint and read its flows (the flows are
+/// smooth on this scale), and each HR pixel gathers the 2 x 2 samples
+/// around its position in each neighbour. The current frame's own samples
+/// (the 3 x 3 around the cell) enter with zero residual: the base
+/// interpolates them, so they only hold the pixels near them to it. The
+/// previous merged plane is read bicubically where the flow puts the pixel.
+///
+/// Each source is first copied into a padded table of (residual x weight,
+/// weight) pairs with a border of zero-weight samples, and the prior into
+/// a copy with a border of repeated edges, so the gathers need no bounds
+/// tests: a sample outside the frame weighs nothing, a prior tap outside
+/// it reads the edge (a clamp).
+#[derive(Default)]
+pub struct Merger {
+    samples: Vec<Vec<[f32; 2]>>,
+    prior: Vec<f32>,
+}
+
+/// Border of the padded sample tables (LR pixels: one before, two after,
+/// for the 3 x 3 blocks of [`gather_lanes`]) and of the prior (HR).
+const SAMPLE_PAD: usize = 1;
+const SAMPLE_PAD_AFTER: usize = 2;
+const PRIOR_PAD: usize = 2;
+
+impl Merger {
+    /// The merged plane into `out` (see [`merge_into`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn run(
+        &mut self,
+        base: &Plane,
+        sources: &[Source],
+        prior: Option<&Prior>,
+        shapes: &Shapes,
+        g: Geometry,
+        floor: f32,
+        out: &mut Plane,
+    ) {
+        let (hw, hh) = (base.width(), base.height());
+        let (lw, lh) = (shapes.width(), shapes.height());
+        let s = g.scale;
+        debug_assert_eq!((hw, hh), (lw * s, lh * s));
+        debug_assert_eq!((out.width(), out.height()), (hw, hh));
+        if hw == 0 || hh == 0 {
+            return;
+        }
+        self.samples.resize_with(sources.len(), Vec::new);
+        for (table, src) in self.samples.iter_mut().zip(sources) {
+            pad_samples(src, table);
+        }
+        if let Some(p) = prior {
+            pad_edges(p.z, PRIOR_PAD, &mut self.prior);
+        }
+        let tables: Vec<&[[f32; 2]]> = self.samples.iter().map(|t| t.as_slice()).collect();
+        let padded_prior = prior.map(|p| (p, self.prior.as_slice()));
+        // The LR offset of each phase from its cell's LR pixel.
+        let offs: Vec<f32> = (0..s).map(|p| g.lr_of_hr(p)).collect();
+        let cells = Cells {
+            base,
+            sources,
+            tables: &tables,
+            prior: padded_prior,
+            shapes,
+            offs: &offs,
+            floor,
+        };
+        out.data_mut()
+            .par_chunks_mut(hw * s)
+            .enumerate()
+            .for_each_init(RowBuffers::default, |buf, (j, rows)| {
+                cells.row(j, rows, buf)
+            });
     }
-    // The LR offset of each phase from its cell's LR pixel.
-    let offs: Vec<f32> = (0..s).map(|p| g.lr_of_hr(p)).collect();
-    let sf = s as f32;
-    out.data_mut()
-        .par_chunks_mut(hw * s)
-        .enumerate()
-        .for_each_init(
-            || vec![0f32; s * s * lw],
-            |own, (j, rows)| {
-                own_row(shapes, j, &offs, own);
-                let qrow = shapes.row(j);
-                for (i, &q) in qrow.iter().enumerate() {
-                    // The prior's HR displacement is the same for the
-                    // cell's pixels, and so are its bicubic weights.
-                    let pcell = prior.and_then(|p| {
-                        let wp = p.weight * p.confidence.get(i, j);
-                        (wp > 0.0).then(|| {
-                            let (du, dv) = (p.flow.u.get(i, j) * sf, p.flow.v.get(i, j) * sf);
-                            let (fu, fv) = (du.floor(), dv.floor());
-                            let taps = (keys4(du - fu), keys4(dv - fv));
-                            (du, dv, fu as isize, fv as isize, taps, wp)
-                        })
-                    });
-                    for (py, &oy) in offs.iter().enumerate() {
-                        let yh = j * s + py;
-                        let brow = base.row(yh);
-                        let orow = &mut rows[py * hw..(py + 1) * hw];
-                        for (px, &ox) in offs.iter().enumerate() {
-                            let xh = i * s + px;
-                            let mut num = 0f32;
-                            let mut den = floor + own[(py * s + px) * lw + i];
-                            for src in sources {
-                                let (du, dv) = (src.flow.u.get(i, j), src.flow.v.get(i, j));
-                                let (qx, qy) = (i as f32 + ox + du, j as f32 + oy + dv);
-                                gather(src, q, qx, qy, &mut num, &mut den);
-                            }
-                            if let (Some((du, dv, fu, fv, (wx, wy), wp)), Some(p)) = (pcell, prior)
-                            {
-                                let (px, py) = (xh as f32 + du, yh as f32 + dv);
-                                let inside = px >= -0.5
-                                    && py >= -0.5
-                                    && px <= hw as f32 - 0.5
-                                    && py <= hh as f32 - 0.5;
-                                if inside {
-                                    let x0 = xh as isize + fu - 1;
-                                    let y0 = yh as isize + fv - 1;
-                                    let zp = bicubic_at(p.z, x0, y0, &wx, &wy);
-                                    num += wp * (zp - brow[xh]);
-                                    den += wp;
-                                }
-                            }
-                            orow[xh] = brow[xh] + num / den;
+}
+
+/// What one row of cells reads.
+struct Cells<'a> {
+    base: &'a Plane,
+    sources: &'a [Source<'a>],
+    tables: &'a [&'a [[f32; 2]]],
+    prior: Option<(&'a Prior<'a>, &'a [f32])>,
+    shapes: &'a Shapes,
+    offs: &'a [f32],
+    floor: f32,
+}
+
+/// Phases merged side by side (one SIMD register of `f32`).
+const LANES: usize = 4;
+type Lanes = [f32; LANES];
+
+/// The per-row working memory of [`Cells::row`].
+#[derive(Default)]
+struct RowBuffers {
+    /// Own-sample weights per phase, `(py * s + px) * width + i`.
+    own: Vec<f32>,
+    /// The row's footprint coefficients, one array each.
+    abc: [Vec<f32>; 3],
+    /// The sums of every phase, per cell (phase-major).
+    num: Vec<f32>,
+    den: Vec<f32>,
+    /// The prior's tap block per cell, if it reaches the cell.
+    prior: Vec<Option<PriorCell>>,
+}
+
+/// Where the prior's bicubic taps start for a cell (HR displacement,
+/// its floor) and their weights, the same for all the cell's pixels.
+#[derive(Clone, Copy)]
+struct PriorCell {
+    du: f32,
+    dv: f32,
+    fx: isize,
+    fy: isize,
+    wx: [f32; 4],
+    wy: [f32; 4],
+    weight: f32,
+}
+
+impl Cells<'_> {
+    /// The `scale` HR rows of LR row `j` into `rows`: for each source one
+    /// pass over the row's cells, every phase of a cell at once ([`LANES`]
+    /// at a time); then per phase one pass for the prior and one for the
+    /// quotient, so that each loop is short and its cells independent.
+    fn row(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
+        let (lw, lh) = (self.shapes.width(), self.shapes.height());
+        let s = self.offs.len();
+        let (hw, hh) = (lw * s, lh * s);
+        let sf = s as f32;
+        let pw = lw + SAMPLE_PAD + SAMPLE_PAD_AFTER;
+        let phw = hw + 2 * PRIOR_PAD;
+        let qrow = self.shapes.row(j);
+        buf.own.resize(s * s * lw, 0.0);
+        own_row(self.shapes, j, self.offs, &mut buf.own, &mut buf.abc);
+        buf.prior.clear();
+        if let Some((p, _)) = self.prior {
+            let (fu, fv, conf) = (p.flow.u.row(j), p.flow.v.row(j), p.confidence.row(j));
+            buf.prior.extend((0..lw).map(|i| {
+                let weight = p.weight * conf[i];
+                (weight > 0.0).then(|| {
+                    let (du, dv) = (fu[i] * sf, fv[i] * sf);
+                    let (fx, fy) = (du.floor(), dv.floor());
+                    PriorCell {
+                        du,
+                        dv,
+                        fx: fx as isize,
+                        fy: fy as isize,
+                        wx: keys4(du - fx),
+                        wy: keys4(dv - fy),
+                        weight,
+                    }
+                })
+            }));
+        }
+        // The sums of every phase, phase-major like `own`: the sources'
+        // samples first, all of a cell's phases at once.
+        buf.num.clear();
+        buf.num.resize(s * s * lw, 0.0);
+        buf.den.clear();
+        buf.den.extend(buf.own.iter().map(|&o| self.floor + o));
+        let frame = (lw as f32, lh as f32);
+        for group in (0..s * s).collect::<Vec<_>>().chunks(LANES) {
+            // The group's phase offsets, unused lanes repeating the first.
+            let phase = |l: usize| group[l.min(group.len() - 1)];
+            let ox: Lanes = std::array::from_fn(|l| self.offs[phase(l) % s]);
+            let oy: Lanes = std::array::from_fn(|l| self.offs[phase(l) / s]);
+            for (src, table) in self.sources.iter().zip(self.tables) {
+                let (fu, fv) = (src.flow.u.row(j), src.flow.v.row(j));
+                for (i, (&q, (&u, &v))) in qrow.iter().zip(fu.iter().zip(fv)).enumerate() {
+                    let at = (i as f32 + u, j as f32 + v);
+                    let (n, d) = gather_lanes(table, pw, q, at, (&ox, &oy), frame);
+                    for (l, &ph) in group.iter().enumerate() {
+                        buf.num[ph * lw + i] += n[l];
+                        buf.den[ph * lw + i] += d[l];
+                    }
+                }
+            }
+        }
+        for (py, _) in self.offs.iter().enumerate() {
+            let yh = j * s + py;
+            let brow = self.base.row(yh);
+            let orow = &mut rows[py * hw..(py + 1) * hw];
+            for px in 0..s {
+                let ph = py * s + px;
+                let num = &mut buf.num[ph * lw..(ph + 1) * lw];
+                let den = &mut buf.den[ph * lw..(ph + 1) * lw];
+                if let Some((_, z)) = self.prior {
+                    for (i, cell) in buf.prior.iter().enumerate() {
+                        let Some(c) = cell else { continue };
+                        let xh = i * s + px;
+                        let (x, y) = (xh as f32 + c.du, yh as f32 + c.dv);
+                        let inside =
+                            x >= -0.5 && y >= -0.5 && x <= hw as f32 - 0.5 && y <= hh as f32 - 0.5;
+                        if inside {
+                            // Padded coordinates of the top-left tap.
+                            let x0 = (xh as isize + c.fx - 1 + PRIOR_PAD as isize) as usize;
+                            let y0 = (yh as isize + c.fy - 1 + PRIOR_PAD as isize) as usize;
+                            let zp = taps16(z, phw, x0, y0, &c.wx, &c.wy);
+                            num[i] += c.weight * (zp - brow[xh]);
+                            den[i] += c.weight;
                         }
                     }
                 }
-            },
-        );
+                for (i, (&n, &d)) in num.iter().zip(den.iter()).enumerate() {
+                    let xh = i * s + px;
+                    orow[xh] = brow[xh] + n / d;
+                }
+            }
+        }
+    }
 }
 
-/// The 4 x 4 taps from (x0, y0) (clamped to the plane) with weights
-/// `wx`, `wy`.
-#[inline]
-fn bicubic_at(p: &Plane, x0: isize, y0: isize, wx: &[f32; 4], wy: &[f32; 4]) -> f32 {
-    let (w, h) = (p.width() as isize, p.height() as isize);
-    let d = p.data();
-    let xs: [usize; 4] = std::array::from_fn(|k| (x0 + k as isize).clamp(0, w - 1) as usize);
-    let mut acc = 0.0;
-    for (k, &wyk) in wy.iter().enumerate() {
-        let yy = (y0 + k as isize).clamp(0, h - 1) as usize;
-        let row = &d[yy * w as usize..(yy + 1) * w as usize];
-        acc += wyk
-            * (wx[0] * row[xs[0]] + wx[1] * row[xs[1]] + wx[2] * row[xs[2]] + wx[3] * row[xs[3]]);
+/// `src`'s (residual x weight, weight) pairs with a border of
+/// zero-weight samples ([`SAMPLE_PAD`] before, [`SAMPLE_PAD_AFTER`]
+/// after), into `table`.
+fn pad_samples(src: &Source, table: &mut Vec<[f32; 2]>) {
+    let (w, h) = (src.residual.width(), src.residual.height());
+    let pw = w + SAMPLE_PAD + SAMPLE_PAD_AFTER;
+    table.clear();
+    table.resize(pw * (h + SAMPLE_PAD + SAMPLE_PAD_AFTER), [0.0; 2]);
+    for y in 0..h {
+        let o = (y + SAMPLE_PAD) * pw + SAMPLE_PAD;
+        let (r, c) = (src.residual.row(y), src.weight.row(y));
+        for ((t, &r), &c) in table[o..o + w].iter_mut().zip(r).zip(c) {
+            *t = [r * c, c];
+        }
     }
-    acc
+}
+
+/// `p` with a border of `pad` repeated edge samples, into `out`.
+fn pad_edges(p: &Plane, pad: usize, out: &mut Vec<f32>) {
+    let (w, h) = (p.width(), p.height());
+    let pw = w + 2 * pad;
+    out.clear();
+    out.reserve(pw * (h + 2 * pad));
+    for y in 0..h + 2 * pad {
+        let row = p.row(y.saturating_sub(pad).min(h - 1));
+        out.extend(std::iter::repeat_n(row[0], pad));
+        out.extend_from_slice(row);
+        out.extend(std::iter::repeat_n(row[w - 1], pad));
+    }
+}
+
+/// The 4 x 4 taps of the row-major plane `d` (row length `w`) from
+/// (x0, y0) with weights `wx`, `wy`: the columns' weighted sum first, as
+/// one 4-wide operation per row.
+#[inline]
+fn taps16(d: &[f32], w: usize, x0: usize, y0: usize, wx: &[f32; 4], wy: &[f32; 4]) -> f32 {
+    let mut col = [0f32; 4];
+    for (k, &wyk) in wy.iter().enumerate() {
+        let r = &d[(y0 + k) * w + x0..][..4];
+        for (c, &v) in col.iter_mut().zip(r) {
+            *c += wyk * v;
+        }
+    }
+    (col[0] * wx[0] + col[1] * wx[1]) + (col[2] * wx[2] + col[3] * wx[3])
 }
 
 /// The kernel weight of the current frame's own samples (the 3 x 3
 /// around each LR pixel of row `j`) at each phase's offset, into `own`
 /// (`(py * s + px) * width + i`): per phase and sample a fixed offset, so
-/// each is one pass over the row.
-fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32]) {
+/// each is one pass over the row, over the forms split into one array per
+/// coefficient (`abc`, scratch) so that the passes vectorise.
+fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32], abc: &mut [Vec<f32>; 3]) {
     let (w, h, s) = (shapes.width(), shapes.height(), offs.len());
-    let qrow = shapes.row(j);
+    for (k, coef) in abc.iter_mut().enumerate() {
+        coef.clear();
+        coef.extend(shapes.row(j).iter().map(|q| q[k]));
+    }
+    let [qa, qb, qc] = &*abc;
     own.fill(0.0);
     for (py, &oy) in offs.iter().enumerate() {
         for (px, &ox) in offs.iter().enumerate() {
@@ -211,9 +387,10 @@ fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32]) {
                     // The pixels whose sample i + n exists.
                     let lo = (-n).max(0) as usize;
                     let hi = (w as i64 - n.max(0)).max(0) as usize;
-                    for (a, q) in acc[lo..hi].iter_mut().zip(&qrow[lo..hi]) {
-                        let k = (1.0 - (q[0] * xx + q[1] * xy + q[2] * yy)).max(0.0);
-                        *a += k * k;
+                    let coefs = qa[lo..hi].iter().zip(&qb[lo..hi]).zip(&qc[lo..hi]);
+                    for (o, ((a, b), c)) in acc[lo..hi].iter_mut().zip(coefs) {
+                        let k = (1.0 - (a * xx + b * xy + c * yy)).max(0.0);
+                        *o += k * k;
                     }
                 }
             }
@@ -221,43 +398,247 @@ fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32]) {
     }
 }
 
-/// Adds the 2 x 2 samples of `src` around LR position (qx, qy) with the
-/// footprint `q`.
+/// [`gather`] for up to [`LANES`] phases of one cell: the cell's LR pixel
+/// lands at `at` in the source, phase `l` at `at + (ox[l], oy[l])`; the
+/// sums of the 2 x 2 samples around each phase's position (none for a
+/// position more than a pixel outside the `frame` size).
+///
+/// The phases' offsets span less than a pixel, so their 2 x 2 windows lie
+/// in one 3 x 3 block of samples; inside the frame the block is read once
+/// and each lane keeps the samples of its own window (those within (-1, 1]
+/// of its position on both axes), all lanes in one vector operation.
 #[inline]
-fn gather(src: &Source, q: [f32; 3], qx: f32, qy: f32, num: &mut f32, den: &mut f32) {
-    let (w, h) = (src.residual.width(), src.residual.height());
-    // Positions more than a pixel outside the frame have no samples near.
-    if !(qx > -1.0 && qy > -1.0 && qx < w as f32 && qy < h as f32) {
-        return;
-    }
-    // Truncation of a positive number is its floor.
-    let (x0, y0) = ((qx + 1.0) as usize, (qy + 1.0) as usize);
-    let (tx, ty) = (qx + 1.0 - x0 as f32, qy + 1.0 - y0 as f32);
-    let (r, c) = (src.residual.data(), src.weight.data());
-    // (x0, y0) is one past the left/top sample.
-    for (j, dy) in [(y0.wrapping_sub(1), -ty), (y0, 1.0 - ty)] {
-        if j >= h {
-            continue;
-        }
-        let (rr, cr) = (&r[j * w..(j + 1) * w], &c[j * w..(j + 1) * w]);
-        let (a, b) = (q[0], 2.0 * q[1] * dy);
-        let cq = q[2] * dy * dy;
-        for (i, dx) in [(x0.wrapping_sub(1), -tx), (x0, 1.0 - tx)] {
-            if i >= w {
-                continue;
+fn gather_lanes(
+    table: &[[f32; 2]],
+    pw: usize,
+    q: [f32; 3],
+    at: (f32, f32),
+    (ox, oy): (&Lanes, &Lanes),
+    (w, h): (f32, f32),
+) -> (Lanes, Lanes) {
+    let qx: Lanes = std::array::from_fn(|l| at.0 + ox[l]);
+    let qy: Lanes = std::array::from_fn(|l| at.1 + oy[l]);
+    let min = |v: &Lanes| v.iter().copied().fold(f32::INFINITY, f32::min);
+    let max = |v: &Lanes| v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let (x_lo, y_lo) = (min(&qx), min(&qy));
+    let (mut num, mut den) = ([0f32; LANES], [0f32; LANES]);
+    if !(x_lo > -1.0 && y_lo > -1.0 && max(&qx) < w && max(&qy) < h) {
+        // At the border: each phase on its own.
+        for l in 0..LANES {
+            if qx[l] > -1.0 && qy[l] > -1.0 && qx[l] < w && qy[l] < h {
+                (num[l], den[l]) = gather(table, pw, q, qx[l], qy[l]);
             }
-            let t = (a * dx + b) * dx + cq;
-            let k = (1.0 - t).max(0.0);
-            let wt = k * k * cr[i];
-            *num += wt * rr[i];
-            *den += wt;
+        }
+        return (num, den);
+    }
+    // Padded index of the block's top-left sample (the floor of the
+    // lowest position, plus the pad of one).
+    let (bx, by) = ((x_lo + 1.0) as u32 as usize, (y_lo + 1.0) as u32 as usize);
+    let (qa, qb, qc) = (q[0], 2.0 * q[1], q[2]);
+    for r in 0..3 {
+        let row = &table[(by + r) * pw + bx..][..3];
+        let sy = (by + r) as f32 - 1.0;
+        let dy: Lanes = std::array::from_fn(|l| sy - qy[l]);
+        // Bitwise `&` of the comparisons keeps the lanes branch-free.
+        let row_in: [bool; LANES] = std::array::from_fn(|l| (dy[l] > -1.0) & (dy[l] <= 1.0));
+        for (c, cell) in row.iter().enumerate() {
+            let sx = (bx + c) as f32 - 1.0;
+            let mut k2 = [0f32; LANES];
+            for l in 0..LANES {
+                let dx = sx - qx[l];
+                let t = (qa * dx + qb * dy[l]) * dx + qc * dy[l] * dy[l];
+                let keep = (t < 1.0) & (dx > -1.0) & (dx <= 1.0) & row_in[l];
+                let k = 1.0 - t;
+                k2[l] = if keep { k * k } else { 0.0 };
+            }
+            for l in 0..LANES {
+                num[l] += k2[l] * cell[0];
+                den[l] += k2[l] * cell[1];
+            }
         }
     }
+    (num, den)
+}
+
+/// The weighted sums (residual, weight) of the 2 x 2 samples of a padded
+/// table (row length `pw`) around LR position (qx, qy), which is inside
+/// (-1, w) x (-1, h), with the footprint `Q = [[a, b], [b, c]]`.
+#[inline]
+fn gather(table: &[[f32; 2]], pw: usize, q: [f32; 3], qx: f32, qy: f32) -> (f32, f32) {
+    // Truncation of a positive number is its floor; with the pad of one,
+    // (x0, y0) is the padded index of the left/top sample.
+    let (x0, y0) = ((qx + 1.0) as u32 as usize, (qy + 1.0) as u32 as usize);
+    let (tx, ty) = (qx + 1.0 - x0 as f32, qy + 1.0 - y0 as f32);
+    // The four samples as lanes: top-left, top-right, bottom-left,
+    // bottom-right.
+    let (top, bottom) = (
+        &table[y0 * pw + x0..][..2],
+        &table[(y0 + 1) * pw + x0..][..2],
+    );
+    let cells = [top[0], top[1], bottom[0], bottom[1]];
+    let dx = [-tx, 1.0 - tx, -tx, 1.0 - tx];
+    let dy = [-ty, -ty, 1.0 - ty, 1.0 - ty];
+    let mut k2 = [0f32; 4];
+    for l in 0..4 {
+        let t = (q[0] * dx[l] + 2.0 * q[1] * dy[l]) * dx[l] + q[2] * dy[l] * dy[l];
+        let k = (1.0 - t).max(0.0);
+        k2[l] = k * k;
+    }
+    let num =
+        (k2[0] * cells[0][0] + k2[1] * cells[1][0]) + (k2[2] * cells[2][0] + k2[3] * cells[3][0]);
+    let den =
+        (k2[0] * cells[0][1] + k2[1] * cells[1][1]) + (k2[2] * cells[2][1] + k2[3] * cells[3][1]);
+    (num, den)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The merge written out pixel by pixel from the module docs: every
+    /// sample of every source within reach, the 3 x 3 own samples, and
+    /// the prior read by a clamped bicubic sample.
+    fn reference(
+        base: &Plane,
+        sources: &[Source],
+        prior: Option<&Prior>,
+        shapes: &Shapes,
+        g: Geometry,
+        floor: f32,
+    ) -> Plane {
+        let (lw, lh) = (shapes.width(), shapes.height());
+        let s = g.scale;
+        let k = |q: [f32; 3], dx: f32, dy: f32| {
+            let t = q[0] * dx * dx + 2.0 * q[1] * dx * dy + q[2] * dy * dy;
+            (1.0 - t).max(0.0).powi(2)
+        };
+        Plane::from_fn(base.width(), base.height(), |xh, yh| {
+            let (i, j) = (xh / s, yh / s);
+            let (ox, oy) = (g.lr_of_hr(xh % s), g.lr_of_hr(yh % s));
+            let q = shapes.at(i, j);
+            let (mut num, mut den) = (0f32, floor);
+            for m in -1i64..=1 {
+                for n in -1i64..=1 {
+                    let (x, y) = (i as i64 + n, j as i64 + m);
+                    if (0..lw as i64).contains(&x) && (0..lh as i64).contains(&y) {
+                        den += k(q, n as f32 - ox, m as f32 - oy);
+                    }
+                }
+            }
+            for src in sources {
+                let qx = i as f32 + ox + src.flow.u.get(i, j);
+                let qy = j as f32 + oy + src.flow.v.get(i, j);
+                for y in 0..lh {
+                    for x in 0..lw {
+                        // The 2 x 2 samples around the position.
+                        let (dx, dy) = (x as f32 - qx, y as f32 - qy);
+                        if !(dx > -1.0 && dx <= 1.0 && dy > -1.0 && dy <= 1.0) {
+                            continue;
+                        }
+                        let wt = k(q, dx, dy) * src.weight.get(x, y);
+                        num += wt * src.residual.get(x, y);
+                        den += wt;
+                    }
+                }
+            }
+            if let Some(p) = prior {
+                let wp = p.weight * p.confidence.get(i, j);
+                let (px, py) = (
+                    xh as f32 + p.flow.u.get(i, j) * s as f32,
+                    yh as f32 + p.flow.v.get(i, j) * s as f32,
+                );
+                let (w, h) = (base.width() as f32, base.height() as f32);
+                if wp > 0.0 && px >= -0.5 && py >= -0.5 && px <= w - 0.5 && py <= h - 0.5 {
+                    // Bicubic on the plane extended by its edges.
+                    let (fx, fy) = (px.floor(), py.floor());
+                    let (wx, wy) = (keys4(px - fx), keys4(py - fy));
+                    let mut zp = 0.0;
+                    for (b, wyb) in wy.iter().enumerate() {
+                        for (a, wxa) in wx.iter().enumerate() {
+                            let x = fx as isize + a as isize - 1;
+                            let y = fy as isize + b as isize - 1;
+                            zp += wyb * wxa * p.z.get_clamped(x, y);
+                        }
+                    }
+                    num += wp * (zp - base.get(xh, yh));
+                    den += wp;
+                }
+            }
+            base.get(xh, yh) + num / den
+        })
+    }
+
+    /// A smooth pseudo-random field (values and flows alike).
+    fn field(w: usize, h: usize, seed: f32, amp: f32) -> Plane {
+        Plane::from_fn(w, h, |x, y| {
+            let (x, y) = (x as f32, y as f32);
+            amp * ((0.37 * x + seed).sin() * (0.23 * y - seed).cos()
+                + 0.3 * (1.3 * x * y + seed).sin())
+        })
+    }
+
+    #[test]
+    fn the_padded_merge_is_the_reference() {
+        let (lw, lh) = (23, 17);
+        for (grid, s) in [(Grid::Centred, 2), (Grid::Dec, 2), (Grid::Centred, 3)] {
+            let g = Geometry { scale: s, grid };
+            let base = field(lw * s, lh * s, 0.1, 100.0);
+            let luma = field(lw, lh, 0.7, 0.3);
+            let shapes = Shapes::of(
+                &luma,
+                &super::super::shape::ShapeParams {
+                    radius: 0.7,
+                    stretch: 1.5,
+                    shrink: 1.0,
+                    strength: 0.05,
+                },
+            );
+            // Flows of up to 3 px, so that samples and prior taps leave
+            // the frame at the borders.
+            let flows: Vec<Flow> = (0..2)
+                .map(|k| Flow {
+                    u: field(lw, lh, 1.1 + k as f32, 3.0),
+                    v: field(lw, lh, 2.3 - k as f32, 3.0),
+                })
+                .collect();
+            let res: Vec<Plane> = (0..2).map(|k| field(lw, lh, 3.0 + k as f32, 9.0)).collect();
+            let wts: Vec<Plane> = (0..2)
+                .map(|k| {
+                    let f = field(lw, lh, 5.0 + k as f32, 1.0);
+                    Plane::from_fn(lw, lh, |x, y| f.get(x, y).abs())
+                })
+                .collect();
+            let sources: Vec<Source> = (0..2)
+                .map(|k| Source {
+                    residual: &res[k],
+                    weight: &wts[k],
+                    flow: &flows[k],
+                })
+                .collect();
+            let z = field(lw * s, lh * s, 4.2, 120.0);
+            let prior = Prior {
+                z: &z,
+                flow: &flows[0],
+                confidence: &wts[1],
+                weight: 0.5,
+            };
+            let want = reference(&base, &sources, Some(&prior), &shapes, g, 0.2);
+            let mut got = Plane::new(lw * s, lh * s);
+            let mut m = Merger::default();
+            // Twice through the same buffers.
+            for _ in 0..2 {
+                m.run(&base, &sources, Some(&prior), &shapes, g, 0.2, &mut got);
+                for (a, b) in got.data().iter().zip(want.data()) {
+                    assert!((a - b).abs() < 1e-3, "{grid:?} x{s}: {a} against {b}");
+                }
+            }
+            let want = reference(&base, &sources[..1], None, &shapes, g, 0.2);
+            m.run(&base, &sources[..1], None, &shapes, g, 0.2, &mut got);
+            for (a, b) in got.data().iter().zip(want.data()) {
+                assert!((a - b).abs() < 1e-3, "{grid:?} x{s}: {a} against {b}");
+            }
+        }
+    }
 
     #[test]
     fn no_samples_keep_the_base() {

@@ -26,20 +26,28 @@ pub fn gaussian_blur(p: &Plane, sigma: f32) -> Plane {
         .for_each(|(y, row)| {
             let src = p.row(y);
             let ru = r as usize;
-            for (x, o) in row.iter_mut().enumerate() {
-                let mut acc = 0.0;
-                if x >= ru && x + ru < w {
-                    // Interior: the same sum without the clamps.
-                    for (&kv, &sv) in k.iter().zip(&src[x - ru..=x + ru]) {
-                        acc += kv * sv;
-                    }
-                } else {
-                    for (j, &kv) in k.iter().enumerate() {
-                        let xx = (x as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
-                        acc += kv * src[xx];
+            // Interior: tap by tap across the row (it vectorises), each
+            // output's sum in the same order as at the clamped borders.
+            if w > 2 * ru {
+                let inner = &mut row[ru..w - ru];
+                for (j, &kv) in k.iter().enumerate() {
+                    for (o, &sv) in inner.iter_mut().zip(&src[j..j + w - 2 * ru]) {
+                        *o += kv * sv;
                     }
                 }
-                *o = acc;
+            }
+            let borders = if w > 2 * ru {
+                (0..ru).chain(w - ru..w)
+            } else {
+                (0..w).chain(0..0)
+            };
+            for x in borders {
+                let mut acc = 0.0;
+                for (j, &kv) in k.iter().enumerate() {
+                    let xx = (x as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
+                    acc += kv * src[xx];
+                }
+                row[x] = acc;
             }
         });
     let mut out = Plane::new(w, h);
@@ -60,6 +68,36 @@ pub fn gaussian_blur(p: &Plane, sigma: f32) -> Plane {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Each output as one clamped sum over the taps, in order.
+    fn reference(p: &Plane, sigma: f32) -> Plane {
+        let r = (3.0 * sigma).ceil().max(1.0) as isize;
+        let mut k: Vec<f32> = (-r..=r).map(|i| gaussian(i as f32, sigma)).collect();
+        let sum: f32 = k.iter().sum();
+        k.iter_mut().for_each(|v| *v /= sum);
+        let rows = Plane::from_fn(p.width(), p.height(), |x, y| {
+            let mut acc = 0.0;
+            for (j, &kv) in k.iter().enumerate() {
+                acc += kv * p.get_clamped(x as isize + j as isize - r, y as isize);
+            }
+            acc
+        });
+        Plane::from_fn(p.width(), p.height(), |x, y| {
+            let mut acc = 0.0;
+            for (j, &kv) in k.iter().enumerate() {
+                acc += kv * rows.get_clamped(x as isize, y as isize + j as isize - r);
+            }
+            acc
+        })
+    }
+
+    #[test]
+    fn blur_is_the_clamped_sum_exactly() {
+        for (w, h, sigma) in [(40, 9, 1.0), (7, 5, 1.0), (3, 4, 0.87), (1, 6, 2.0)] {
+            let p = Plane::from_fn(w, h, |x, y| ((x * 7 + y * 13) % 11) as f32 * 0.37);
+            assert_eq!(gaussian_blur(&p, sigma), reference(&p, sigma), "{w}x{h}");
+        }
+    }
 
     #[test]
     fn blur_keeps_constants_and_mean() {

@@ -12,7 +12,8 @@ use crate::frame::Plane;
 #[inline]
 pub fn bilinear_cell(x: f32, n: usize) -> (usize, f32) {
     let x = x.clamp(0.0, (n - 1) as f32);
-    let i0 = (x as usize).min(n.saturating_sub(2));
+    // x >= 0: truncation is the floor (through u32, the cheap conversion).
+    let i0 = (x as u32 as usize).min(n.saturating_sub(2));
     (i0, x - i0 as f32)
 }
 
@@ -20,15 +21,48 @@ pub fn bilinear_cell(x: f32, n: usize) -> (usize, f32) {
 /// as `a + f (b - a)`.
 #[inline]
 pub fn sample_bilinear(p: &Plane, x: f32, y: f32) -> f32 {
-    let (w, h) = (p.width(), p.height());
-    let (x0, fx) = bilinear_cell(x, w);
-    let (y0, fy) = bilinear_cell(y, h);
-    let x1 = (x0 + 1).min(w - 1);
-    let y1 = (y0 + 1).min(h - 1);
-    let d = p.data();
-    let a = d[y0 * w + x0] + fx * (d[y0 * w + x1] - d[y0 * w + x0]);
-    let b = d[y1 * w + x0] + fx * (d[y1 * w + x1] - d[y1 * w + x0]);
-    a + fy * (b - a)
+    BilinearCell::new(p.width(), p.height(), x, y).sample(p)
+}
+
+/// The bilinear cell of a point in a `w` x `h` plane: where
+/// [`sample_bilinear`] reads and with what fractions, found once for
+/// every plane of that size sampled at the point.
+#[derive(Clone, Copy, Debug)]
+pub struct BilinearCell {
+    /// Offsets of the top-left and top-right samples, and the row step
+    /// to the bottom ones (0 on a one-row plane).
+    i00: usize,
+    i01: usize,
+    step: usize,
+    fx: f32,
+    fy: f32,
+}
+
+impl BilinearCell {
+    #[inline]
+    pub fn new(w: usize, h: usize, x: f32, y: f32) -> Self {
+        let (x0, fx) = bilinear_cell(x, w);
+        let (y0, fy) = bilinear_cell(y, h);
+        let x1 = (x0 + 1).min(w - 1);
+        let y1 = (y0 + 1).min(h - 1);
+        BilinearCell {
+            i00: y0 * w + x0,
+            i01: y0 * w + x1,
+            step: (y1 - y0) * w,
+            fx,
+            fy,
+        }
+    }
+
+    /// The sample of `p` (of the cell's plane size) at the point.
+    #[inline]
+    pub fn sample(&self, p: &Plane) -> f32 {
+        let d = p.data();
+        let (i10, i11) = (self.i00 + self.step, self.i01 + self.step);
+        let a = d[self.i00] + self.fx * (d[self.i01] - d[self.i00]);
+        let b = d[i10] + self.fx * (d[i11] - d[i10]);
+        a + self.fy * (b - a)
+    }
 }
 
 /// Keys bicubic (a = -0.5, [`keys4`]) sample at (x, y), coordinates clamped.
@@ -37,12 +71,22 @@ pub fn sample_bicubic(p: &Plane, x: f32, y: f32) -> f32 {
     let (w, h) = (p.width() as isize, p.height() as isize);
     let x = x.clamp(0.0, (w - 1) as f32);
     let y = y.clamp(0.0, (h - 1) as f32);
-    let (x0, y0) = (x.floor() as isize, y.floor() as isize);
+    // Both are >= 0, so truncation is the floor.
+    let (x0, y0) = (x as u32 as isize, y as u32 as isize);
     let (fx, fy) = (x - x0 as f32, y - y0 as f32);
     let wx = keys4(fx);
     let wy = keys4(fy);
     let d = p.data();
     let mut acc = 0.0;
+    if x0 >= 1 && y0 >= 1 && x0 + 2 < w && y0 + 2 < h {
+        // Inside: no tap needs its clamp (the same sums in the same order).
+        let first = ((y0 - 1) * w + x0 - 1) as usize;
+        for (j, &wyj) in wy.iter().enumerate() {
+            let row = &d[first + j * w as usize..][..4];
+            acc += wyj * (wx[0] * row[0] + wx[1] * row[1] + wx[2] * row[2] + wx[3] * row[3]);
+        }
+        return acc;
+    }
     for (j, &wyj) in wy.iter().enumerate() {
         let yy = (y0 + j as isize - 1).clamp(0, h - 1) as usize;
         let row = &d[yy * w as usize..(yy + 1) * w as usize];
