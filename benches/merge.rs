@@ -129,7 +129,7 @@ fn realtime(c: &mut Criterion) {
         })
     });
     let taps = inverse_taps(&psf(p.blur, 2), p.restore_radius, p.restore_k as f64);
-    let mut restore = Restore::new(taps);
+    let restore = Restore::new(taps);
     g.bench_function("restore", |b| {
         b.iter(|| pool.install(|| restore.apply(black_box(&z))))
     });

@@ -267,11 +267,16 @@ impl Cells<'_> {
             let phase = |l: usize| group[l.min(group.len() - 1)];
             let ox: Lanes = std::array::from_fn(|l| self.offs[phase(l) % s]);
             let oy: Lanes = std::array::from_fn(|l| self.offs[phase(l) / s]);
+            let (lo, hi) = (
+                |v: &Lanes| v.iter().copied().fold(f32::INFINITY, f32::min),
+                |v: &Lanes| v.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+            );
+            let span = (lo(&ox), hi(&ox), lo(&oy), hi(&oy));
             for (src, table) in self.sources.iter().zip(self.tables) {
                 let (fu, fv) = (src.flow.u.row(j), src.flow.v.row(j));
                 for (i, (&q, (&u, &v))) in qrow.iter().zip(fu.iter().zip(fv)).enumerate() {
                     let at = (i as f32 + u, j as f32 + v);
-                    let (n, d) = gather_lanes(table, pw, q, at, (&ox, &oy), frame);
+                    let (n, d) = gather_lanes(table, pw, q, at, (&ox, &oy), span, frame);
                     for (l, &ph) in group.iter().enumerate() {
                         buf.num[ph * lw + i] += n[l];
                         buf.den[ph * lw + i] += d[l];
@@ -399,7 +404,8 @@ fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32], abc: &mut [
 }
 
 /// [`gather`] for up to [`LANES`] phases of one cell: the cell's LR pixel
-/// lands at `at` in the source, phase `l` at `at + (ox[l], oy[l])`; the
+/// lands at `at` in the source, phase `l` at `at + (ox[l], oy[l])` (the
+/// offsets' least and greatest on each axis in `span`: x, x, y, y); the
 /// sums of the 2 x 2 samples around each phase's position (none for a
 /// position more than a pixel outside the `frame` size).
 ///
@@ -414,15 +420,16 @@ fn gather_lanes(
     q: [f32; 3],
     at: (f32, f32),
     (ox, oy): (&Lanes, &Lanes),
+    span: (f32, f32, f32, f32),
     (w, h): (f32, f32),
 ) -> (Lanes, Lanes) {
     let qx: Lanes = std::array::from_fn(|l| at.0 + ox[l]);
     let qy: Lanes = std::array::from_fn(|l| at.1 + oy[l]);
-    let min = |v: &Lanes| v.iter().copied().fold(f32::INFINITY, f32::min);
-    let max = |v: &Lanes| v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let (x_lo, y_lo) = (min(&qx), min(&qy));
+    // The extremes of the lanes' positions, from those of the offsets.
+    let (x_lo, x_hi) = (at.0 + span.0, at.0 + span.1);
+    let (y_lo, y_hi) = (at.1 + span.2, at.1 + span.3);
     let (mut num, mut den) = ([0f32; LANES], [0f32; LANES]);
-    if !(x_lo > -1.0 && y_lo > -1.0 && max(&qx) < w && max(&qy) < h) {
+    if !(x_lo > -1.0 && y_lo > -1.0 && x_hi < w && y_hi < h) {
         // At the border: each phase on its own.
         for l in 0..LANES {
             if qx[l] > -1.0 && qy[l] > -1.0 && qx[l] < w && qy[l] < h {

@@ -12,7 +12,7 @@
 use std::f64::consts::PI;
 
 use crate::frame::Plane;
-use crate::ops::resample::{WeightTable, apply};
+use crate::ops::blur::separable;
 
 /// The 1-D restoration taps for the PSF `h` (odd length, centred), `k`
 /// the noise-to-signal ratio; `[1.0]` when `h` is the identity.
@@ -57,12 +57,11 @@ pub fn inverse_taps(h: &[f32], radius: usize, k: f64) -> Vec<f32> {
 /// A plane filtered by `taps` along both axes, edges clamped.
 pub struct Restore {
     taps: Vec<f32>,
-    tables: Option<(usize, usize, WeightTable, WeightTable)>,
 }
 
 impl Restore {
     pub fn new(taps: Vec<f32>) -> Self {
-        Restore { taps, tables: None }
+        Restore { taps }
     }
 
     /// True if the filter is the identity.
@@ -70,28 +69,11 @@ impl Restore {
         self.taps.len() <= 1
     }
 
-    pub fn apply(&mut self, p: &Plane) -> Plane {
+    pub fn apply(&self, p: &Plane) -> Plane {
         if self.is_identity() {
             return p.clone();
         }
-        let (w, h) = (p.width(), p.height());
-        if !matches!(self.tables, Some((tw, th, _, _)) if (tw, th) == (w, h)) {
-            let table = |n: usize| {
-                let taps = &self.taps;
-                let r = (taps.len() / 2) as f64;
-                WeightTable::build(
-                    n,
-                    n,
-                    taps.len(),
-                    r + 0.5,
-                    |o| o as f64,
-                    |d| taps[(d + r).round() as usize] as f64,
-                )
-            };
-            self.tables = Some((w, h, table(w), table(h)));
-        }
-        let (_, _, tx, ty) = self.tables.as_ref().expect("built above");
-        apply(p, tx, ty)
+        separable(p, &self.taps)
     }
 }
 
@@ -133,7 +115,7 @@ mod tests {
     #[test]
     fn no_blur_is_the_identity_and_constants_stay() {
         assert_eq!(inverse_taps(&psf(Blur::None, 2), 4, 0.01), vec![1.0]);
-        let mut r = Restore::new(inverse_taps(&psf(Blur::Bicubic, 2), 4, 0.01));
+        let r = Restore::new(inverse_taps(&psf(Blur::Bicubic, 2), 4, 0.01));
         let p = Plane::filled(9, 5, 7.0);
         assert!(r.apply(&p).data().iter().all(|v| (v - 7.0).abs() < 1e-4));
     }

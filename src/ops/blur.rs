@@ -8,8 +8,8 @@ use crate::frame::Plane;
 /// Separable Gaussian blur of standard deviation `sigma` (truncated at
 /// 3 sigma), edges clamped. `sigma <= 0` returns a copy.
 ///
-/// The kernel is [`gaussian`] in `f32`, normalised in `f32`; rows first,
-/// then columns.
+/// The kernel is [`gaussian`] in `f32`, normalised in `f32`, applied by
+/// [`separable`].
 pub fn gaussian_blur(p: &Plane, sigma: f32) -> Plane {
     if sigma <= 0.0 {
         return p.clone();
@@ -18,6 +18,15 @@ pub fn gaussian_blur(p: &Plane, sigma: f32) -> Plane {
     let mut k: Vec<f32> = (-r..=r).map(|i| gaussian(i as f32, sigma)).collect();
     let sum: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= sum);
+    separable(p, &k)
+}
+
+/// `p` filtered by the centred kernel `k` (odd length) along both axes,
+/// edges clamped: rows first, then columns, each output's sum taken over
+/// the taps in order.
+pub fn separable(p: &Plane, k: &[f32]) -> Plane {
+    debug_assert!(k.len() % 2 == 1, "a centred kernel");
+    let r = (k.len() / 2) as isize;
     let (w, h) = (p.width(), p.height());
     let mut tmp = Plane::new(w, h);
     tmp.data_mut()
