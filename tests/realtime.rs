@@ -9,7 +9,7 @@ use flowsr::engine::{Config, Engine, Preset};
 use flowsr::eval;
 use flowsr::flow::Flow;
 use flowsr::interp::{Grid, Method, resize_plane};
-use flowsr::merge::regress::{Geometry, Source, merge_into, residuals};
+use flowsr::merge::regress::{Geometry, Merger, Source, residuals};
 use flowsr::merge::shape::{ShapeParams, Shapes};
 use flowsr::metrics::psnr;
 use flowsr::observe::Blur;
@@ -59,7 +59,7 @@ fn merge_exact(shape: &ShapeParams) -> (Plane, Plane) {
         .collect();
     let shapes = Shapes::of(&flowsr::flow::unit(&cur, 255.0), shape);
     let mut out = Plane::new(176, 144);
-    merge_into(&base, &sources, None, &shapes, g, 0.05, &mut out);
+    Merger::default().run(&base, &sources, None, &shapes, g, 0.05, &mut out);
     (out, base)
 }
 

@@ -5,7 +5,7 @@
 //! LR sample of each frame is compared with the base where the flow puts
 //! it in the current frame (its *residual*, [`residuals`]); the merge
 //! then adds to each HR pixel the normalised, kernel-weighted sum of the
-//! residuals of the samples near it ([`merge_into`]):
+//! residuals of the samples near it ([`Merger`]):
 //!
 //! `z(X) = base(X) + (sum_i w_i r_i + w_p r_p) / (w_0 + sum_i w_i + w_p)`
 //!
@@ -85,21 +85,6 @@ pub fn residuals(y: &Plane, to_cur: &Flow, cur: &Plane, out: &mut Plane) {
         });
 }
 
-/// The merged plane (see the module docs) into `out`, the size of `base`
-/// (`scale` times the LR size); `floor` is the constant weight that holds
-/// a pixel at the base. A one-off [`Merger::run`].
-pub fn merge_into(
-    base: &Plane,
-    sources: &[Source],
-    prior: Option<&Prior>,
-    shapes: &Shapes,
-    g: Geometry,
-    floor: f32,
-    out: &mut Plane,
-) {
-    Merger::default().run(base, sources, prior, shapes, g, floor, out);
-}
-
 /// The merge with its working buffers, kept from one frame to the next
 /// (a video's frames have one size, so they are allocated once).
 ///
@@ -129,7 +114,9 @@ const SAMPLE_PAD_AFTER: usize = 2;
 const PRIOR_PAD: usize = 2;
 
 impl Merger {
-    /// The merged plane into `out` (see [`merge_into`]).
+    /// The merged plane (see the module docs) into `out`, the size of
+    /// `base` (`scale` times the LR size); `floor` is the constant weight
+    /// that holds a pixel at the base.
     #[allow(clippy::too_many_arguments)]
     pub fn run(
         &mut self,
@@ -655,7 +642,7 @@ mod tests {
             scale: 2,
             grid: Grid::Dec,
         };
-        merge_into(
+        Merger::default().run(
             &base,
             &[],
             None,
@@ -688,7 +675,7 @@ mod tests {
         let mut out = Plane::new(8, 8);
         // The current frame's own samples hold the base too: at (2, 2)
         // its sample is on the pixel (weight 1 against the neighbour's 1).
-        merge_into(
+        Merger::default().run(
             &base,
             &[src],
             None,
