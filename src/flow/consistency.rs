@@ -39,7 +39,7 @@ fn confidence_with(
 ) -> Plane {
     let (w, h) = (fwd.width(), fwd.height());
     let k = 1.0 / (2.0 * sigma * sigma);
-    let kp = photo.map(|(_, _, sigma_ph)| 1.0 / (2.0 * sigma_ph * sigma_ph));
+    let photo = photo.map(|(a, b, sigma_ph)| (a, b, 1.0 / (2.0 * sigma_ph * sigma_ph)));
     let mut c = Plane::new(w, h);
     c.data_mut()
         .par_chunks_mut(w.max(1))
@@ -59,7 +59,7 @@ fn confidence_with(
                         let ev = v + cell.sample(&bwd.v);
                         (-(eu * eu + ev * ev) * k).exp()
                     };
-                if let (Some((a, b, _)), Some(kp)) = (photo, kp) {
+                if let Some((a, b, kp)) = photo {
                     let r = a.row(y)[x] - cell.sample(b);
                     conf *= (-r * r * kp).exp();
                 }

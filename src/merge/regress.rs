@@ -147,6 +147,11 @@ impl Merger {
         let padded_prior = prior.map(|p| (p, self.prior.as_slice()));
         // The LR offset of each phase from its cell's LR pixel.
         let offs: Vec<f32> = (0..s).map(|p| g.lr_of_hr(p)).collect();
+        let phases: Vec<usize> = (0..s * s).collect();
+        let groups: Vec<PhaseGroup> = phases
+            .chunks(LANES)
+            .map(|group| PhaseGroup::new(group, &offs))
+            .collect();
         let cells = Cells {
             base,
             sources,
@@ -154,6 +159,7 @@ impl Merger {
             prior: padded_prior,
             shapes,
             offs: &offs,
+            groups: &groups,
             floor,
         };
         out.data_mut()
@@ -173,7 +179,35 @@ struct Cells<'a> {
     prior: Option<(&'a Prior<'a>, &'a [f32])>,
     shapes: &'a Shapes,
     offs: &'a [f32],
+    groups: &'a [PhaseGroup<'a>],
     floor: f32,
+}
+
+/// Up to [`LANES`] phases merged side by side: their indices
+/// (`py * s + px`), offsets (unused lanes repeat the first phase's) and
+/// the offsets' least and greatest on each axis (x, x, y, y).
+struct PhaseGroup<'a> {
+    phases: &'a [usize],
+    ox: Lanes,
+    oy: Lanes,
+    span: (f32, f32, f32, f32),
+}
+
+impl<'a> PhaseGroup<'a> {
+    fn new(phases: &'a [usize], offs: &[f32]) -> Self {
+        let s = offs.len();
+        let phase = |l: usize| phases[l.min(phases.len() - 1)];
+        let ox: Lanes = std::array::from_fn(|l| offs[phase(l) % s]);
+        let oy: Lanes = std::array::from_fn(|l| offs[phase(l) / s]);
+        let lo = |v: &Lanes| v.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = |v: &Lanes| v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        PhaseGroup {
+            phases,
+            ox,
+            oy,
+            span: (lo(&ox), hi(&ox), lo(&oy), hi(&oy)),
+        }
+    }
 }
 
 /// Phases merged side by side (one SIMD register of `f32`).
@@ -249,29 +283,20 @@ impl Cells<'_> {
         buf.den.clear();
         buf.den.extend(buf.own.iter().map(|&o| self.floor + o));
         let frame = (lw as f32, lh as f32);
-        for group in (0..s * s).collect::<Vec<_>>().chunks(LANES) {
-            // The group's phase offsets, unused lanes repeating the first.
-            let phase = |l: usize| group[l.min(group.len() - 1)];
-            let ox: Lanes = std::array::from_fn(|l| self.offs[phase(l) % s]);
-            let oy: Lanes = std::array::from_fn(|l| self.offs[phase(l) / s]);
-            let (lo, hi) = (
-                |v: &Lanes| v.iter().copied().fold(f32::INFINITY, f32::min),
-                |v: &Lanes| v.iter().copied().fold(f32::NEG_INFINITY, f32::max),
-            );
-            let span = (lo(&ox), hi(&ox), lo(&oy), hi(&oy));
+        for g in self.groups {
             for (src, table) in self.sources.iter().zip(self.tables) {
                 let (fu, fv) = (src.flow.u.row(j), src.flow.v.row(j));
                 for (i, (&q, (&u, &v))) in qrow.iter().zip(fu.iter().zip(fv)).enumerate() {
                     let at = (i as f32 + u, j as f32 + v);
-                    let (n, d) = gather_lanes(table, pw, q, at, (&ox, &oy), span, frame);
-                    for (l, &ph) in group.iter().enumerate() {
+                    let (n, d) = gather_lanes(table, pw, q, at, (&g.ox, &g.oy), g.span, frame);
+                    for (l, &ph) in g.phases.iter().enumerate() {
                         buf.num[ph * lw + i] += n[l];
                         buf.den[ph * lw + i] += d[l];
                     }
                 }
             }
         }
-        for (py, _) in self.offs.iter().enumerate() {
+        for py in 0..s {
             let yh = j * s + py;
             let brow = self.base.row(yh);
             let orow = &mut rows[py * hw..(py + 1) * hw];
