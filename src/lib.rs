@@ -14,6 +14,7 @@
 //! | [`error`] | the typed error every module returns |
 //! | [`io`] | `Source`/`Sink` traits, picking one by path, the no-overwrite check |
 //! | [`io::trim`] | part of a stream: a start and a frame count |
+//! | [`io::shards`] | indexing an input for a shard plan; joining shard outputs without re-encoding |
 //! | [`io::y4m`] | YUV4MPEG2 parsing and writing (files, stdin/stdout) |
 //! | [`io::image`] | still images and `%05d` image sequences (PNG/JPEG in, PNG out) |
 //! | [`io::color`] | RGB <-> YUV (BT.601/709, full/limited) for the image formats |
@@ -31,6 +32,7 @@
 //! | [`engine`] | `Config` (validated) and `Engine`: frame checks, push/pop/flush, `process` |
 //! | [`eval`] | the EVAL.md protocol: degrade, upscale with each method, score |
 //! | [`pipeline`] | reader / processing / writer threads, bounded channels, errors |
+//! | [`shard`] | scale-out: a plan of shards (owned and read frame ranges, keyframe cuts) saved as JSON, the sink that keeps a shard's own frames |
 //! | [`metrics`] | PSNR and SSIM per plane, mean over frames |
 //!
 //! Dependencies run one way: `engine` uses `presets`, `strategy`,
@@ -73,6 +75,7 @@ pub mod ops;
 pub mod pipeline;
 pub mod presets;
 pub mod reconstruct;
+pub mod shard;
 pub mod strategy;
 pub mod warp;
 pub mod window;

@@ -847,3 +847,141 @@ fn start_cuts_every_stream_to_the_range_and_starts_at_zero() {
     let y4m = common::parse(&o.stdout, 352 * 288 * 3 / 2);
     assert!(y4m.frames == all[10..], "Y4M frames 10..30");
 }
+
+/// flowsr with a subcommand (`flowsr` above puts -q first).
+fn command(args: &[&str]) -> std::process::Output {
+    bin().args(args).output().unwrap()
+}
+
+/// Decodes a video file's frames to Y4M with the ffmpeg binary.
+fn decoded(file: &Path, frame_bytes: usize) -> common::Y4m {
+    let o = Command::new("ffmpeg")
+        .args(["-v", "error", "-nostdin", "-i", s(file)])
+        .args([
+            "-map",
+            "0:v",
+            "-fps_mode",
+            "passthrough",
+            "-f",
+            "yuv4mpegpipe",
+            "-",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    common::parse(&o.stdout, frame_bytes)
+}
+
+/// Runs the shards of `plan` as a batch engine would (xargs -P 4, by
+/// index), each writing `dir/shard-I.EXT` with `flags`, and joins them
+/// into `out`.
+fn shards_joined(input: &Path, plan: &Path, dir: &Path, ext: &str, flags: &str, out: &Path) {
+    let n = flowsr::shard::Plan::from_json(&std::fs::read_to_string(plan).unwrap())
+        .unwrap()
+        .shards
+        .len();
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            r#"seq 0 {} | xargs -P 4 -I{{}} "$0" -q "$1" "$2/shard-{{}}.{ext}" --shard {{}} --plan "$3" {flags}"#,
+            n - 1
+        ))
+        .args([env!("CARGO_BIN_EXE_flowsr"), s(input), s(dir), s(plan)])
+        .output()
+        .unwrap();
+    assert_ok(&o);
+    let parts: Vec<String> = (0..n)
+        .map(|i| s(&dir.join(format!("shard-{i}.{ext}"))).to_string())
+        .collect();
+    let mut args = vec!["join", s(plan)];
+    args.extend(parts.iter().map(String::as_str));
+    args.push(s(out));
+    assert_ok(&command(&args));
+}
+
+#[test]
+fn four_shards_joined_match_one_run_in_frames_pts_and_audio() {
+    let dir = temp_dir("ff-shards");
+    // Keyframes every 8 frames, B-frames: cuts move to keyframes, and the
+    // joined H.264 must keep its decode order.
+    from_sample(
+        &dir.join("carphone.mp4"),
+        "-c:v libx264 -preset veryfast -crf 16 -g 8 -bf 2",
+    );
+    let input = carphone_with_streams(&dir, "mkv", 30);
+    let plan = dir.join("plan.json");
+    assert_ok(&command(&[
+        "plan",
+        s(&input),
+        "--shards",
+        "4",
+        "-o",
+        s(&plan),
+    ]));
+    let p = flowsr::shard::Plan::from_json(&std::fs::read_to_string(&plan).unwrap()).unwrap();
+    let starts: Vec<u64> = p.shards.iter().map(|s| s.start).collect();
+    assert_eq!(starts, [0, 8, 16, 24], "cuts on the keyframes");
+
+    // Lossless shards: what differs is the SR, not the encoder.
+    let flags = "--preset realtime --codec ffv1";
+    let whole = dir.join("whole.mkv");
+    let mut args = vec![s(&input), s(&whole)];
+    args.extend(flags.split(' '));
+    assert_ok(&flowsr(&args));
+    let joined = dir.join("joined.mkv");
+    shards_joined(&input, &plan, &dir, "mkv", flags, &joined);
+
+    assert_eq!(
+        probe(&joined, None, "stream=codec_type"),
+        probe(&whole, None, "stream=codec_type")
+    );
+    let times = frame_times(&whole);
+    assert_eq!(times.len(), 30);
+    assert_eq!(frame_times(&joined), times, "per-frame pts");
+    for map in ["0:a", "0:s"] {
+        let want = packet_md5(&whole, map);
+        assert!(!want.is_empty());
+        assert_eq!(packet_md5(&joined, map), want, "{map}");
+    }
+    assert_eq!(probe(&joined, None, "format_tags=title"), "carphone test\n");
+    let fb = 352 * 288 * 3 / 2;
+    let (a, b) = (decoded(&joined, fb), decoded(&whole, fb));
+    assert_eq!(a.frames.len(), 30);
+    for (i, (x, y)) in a.frames.iter().zip(&b.frames).enumerate() {
+        let luma = 352 * 288;
+        let se: f64 = x[..luma]
+            .iter()
+            .zip(&y[..luma])
+            .map(|(&p, &q)| (p as f64 - q as f64).powi(2))
+            .sum();
+        let psnr = 10.0 * (255.0f64.powi(2) * luma as f64 / se).log10();
+        assert!(
+            psnr >= 50.0,
+            "frame {i}: {psnr:.2} dB against the single run"
+        );
+    }
+
+    // H.264 shards in mp4 (B-frames, an edit list per shard) join with the
+    // single run's frame times and audio.
+    let whole = dir.join("whole.mp4");
+    assert_ok(&flowsr(&[s(&input), s(&whole), "--preset", "realtime"]));
+    let joined = dir.join("joined.mp4");
+    shards_joined(&input, &plan, &dir, "mp4", "--preset realtime", &joined);
+    assert_eq!(frame_times(&joined), frame_times(&whole), "mp4 pts");
+    assert_eq!(packet_md5(&joined, "0:a"), packet_md5(&whole, "0:a"));
+
+    // Out of order, the shards are refused and nothing is written.
+    let bad = dir.join("bad.mkv");
+    let part = |i: usize| dir.join(format!("shard-{i}.mkv"));
+    let o = command(&[
+        "join",
+        s(&plan),
+        s(&part(0)),
+        s(&part(2)),
+        s(&part(1)),
+        s(&part(3)),
+        s(&bad),
+    ]);
+    assert_clean_failure(&o, "in shard order");
+    assert!(!bad.exists());
+}

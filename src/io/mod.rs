@@ -4,6 +4,7 @@
 //! - [`image`]: still images and numbered image sequences (`frames/%05d.png`).
 //! - [`color`]: RGB <-> YUV conversion for the image formats.
 //! - [`trim`]: part of a stream (`--start`, `--frames`).
+//! - [`shards`]: indexing an input for a shard plan, joining shard outputs.
 //! - `ffmpeg` (cargo feature `ffmpeg`): any container FFmpeg reads or writes,
 //!   with the other streams copied.
 //!
@@ -17,6 +18,7 @@ pub mod color;
 #[cfg(feature = "ffmpeg")]
 pub mod ffmpeg;
 pub mod image;
+pub mod shards;
 pub mod trim;
 pub mod y4m;
 
@@ -163,6 +165,16 @@ pub trait Sink: Send {
     fn finish(&mut self) -> Result<()>;
 }
 
+impl<S: Sink + ?Sized> Sink for Box<S> {
+    fn write_frame(&mut self, frame: &Frame) -> Result<()> {
+        (**self).write_frame(frame)
+    }
+
+    fn finish(&mut self) -> Result<()> {
+        (**self).finish()
+    }
+}
+
 /// What kind of file a path names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
@@ -244,6 +256,9 @@ pub struct EncodeOptions {
     pub options: Vec<(String, String)>,
     /// Copy the input's other streams, chapters and metadata.
     pub copy_streams: bool,
+    /// Keep the input's timestamps after a start (`--start`) instead of
+    /// starting the output at 0: a shard, which `flowsr join` puts in place.
+    pub keep_times: bool,
 }
 
 impl Default for EncodeOptions {
@@ -253,6 +268,7 @@ impl Default for EncodeOptions {
             crf: None,
             options: Vec::new(),
             copy_streams: true,
+            keep_times: false,
         }
     }
 }

@@ -43,6 +43,106 @@ pub enum Command {
     /// size, ms per frame by stage (read, process, write), peak memory, and
     /// with --compare-ffmpeg ffmpeg's Lanczos on the same input.
     Bench(BenchArgs),
+    /// Cut INPUT into shards for separate runs (machines, batch jobs):
+    /// prints each shard's frames and command, and writes the plan as JSON
+    /// for `flowsr join`.
+    Plan(PlanArgs),
+    /// Join shard outputs into one OUTPUT without re-encoding, copying the
+    /// input's audio, subtitles and chapters once (video files).
+    Join(JoinArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct PlanArgs {
+    /// The input every shard will read (a file: video, .y4m or images).
+    pub input: String,
+    /// Cut into N shards of about equal length.
+    #[arg(long, value_name = "N", value_parser = parse_frames,
+          required_unless_present = "shard_frames", conflicts_with = "shard_frames")]
+    pub shards: Option<u64>,
+    /// Cut into shards of about K frames.
+    #[arg(long, value_name = "K", value_parser = parse_frames)]
+    pub shard_frames: Option<u64>,
+    /// Frames each shard reads before its own for dynamic SR to settle
+    /// (as the upscaling --warm-up; give the same to every shard).
+    #[arg(long, value_name = "K", default_value_t = flowsr::shard::DEFAULT_WARM_UP)]
+    pub warm_up: u64,
+    /// The repeated-frames rule the shards will run with (it looks
+    /// further ahead, so shards read more after their frames).
+    #[arg(long, value_enum, value_name = "RULE")]
+    pub repeats: Option<RepeatsArg>,
+    /// Write the plan (JSON) here, for `flowsr join`.
+    #[arg(short, long, value_name = "FILE")]
+    pub output: Option<String>,
+    /// Print the plan as JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct JoinArgs {
+    /// The plan from `flowsr plan -o`.
+    pub plan: String,
+    /// The shard outputs in shard order, then the output.
+    #[arg(required = true, num_args = 2.., value_name = "SHARDS... OUTPUT")]
+    pub files: Vec<String>,
+    /// The input whose other streams are copied (default: the plan's input).
+    #[arg(long, value_name = "FILE")]
+    pub input: Option<String>,
+    /// Do not copy audio, subtitles, chapters and metadata from the input.
+    #[arg(long)]
+    pub no_copy_streams: bool,
+    /// No summary on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+/// `--frames`: a count (`N`, as ffmpeg's -frames:v) or a range of frame
+/// numbers (`A..B`: A up to, not including, B; a shard's frames).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FramesArg {
+    Count(u64),
+    Range(u64, u64),
+}
+
+/// Parses `--frames`: `N` (1 or more) or `A..B` (A < B).
+pub fn parse_frames_arg(s: &str) -> std::result::Result<FramesArg, String> {
+    if let Some((a, b)) = s.split_once("..") {
+        return match (a.parse::<u64>(), b.parse::<u64>()) {
+            (Ok(a), Ok(b)) if a < b => Ok(FramesArg::Range(a, b)),
+            _ => Err(format!(
+                "{s:?} is not a range of frames: give A..B with A < B (frames A to B-1)"
+            )),
+        };
+    }
+    parse_frames(s).map(FramesArg::Count)
+}
+
+/// `--shard`: `I/N` (shard I of N, from 0) or `I` (of the --plan file).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShardArg {
+    pub index: u64,
+    pub of: Option<u64>,
+}
+
+fn parse_shard(s: &str) -> std::result::Result<ShardArg, String> {
+    let bad = || format!("{s:?} is not a shard: give I/N (0/4 is the first of 4) or I with --plan");
+    match s.split_once('/') {
+        Some((i, n)) => match (i.parse::<u64>(), n.parse::<u64>()) {
+            (Ok(i), Ok(n)) if i < n => Ok(ShardArg {
+                index: i,
+                of: Some(n),
+            }),
+            (Ok(_), Ok(_)) => Err(format!(
+                "{s:?}: shards are numbered from 0, so I is less than N"
+            )),
+            _ => Err(bad()),
+        },
+        None => s
+            .parse()
+            .map(|index| ShardArg { index, of: None })
+            .map_err(|_| bad()),
+    }
 }
 
 #[derive(Args, Debug)]
@@ -142,9 +242,26 @@ pub struct UpscaleArgs {
     /// Worker threads for the processing stage (0: one per core; at most 256).
     #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
-    /// Stop after N frames (as ffmpeg's -frames:v).
-    #[arg(long, value_name = "N", value_parser = parse_frames)]
-    pub frames: Option<u64>,
+    /// Stop after N frames (as ffmpeg's -frames:v); or A..B: write frames
+    /// A to B-1 only, reading the frames around them that the window and
+    /// dynamic SR need (see --warm-up), as one shard of a longer run.
+    #[arg(long, value_name = "N|A..B", value_parser = parse_frames_arg)]
+    pub frames: Option<FramesArg>,
+    /// Process one shard of a plan (see `flowsr plan`): I/N is shard I of
+    /// N equal ones (from 0), cut as `flowsr plan --shards N` cuts them;
+    /// I alone is shard I of the --plan file. Video file shards keep the
+    /// input's timestamps and copy no other stream: `flowsr join` puts
+    /// them together with the input's audio.
+    #[arg(long, value_name = "I/N", value_parser = parse_shard, conflicts_with_all = ["start", "frames"])]
+    pub shard: Option<ShardArg>,
+    /// The plan file --shard I refers to.
+    #[arg(long, value_name = "FILE", requires = "shard")]
+    pub plan: Option<String>,
+    /// Frames read before a shard's first (--shard, --frames A..B), beyond
+    /// the window's own, for dynamic SR to reach the state one long run
+    /// has there.
+    #[arg(long, value_name = "K", default_value_t = flowsr::shard::DEFAULT_WARM_UP)]
+    pub warm_up: u64,
     /// Start at this frame number (250), time in seconds (10s, 2.5s) or
     /// time as [HH:]MM:SS[.ms] (01:30); the frames before it are skipped,
     /// seeking where the input allows.

@@ -1,5 +1,6 @@
 //! The `flowsr` command (feature `cli`, on by default): arguments in
-//! [`args`], one module per command ([`upscale`], [`eval`], [`metrics`], [`bench`]),
+//! [`args`], one module per command ([`upscale`], [`eval`], [`metrics`], [`bench`],
+//! [`shard`] for plan and join),
 //! progress in [`progress`]. This file dispatches, prints errors as one line
 //! with their causes and sets the exit code.
 
@@ -8,6 +9,7 @@ mod bench;
 mod eval;
 mod metrics;
 mod progress;
+mod shard;
 mod upscale;
 
 use std::process::ExitCode;
@@ -78,6 +80,8 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Metrics(m)) => metrics::run(&m),
         Some(Command::Eval(e)) => eval::run(&e),
         Some(Command::Bench(b)) => bench::run(&b),
+        Some(Command::Plan(p)) => shard::plan(&p),
+        Some(Command::Join(j)) => shard::join(&j),
         None => upscale::run(&cli.upscale),
     }
 }

@@ -9,10 +9,11 @@ use flowsr::interp::{self, Method};
 use flowsr::io::trim::{Start, Trim};
 use flowsr::io::{self, StreamInfo};
 use flowsr::pipeline::{self, Options};
+use flowsr::shard::Keep;
 use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result};
 
-use crate::args::UpscaleArgs;
+use crate::args::{FramesArg, UpscaleArgs};
 use crate::one_line;
 use crate::progress::make_progress;
 
@@ -25,11 +26,15 @@ fn open_io(
     output: &str,
     limits: Limits,
 ) -> Result<(Box<dyn io::Source>, Box<dyn io::Sink>)> {
+    // A shard keeps the input's times and copies nothing: `flowsr join`
+    // copies the other streams once.
+    let shard = args.shard.is_some() || matches!(args.frames, Some(FramesArg::Range(..)));
     let encode = io::EncodeOptions {
         codec: args.codec.clone(),
         crf: args.crf,
         options: args.encoder_options.clone(),
-        copy_streams: !args.no_copy_streams,
+        copy_streams: !args.no_copy_streams && !shard,
+        keep_times: shard,
     };
     let output_info = |info: &StreamInfo| engine.output_info(info);
     io::open_pair(input, output, limits, &output_info, &encode)
@@ -50,10 +55,23 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
         .with_tuning(args.sr.tuning())
         .with_repeats(args.repeats.map(Repeats::from));
     let engine = config.engine()?.with_limits(limits);
-    let (source, mut sink) = open_io(args, &engine, input, output, limits)?;
-    let source: Box<dyn io::Source> = if args.start.is_some() || args.frames.is_some() {
-        let start = args.start.unwrap_or(Start::Frame(0));
-        match Trim::new(source, start, args.frames) {
+    let shard = crate::shard::own_range(args, input, limits)?;
+    let (source, sink) = open_io(args, &engine, input, output, limits)?;
+    let mut sink: Box<dyn io::Sink> = match shard {
+        Some(s) => Box::new(Keep::new(sink, s.start, s.end)),
+        None => sink,
+    };
+    let (start, count) = match (shard, args.frames) {
+        (Some(s), _) => (
+            Some(Start::Frame(s.read_start)),
+            Some(s.read_end - s.read_start),
+        ),
+        (None, Some(FramesArg::Count(n))) => (args.start, Some(n)),
+        (None, _) => (args.start, None),
+    };
+    let source: Box<dyn io::Source> = if start.is_some() || count.is_some() {
+        let start = start.unwrap_or(Start::Frame(0));
+        match Trim::new(source, start, count) {
             Ok(t) => Box::new(t),
             Err(e) => {
                 // Nothing was written: leave no output behind.
@@ -89,7 +107,14 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
         &mut |_| progress.inc(1),
     );
     progress.finish_and_clear();
-    let stats = outcome.stats;
+    let mut stats = outcome.stats;
+    if let Some(s) = shard {
+        // The context frames went to the sink and were dropped there.
+        stats.frames_written = stats
+            .frames_written
+            .saturating_sub(s.start - s.read_start)
+            .min(s.len());
+    }
     if outcome.stopped && outcome.error.is_none() {
         exit_stopped(stats.frames_written, output);
     }
@@ -119,6 +144,12 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
         }
     }
     if !args.quiet {
+        if let Some(s) = shard {
+            eprintln!(
+                "flowsr: shard frames {}..{} (read {}..{})",
+                s.start, s.end, s.read_start, s.read_end
+            );
+        }
         let secs = stats.elapsed.as_secs_f64();
         eprintln!(
             "flowsr: {} frame{}, {}x{} -> {}x{}, {:.2} s ({:.1} fps)",

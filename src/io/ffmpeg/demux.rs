@@ -109,18 +109,11 @@ impl FfmpegSource {
         init()?;
         let input =
             ff::format::input(path).map_err(|e| av_error(format!("cannot open {path}"), e))?;
-        let stream = input.streams().best(Type::Video).ok_or_else(|| {
+        let (index, time_base, rate, start_ts) = video_stream(&input, path)?;
+        let stream = input.stream(index).ok_or_else(|| {
             Error::Unsupported(format!("{path}: no video stream (flowsr upscales video)"))
         })?;
-        let index = stream.index();
-        let time_base = stream.time_base();
-        let rate = [stream.avg_frame_rate(), stream.rate()]
-            .into_iter()
-            .find(|r| rational(*r).is_some());
         let frames = stream.frames();
-        let start_ts = Some(stream.start_time())
-            .filter(|&t| t != ff::ffi::AV_NOPTS_VALUE)
-            .unwrap_or(0);
         let stated_end = (stream.duration() > 0).then(|| start_ts + stream.duration());
         let mut ctx =
             ff::codec::context::Context::from_parameters(stream.parameters()).map_err(|e| {
@@ -466,14 +459,7 @@ impl FfmpegSource {
 
     /// The time of frame `n` by the frame rate, in the time base.
     fn frame_ts(&self, n: u64) -> Option<i64> {
-        let r = self.rate?;
-        let tb = self.time_base;
-        let num = n as i128 * tb.denominator() as i128 * r.denominator() as i128;
-        let den = tb.numerator() as i128 * r.numerator() as i128;
-        if den <= 0 {
-            return None;
-        }
-        i64::try_from(self.start_ts as i128 + (num + den / 2) / den).ok()
+        frame_time(self.start_ts, self.time_base, self.rate?, n)
     }
 
     /// The frame number of time `ts` by the frame rate (rounded).
@@ -641,6 +627,40 @@ impl Drop for FfmpegSource {
         };
         muxer.release(rest);
     }
+}
+
+/// The time of frame `n` of a constant-rate stream that starts at
+/// `start_ts`, in its time base `tb` (rounded to the nearest tick): where
+/// a skip seeks to, and what `io::index` checks each frame against.
+pub(crate) fn frame_time(
+    start_ts: i64,
+    tb: ff::Rational,
+    rate: ff::Rational,
+    n: u64,
+) -> Option<i64> {
+    let num = n as i128 * tb.denominator() as i128 * rate.denominator() as i128;
+    let den = tb.numerator() as i128 * rate.numerator() as i128;
+    if den <= 0 {
+        return None;
+    }
+    i64::try_from(start_ts as i128 + (num + den / 2) / den).ok()
+}
+
+/// The stream FfmpegSource decodes, its frame rate and its first pts.
+pub(crate) fn video_stream(
+    input: &ff::format::context::Input,
+    path: &str,
+) -> Result<(usize, ff::Rational, Option<ff::Rational>, i64)> {
+    let stream = input.streams().best(Type::Video).ok_or_else(|| {
+        Error::Unsupported(format!("{path}: no video stream (flowsr upscales video)"))
+    })?;
+    let rate = [stream.avg_frame_rate(), stream.rate()]
+        .into_iter()
+        .find(|r| rational(*r).is_some());
+    let start_ts = Some(stream.start_time())
+        .filter(|&t| t != ff::ffi::AV_NOPTS_VALUE)
+        .unwrap_or(0);
+    Ok((stream.index(), stream.time_base(), rate, start_ts))
 }
 
 /// A swscale context that can move to the reader thread.

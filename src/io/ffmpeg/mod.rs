@@ -6,6 +6,10 @@
 //! - [`mux`]: [`FfmpegSink`] encodes frames (libx264 by default) into the
 //!   container the output's extension names and writes them with their pts.
 //! - [`convert`]: pixel formats and sample copies.
+//! - [`index`]: a video stream's frames, keyframes and pts from its
+//!   packets, for a shard plan.
+//! - [`join`]: shard outputs stream-copied into one file, with the input's
+//!   other streams.
 //!
 //! # Copied streams
 //!
@@ -57,6 +61,8 @@
 
 pub mod convert;
 pub mod demux;
+pub mod index;
+pub mod join;
 pub mod mux;
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};

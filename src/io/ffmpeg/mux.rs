@@ -79,6 +79,8 @@ pub struct FfmpegSink {
     origin: Option<i64>,
     /// Frames written (numbers the frames when they have no time base).
     written: i64,
+    /// [`EncodeOptions::keep_times`]: no origin is subtracted.
+    keep_times: bool,
     enc_format: Pixel,
     scaler: Option<Scaler>,
     colour: Colour,
@@ -446,7 +448,23 @@ impl FfmpegSink {
             )),
             e => av_error(format!("cannot create {path}"), e),
         })?;
-        match add_streams(&mut octx, path, codec, &encoder, enc_tb, rate, copy_from) {
+        let mut add_video = |octx: &mut ff::format::context::Output,
+                             meta: Option<ff::Dictionary<'static>>|
+         -> Result<usize> {
+            let mut ost = octx
+                .add_stream(codec)
+                .map_err(|e| av_error(format!("{path}: cannot add the video stream"), e))?;
+            ost.set_parameters(&encoder);
+            ost.set_time_base(enc_tb);
+            if let Some(r) = rate {
+                ost.set_avg_frame_rate(r);
+            }
+            if let Some(m) = meta {
+                ost.set_metadata(m);
+            }
+            Ok(ost.index())
+        };
+        match add_streams(&mut octx, path, &mut add_video, copy_from) {
             Ok((out_index, routes)) => {
                 let out_tb = octx
                     .stream(out_index)
@@ -465,6 +483,7 @@ impl FfmpegSink {
                     last_pts: None,
                     origin: None,
                     written: 0,
+                    keep_times: encode.keep_times,
                     enc_format,
                     scaler: None,
                     colour,
@@ -505,36 +524,25 @@ impl FfmpegSink {
     }
 }
 
-/// Adds the video stream and the copied ones to `octx` and writes the
-/// header. Returns the video's output index and the copy routes.
-fn add_streams(
+/// Adds the video stream (made by `add_video`, given the input video
+/// stream's metadata when there is an input) and the copied ones to
+/// `octx`, in the input's order, and writes the header. Returns the
+/// video's output index and the copy routes. The sink's encoded video and
+/// `flowsr join`'s copied one share it, so that a joined file has the
+/// streams, metadata and chapters a single run would have written.
+pub(crate) fn add_streams(
     octx: &mut ff::format::context::Output,
     path: &str,
-    codec: ff::Codec,
-    encoder: &ff::encoder::Video,
-    enc_tb: ff::Rational,
-    rate: Option<ff::Rational>,
+    add_video: &mut dyn FnMut(
+        &mut ff::format::context::Output,
+        Option<ff::Dictionary<'static>>,
+    ) -> Result<usize>,
     copy_from: Option<(&ff::format::context::Input, usize)>,
 ) -> Result<(usize, Vec<(usize, CopyRoute)>)> {
     let container = octx.format().name().to_string();
     // Streams in the input's order, the video where it was.
     let mut out_index = 0;
     let mut routes = Vec::new();
-    let add_video =
-        |octx: &mut ff::format::context::Output, meta: Option<ff::Dictionary>| -> Result<usize> {
-            let mut ost = octx
-                .add_stream(codec)
-                .map_err(|e| av_error(format!("{path}: cannot add the video stream"), e))?;
-            ost.set_parameters(encoder);
-            ost.set_time_base(enc_tb);
-            if let Some(r) = rate {
-                ost.set_avg_frame_rate(r);
-            }
-            if let Some(m) = meta {
-                ost.set_metadata(m);
-            }
-            Ok(ost.index())
-        };
     match copy_from {
         None => out_index = add_video(octx, None)?,
         Some((ictx, video)) => {
@@ -650,11 +658,15 @@ impl Sink for FfmpegSink {
             (Some(p), Some(tb)) => {
                 // The source recorded the origin before it delivered the
                 // first frame, so it is there now if it ever will be.
-                let origin = *self
-                    .origin
-                    .get_or_insert_with(|| self.muxer.lock().origin.map_or(0, |o| o.in_tb(tb)));
+                let keep = self.keep_times;
+                let origin = *self.origin.get_or_insert_with(|| match keep {
+                    true => 0,
+                    false => self.muxer.lock().origin.map_or(0, |o| o.in_tb(tb)),
+                });
                 (p - origin).rescale(tb, self.enc_tb)
             }
+            // A shard's frames keep their place in the input.
+            _ if self.keep_times => frame.meta.index as i64 * self.frame_ticks,
             _ => self.written * self.frame_ticks,
         };
         self.written += 1;
