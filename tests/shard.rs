@@ -156,8 +156,14 @@ fn a_join_checks_its_shards_and_leaves_nothing_on_failure() {
         (vec!["--shard", "1"], "needs the --plan"),
         (vec!["--frames", "9..3"], "not a range of frames"),
         (vec!["--shard", "39/40"], "there is no shard 39"),
+        (vec!["--shard", "0/2", "IMAGES"], "not images"),
     ] {
+        let images = dir.join("f%03d.png");
         let mut all = vec![s(&sample), s(&out)];
+        if args.last() == Some(&"IMAGES") {
+            all[1] = s(&images);
+        }
+        let args: Vec<&str> = args.into_iter().filter(|&a| a != "IMAGES").collect();
         all.extend(args);
         let o = flowsr(&all);
         let err = stderr(&o);

@@ -18,8 +18,22 @@ fn context(repeats: Option<RepeatsArg>, warm_up: u64) -> Context {
 }
 
 /// The shard an upscaling run processes, if it is one.
-pub fn own_range(args: &UpscaleArgs, input: &str, limits: Limits) -> Result<Option<Shard>> {
+pub fn own_range(
+    args: &UpscaleArgs,
+    input: &str,
+    output: &str,
+    limits: Limits,
+) -> Result<Option<Shard>> {
     let ctx = context(args.repeats, args.warm_up);
+    let is_shard = args.shard.is_some() || matches!(args.frames, Some(FramesArg::Range(..)));
+    if is_shard && flowsr::io::kind_of(output)? == flowsr::io::Kind::Image {
+        // An image sequence numbers its files from 1 in every run, so the
+        // shards would write over each other's names.
+        return Err(Error::InvalidArgument(format!(
+            "a shard writes a .y4m or video file for `flowsr join`, not images ({output}); \
+             join the shards, then turn the joined file into images"
+        )));
+    }
     if let Some(FramesArg::Range(start, end)) = args.frames {
         if args.start.is_some() {
             return Err(Error::InvalidArgument(

@@ -55,7 +55,7 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
         .with_tuning(args.sr.tuning())
         .with_repeats(args.repeats.map(Repeats::from));
     let engine = config.engine()?.with_limits(limits);
-    let shard = crate::shard::own_range(args, input, limits)?;
+    let shard = crate::shard::own_range(args, input, output, limits)?;
     let (source, sink) = open_io(args, &engine, input, output, limits)?;
     let mut sink: Box<dyn io::Sink> = match shard {
         Some(s) => Box::new(Keep::new(sink, s.start, s.end)),
