@@ -225,7 +225,10 @@ fn mkv_keeps_chapters_and_variable_frame_rate() {
     assert_eq!(frame_times(&output), want, "variable frame rate kept");
     // Shards are named by frame number, which a skip finds by time: a
     // variable rate cannot be cut, and says so.
-    let o = bin().args(["plan", s(&vfr), "--shards", "2"]).output().unwrap();
+    let o = bin()
+        .args(["plan", s(&vfr), "--shards", "2"])
+        .output()
+        .unwrap();
     assert_clean_failure(&o, "constant frame rate");
     assert_eq!(packet_md5(&output, "0:a"), packet_md5(&vfr, "0:a"));
     assert_eq!(packet_md5(&output, "0:s"), packet_md5(&vfr, "0:s"));

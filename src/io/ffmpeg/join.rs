@@ -28,10 +28,12 @@ use crate::error::{Error, Result};
 use crate::io::shards::Joined;
 use crate::shard::Plan;
 
-/// One shard's file, opened, with what the first pass found.
+/// One shard's file, with what the first pass found. Its input is open
+/// only while its packets are copied, so a plan of thousands of shards
+/// does not hold thousands of files open.
 struct Part {
     path: String,
-    input: Input,
+    input: Option<Input>,
     stream: usize,
     tb: ff::Rational,
     /// Added to each packet's pts and dts (in `tb`).
@@ -77,8 +79,7 @@ fn open_part(
     rate: ff::Rational,
     first: Option<&Format>,
 ) -> Result<(Part, Format)> {
-    let mut input =
-        ff::format::input(path).map_err(|e| av_error(format!("cannot open {path}"), e))?;
+    let mut input = open(path)?;
     let (stream, tb, _, _) = video_stream(&input, path)?;
     let format = format_of(
         &input
@@ -128,15 +129,6 @@ fn open_part(
             "{path}: the video packets have no timestamps"
         )));
     };
-    // Back to the start for the copy.
-    // SAFETY: seeks the context this function owns to its start.
-    let ret = unsafe { ff::ffi::avformat_seek_file(input.as_mut_ptr(), -1, i64::MIN, 0, 0, 0) };
-    if ret < 0 {
-        return Err(av_error(
-            format!("cannot rewind {path}"),
-            ff::Error::from(ret),
-        ));
-    }
     let target = start_pts.rescale(start_tb, tb);
     // A shard keeps the input's times (`keep_times`), up to the shift a
     // container may add for its decoding delay: one starting elsewhere is
@@ -151,12 +143,16 @@ fn open_part(
     }
     let part = Part {
         path: path.to_string(),
-        input,
+        input: None,
         stream,
         tb,
         shift: target - first_pts,
     };
     Ok((part, format))
+}
+
+fn open(path: &str) -> Result<Input> {
+    ff::format::input(path).map_err(|e| av_error(format!("cannot open {path}"), e))
 }
 
 /// Ticks of `tb` in one frame at `rate`.
@@ -202,8 +198,7 @@ pub fn join(
     }
     let mut source = match original {
         Some(p) => {
-            let input =
-                ff::format::input(p).map_err(|e| av_error(format!("cannot open {p}"), e))?;
+            let input = open(p)?;
             let (video, ..) = video_stream(&input, p)?;
             Some((input, video))
         }
@@ -230,13 +225,13 @@ fn write_all(
     parts: &mut [Part],
     mut source: Option<&mut (Input, usize)>,
 ) -> Result<Joined> {
-    let first = &parts[0];
-    let par = first
-        .input
+    let first = &mut parts[0];
+    let input = first.input.insert(open(&first.path)?);
+    let par = input
         .stream(first.stream)
         .map(|s| s.parameters())
         .ok_or_else(|| Error::Unsupported(format!("{}: no video stream", first.path)))?;
-    let rate = first.input.stream(first.stream).map(|s| s.avg_frame_rate());
+    let rate = input.stream(first.stream).map(|s| s.avg_frame_rate());
     let in_tb = first.tb;
     let mut add_video =
         |octx: &mut Output, meta: Option<ff::Dictionary<'static>>| -> Result<usize> {
@@ -323,15 +318,22 @@ fn next_video_packet(
     at: &mut usize,
 ) -> Result<Option<(ff::Packet, ff::Rational)>> {
     while let Some(p) = parts.get_mut(*at) {
+        let input = match &mut p.input {
+            Some(i) => i,
+            None => p.input.insert(open(&p.path)?),
+        };
         let mut packet = ff::Packet::empty();
-        match packet.read(&mut p.input) {
+        match packet.read(input) {
             Ok(()) if packet.stream() == p.stream => {
                 packet.set_pts(packet.pts().map(|t| t + p.shift));
                 packet.set_dts(packet.dts().map(|t| t + p.shift));
                 return Ok(Some((packet, p.tb)));
             }
             Ok(()) => continue,
-            Err(ff::Error::Eof) => *at += 1,
+            Err(ff::Error::Eof) => {
+                p.input = None;
+                *at += 1;
+            }
             Err(e) => return Err(av_error(format!("cannot read {}", p.path), e)),
         }
     }
