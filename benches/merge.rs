@@ -48,19 +48,26 @@ fn realtime(c: &mut Criterion) {
         conf(&next_cur, &cur_next, &u[2], &u[1]),
     );
     let c_cur = conf(&cur_prev, &prev_cur, &u[1], &u[0]);
+    let (hw, hh) = (LR.0 * 2, LR.1 * 2);
+    let base = resize_plane(&y[1], 2, hw, hh, Method::Lanczos3, Grid::Centred);
+    let geo = Geometry {
+        scale: 2,
+        grid: Grid::Centred,
+    };
     let mut r_prev = Plane::new(LR.0, LR.1);
     g.bench_function("residuals", |b| {
         b.iter(|| {
-            pool.install(|| regress::residuals(black_box(&y[0]), &prev_cur, &y[1], &mut r_prev))
+            pool.install(|| {
+                regress::residuals(black_box(&y[0]), &prev_cur, &base, geo, &mut r_prev)
+            })
         })
     });
     let mut r_next = Plane::new(LR.0, LR.1);
-    regress::residuals(&y[2], &next_cur, &y[1], &mut r_next);
+    regress::residuals(&y[2], &next_cur, &base, geo, &mut r_next);
     g.bench_function("shapes", |b| {
         b.iter(|| pool.install(|| Shapes::of(black_box(&u[1]), &p.shape)))
     });
     let shapes = Shapes::of(&u[1], &p.shape);
-    let (hw, hh) = (LR.0 * 2, LR.1 * 2);
     g.bench_function("base_lanczos", |b| {
         b.iter(|| {
             pool.install(|| {
@@ -68,7 +75,6 @@ fn realtime(c: &mut Criterion) {
             })
         })
     });
-    let base = resize_plane(&y[1], 2, hw, hh, Method::Lanczos3, Grid::Centred);
     let sources = [
         Source {
             residual: &r_prev,
@@ -85,11 +91,8 @@ fn realtime(c: &mut Criterion) {
         z: &base,
         flow: &cur_prev,
         confidence: &c_cur,
-        weight: p.dynamic,
-    };
-    let geo = Geometry {
-        scale: 2,
-        grid: Grid::Centred,
+        // The dec model's weight (the bi model runs without the prior).
+        weight: presets::realtime(2, Blur::None, &Tuning::default()).dynamic,
     };
     let mut z = Plane::new(hw, hh);
     let mut merger = Merger::default();
@@ -129,7 +132,7 @@ fn realtime(c: &mut Criterion) {
         })
     });
     let taps = inverse_taps(&psf(p.blur, 2), p.restore_radius, p.restore_k as f64);
-    let restore = Restore::new(taps);
+    let restore = Restore::new(taps, p.dering);
     g.bench_function("restore", |b| {
         b.iter(|| pool.install(|| restore.apply(black_box(&z))))
     });

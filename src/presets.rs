@@ -154,14 +154,36 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
 /// ones lost 0.15 dB under `bi` and 0.1 to 0.4 under `dec` on carphone.
 /// The rest was chosen on the tuning clips (bikes, realshort and the five
 /// videos of `shared/data/train/video`, halved; first 20 frames, x2; none
-/// of the four evaluation clips), mean Y-PSNR: a weight floor of 0.2
-/// (0.05: -0.05 dB under `bi`, -0.04 under `dec`); the dynamic prior at
-/// 0.5 (under `dec` +0.13 dB over none and +0.11 over 1; under `bi` 0.04
-/// below none, kept for one setting across models); the Wiener ratio 0.05
-/// (0.02: -0.12, 0.1: -0.06 dB). The base is Lanczos-3 on the centred grid
-/// (bicubic: -0.06 dB on five tuning clips) and bicubic on the decimation
-/// grid.
+/// of the four evaluation clips), mean Y-PSNR over the single-frame
+/// baseline of the model's grid.
+///
+/// Under `bi` (the bicubic model) the LR frames hold little aliasing, so
+/// the neighbours add little and the restoration most. Without
+/// neighbours the Wiener filter alone gave +0.50 dB over Lanczos, with
+/// them (weight floor 0.2, prior 0.5) +0.46: they cost 0.36 dB on bikes and
+/// 0.31 on bedroom. A floor of 1.5 makes each sample a correction that
+/// the base shares (0.2: -0.07 dB; 1 and 2: 0.00) and the dynamic
+/// prior is off (0.2: 0.00; 0.5 at the old floor: -0.04 dB, and it costs
+/// the merge its slowest gather), +0.62 dB with the HR residuals;
+/// de-ringing then pays for a Wiener ratio of 0.02 (0.01: -0.05, 0.05:
+/// -0.06 dB; without de-ringing 0.02 lost 0.09 dB to 0.05): +0.69, every
+/// tuning clip above Lanczos by 0.42 dB or more.
+///
+/// Under `dec` and `bd` (decimation: aliasing survives) the neighbours
+/// carry what the base lacks: a floor of 0.2 (0.05: -0.05 dB under `dec`;
+/// 1: -0.10), the dynamic prior at 0.5 (+0.13 dB over none under `dec`,
+/// +0.11 over 1), the Wiener ratio 0.05 (0.02: -0.12, 0.1: -0.06 dB) and
+/// no de-ringing (under `bd` with it -0.19 dB at 0.05, -0.41 at 0.02).
+///
+/// The base is Lanczos-3 on the centred grid (bicubic: -0.06 dB on five
+/// tuning clips) and bicubic on the decimation grid.
 pub fn realtime(scale: usize, blur: Blur, t: &Tuning) -> merge::Params {
+    let bicubic = blur == Blur::Bicubic;
+    let (floor, dynamic, restore_k) = if bicubic {
+        (1.5, 0.0, 0.02)
+    } else {
+        (0.2, 0.5, 0.05)
+    };
     merge::Params {
         scale,
         blur,
@@ -179,13 +201,14 @@ pub fn realtime(scale: usize, blur: Blur, t: &Tuning) -> merge::Params {
             shrink: 1.0,
             strength: 0.05,
         },
-        floor: 0.2,
+        floor,
         neighbours: t.neighbours.unwrap_or(true),
-        dynamic: t.dynamic.unwrap_or(0.5),
+        dynamic: t.dynamic.unwrap_or(dynamic),
         fb_sigma: 0.5,
         photo_sigma: 0.06,
         cut: 0.2,
         restore_radius: 4,
-        restore_k: 0.05,
+        restore_k,
+        dering: bicubic,
     }
 }

@@ -44,7 +44,7 @@ fn merge_exact(shape: &ShapeParams) -> (Plane, Plane) {
         .iter()
         .map(|(y, to_cur, _)| {
             let mut r = Plane::new(88, 72);
-            residuals(y, to_cur, &cur, &mut r);
+            residuals(y, to_cur, &base, g, &mut r);
             r
         })
         .collect();

@@ -12,13 +12,14 @@
 //! 2. a base estimate: the current frame interpolated on the model's grid
 //!    (Lanczos-3 centred, bicubic on the decimation grid);
 //! 3. the merge ([`regress`]): every LR sample of the three frames,
-//!    compared with the base where the flow puts it, and the previous
+//!    compared with the base where the flow puts it on the HR grid, and the previous
 //!    merged frame warped onto this one (dynamic SR), enter one
 //!    normalised kernel regression of corrections to the base, with
 //!    footprints shaped by the current frame's local structure
 //!    ([`shape`]) and weighted by the flow confidence;
 //! 4. one correction ([`restore`]): a fixed Wiener restoration filter of
-//!    the model's blur (none under decimation).
+//!    the model's blur (none under decimation), de-ringed under the
+//!    bicubic model (clamped to the merged plane's 3 x 3 range).
 //!
 //! Chroma is Lanczos-3 on the model's grid. The state kept between frames
 //! is the previous merged luma and the flows of the next pair.
@@ -65,6 +66,9 @@ pub struct Params {
     pub restore_radius: usize,
     /// Its noise-to-signal ratio.
     pub restore_k: f32,
+    /// Clamp the restored pixels to the merged plane's local range
+    /// ([`restore`]).
+    pub dering: bool,
 }
 
 /// The measured motion between consecutive frames `a` and `b`: the flows
@@ -117,7 +121,7 @@ impl Realtime {
             next_link: None,
             ahead_pair: None,
             prev_z: None,
-            restore: Restore::new(taps),
+            restore: Restore::new(taps, p.dering),
             merger: Merger::default(),
             times: StageTimes::default(),
         }
@@ -238,7 +242,7 @@ impl Realtime {
             .iter()
             .map(|m| {
                 let mut r = Plane::new(lw, lh);
-                regress::residuals(m.frame.luma(), m.to_cur, cur.luma(), &mut r);
+                regress::residuals(m.frame.luma(), m.to_cur, &base, g, &mut r);
                 r
             })
             .collect();

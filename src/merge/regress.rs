@@ -44,6 +44,16 @@ impl Geometry {
     pub fn lr_of_hr(self, o: usize) -> f32 {
         self.grid.centre(o, self.scale as f64) as f32
     }
+
+    /// HR coordinate of LR position `x` (the inverse of [`Self::lr_of_hr`]).
+    #[inline]
+    pub fn hr_of_lr(self, x: f32) -> f32 {
+        let s = self.scale as f32;
+        match self.grid {
+            Grid::Centred => (x + 0.5) * s - 0.5,
+            Grid::Dec => x * s,
+        }
+    }
 }
 
 /// One frame's samples as the merge sees them.
@@ -67,12 +77,16 @@ pub struct Prior<'a> {
     pub weight: f32,
 }
 
-/// `r(j) = y(j) - cur(p_j)`: each sample of `y` against the current LR
-/// frame's bicubic interpolant at the position `p_j` the flow `to_cur`
-/// (this frame -> current, on this frame's grid) gives it, into `out`
-/// (the size of `y`). The base is that interpolant on the HR grid, so a
-/// residual is what the base misses at the sample (aliasing, noise).
-pub fn residuals(y: &Plane, to_cur: &Flow, cur: &Plane, out: &mut Plane) {
+/// `r(j) = y(j) - base(P_j)`: each sample of `y` against the HR base
+/// (bicubically) at the HR position `P_j` of the current-frame position
+/// `p_j` the flow `to_cur` (this frame -> current, on this frame's grid)
+/// gives it, into `out` (the size of `y`). A residual is what the base
+/// misses at the sample (aliasing, noise), measured against the plane it
+/// corrects: against the current LR frame's own bicubic interpolant
+/// instead, the difference between that interpolant and the base
+/// (Lanczos-3 under a blur) entered every correction (0.04 to 0.1 dB
+/// lower under `bi`, 0.02 under `bd`, on the tuning clips).
+pub fn residuals(y: &Plane, to_cur: &Flow, base: &Plane, g: Geometry, out: &mut Plane) {
     let w = y.width();
     out.data_mut()
         .par_chunks_mut(w.max(1))
@@ -80,7 +94,8 @@ pub fn residuals(y: &Plane, to_cur: &Flow, cur: &Plane, out: &mut Plane) {
         .for_each(|(j, row)| {
             let (yr, ur, vr) = (y.row(j), to_cur.u.row(j), to_cur.v.row(j));
             for (i, o) in row.iter_mut().enumerate() {
-                *o = yr[i] - sample_bicubic(cur, i as f32 + ur[i], j as f32 + vr[i]);
+                let (x, y) = (g.hr_of_lr(i as f32 + ur[i]), g.hr_of_lr(j as f32 + vr[i]));
+                *o = yr[i] - sample_bicubic(base, x, y);
             }
         });
 }

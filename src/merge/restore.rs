@@ -8,8 +8,17 @@
 //! frequency grid, transformed back, truncated to `2 radius + 1` taps under
 //! a Hann window and normalised to unit DC gain. Applying it is two
 //! passes of a few taps per pixel; no transform per frame.
+//!
+//! A linear inverse rings at edges (its taps alternate in sign), which
+//! holds its gain down: the stronger the filter, the larger the
+//! overshoot. With *de-ringing* the restored pixel is clamped to the range
+//! of the merged plane over the 3 x 3 pixels around it, the one non-linear
+//! step: no overshoot past what the merge saw nearby, so a stronger
+//! filter pays (see [`crate::presets::realtime`] for the figures).
 
 use std::f64::consts::PI;
+
+use rayon::prelude::*;
 
 use crate::frame::Plane;
 use crate::ops::blur::separable;
@@ -54,14 +63,16 @@ pub fn inverse_taps(h: &[f32], radius: usize, k: f64) -> Vec<f32> {
     taps.iter().map(|&t| t as f32).collect()
 }
 
-/// A plane filtered by `taps` along both axes, edges clamped.
+/// A plane filtered by `taps` along both axes, edges clamped, and
+/// optionally de-ringed (module docs).
 pub struct Restore {
     taps: Vec<f32>,
+    dering: bool,
 }
 
 impl Restore {
-    pub fn new(taps: Vec<f32>) -> Self {
-        Restore { taps }
+    pub fn new(taps: Vec<f32>, dering: bool) -> Self {
+        Restore { taps, dering }
     }
 
     /// True if the filter is the identity.
@@ -71,10 +82,47 @@ impl Restore {
 
     pub fn apply(&self, p: &Plane) -> Plane {
         if self.is_identity() {
+            // (De-ringing the identity changes nothing.)
             return p.clone();
         }
-        separable(p, &self.taps)
+        let mut out = separable(p, &self.taps);
+        if self.dering {
+            clamp_to_local_range(&mut out, p);
+        }
+        out
     }
+}
+
+/// Each pixel of `out` clamped to the least and greatest of `z` over the
+/// 3 x 3 pixels around it (rows and columns past the edge left out);
+/// `out` and `z` have one size.
+pub fn clamp_to_local_range(out: &mut Plane, z: &Plane) {
+    let (w, h) = (z.width(), z.height());
+    debug_assert_eq!((out.width(), out.height()), (w, h));
+    if w == 0 || h == 0 {
+        return;
+    }
+    out.data_mut().par_chunks_mut(w).enumerate().for_each_init(
+        || (vec![0f32; w], vec![0f32; w]),
+        |(lo, hi), (y, row)| {
+            // Column ranges over the rows around y, then along the row.
+            let rows = y.saturating_sub(1)..(y + 2).min(h);
+            lo.copy_from_slice(z.row(y));
+            hi.copy_from_slice(z.row(y));
+            for r in rows.map(|r| z.row(r)) {
+                for ((l, u), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(r) {
+                    *l = l.min(v);
+                    *u = u.max(v);
+                }
+            }
+            for (x, o) in row.iter_mut().enumerate() {
+                let span = x.saturating_sub(1)..(x + 2).min(w);
+                let a = lo[span.clone()].iter().fold(f32::MAX, |m, &v| m.min(v));
+                let b = hi[span].iter().fold(f32::MIN, |m, &v| m.max(v));
+                *o = o.clamp(a, b);
+            }
+        },
+    );
 }
 
 #[cfg(test)]
@@ -115,8 +163,58 @@ mod tests {
     #[test]
     fn no_blur_is_the_identity_and_constants_stay() {
         assert_eq!(inverse_taps(&psf(Blur::None, 2), 4, 0.01), vec![1.0]);
-        let r = Restore::new(inverse_taps(&psf(Blur::Bicubic, 2), 4, 0.01));
-        let p = Plane::filled(9, 5, 7.0);
-        assert!(r.apply(&p).data().iter().all(|v| (v - 7.0).abs() < 1e-4));
+        for dering in [false, true] {
+            let r = Restore::new(inverse_taps(&psf(Blur::Bicubic, 2), 4, 0.01), dering);
+            let p = Plane::filled(9, 5, 7.0);
+            assert!(r.apply(&p).data().iter().all(|v| (v - 7.0).abs() < 1e-4));
+        }
+    }
+
+    #[test]
+    fn the_clamp_is_the_3x3_range_and_removes_the_overshoot_at_an_edge() {
+        // Against a direct reference, on sizes down to one pixel.
+        let mut seed = 7u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for (w, h) in [(1, 1), (1, 5), (6, 1), (2, 2), (17, 9)] {
+            let z = Plane::from_vec(w, h, (0..w * h).map(|_| rnd()).collect());
+            let v = Plane::from_vec(w, h, (0..w * h).map(|_| 2.0 * rnd() - 0.5).collect());
+            let mut out = v.clone();
+            clamp_to_local_range(&mut out, &z);
+            for y in 0..h {
+                for x in 0..w {
+                    let (mut a, mut b) = (f32::MAX, f32::MIN);
+                    for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                        for xx in x.saturating_sub(1)..(x + 2).min(w) {
+                            a = a.min(z.get(xx, yy));
+                            b = b.max(z.get(xx, yy));
+                        }
+                    }
+                    assert_eq!(out.get(x, y), v.get(x, y).clamp(a, b), "{w}x{h} at {x},{y}");
+                }
+            }
+        }
+        // A step blurred by a positive kernel: the linear restoration
+        // overshoots both sides, the de-ringed one stays within the
+        // step's levels.
+        let step = Plane::from_fn(24, 4, |x, _| if x < 12 { 0.2 } else { 0.8 });
+        let h = psf(Blur::Gaussian(1.0), 2);
+        let blurred = separable(&step, &h);
+        let taps = inverse_taps(&h, 4, 0.01);
+        let linear = Restore::new(taps.clone(), false).apply(&blurred);
+        let dering = Restore::new(taps, true).apply(&blurred);
+        let range = |p: &Plane| {
+            let d = p.data();
+            (
+                d.iter().fold(1.0f32, |m, &v| m.min(v)),
+                d.iter().fold(0.0f32, |m, &v| m.max(v)),
+            )
+        };
+        let (lo, hi) = range(&linear);
+        assert!(lo < 0.19 && hi > 0.81, "the linear filter rings: {lo} {hi}");
+        let (lo, hi) = range(&dering);
+        assert!(lo >= 0.2 - 1e-6 && hi <= 0.8 + 1e-6, "{lo} {hi}");
     }
 }
