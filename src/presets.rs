@@ -171,9 +171,13 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
 ///
 /// Under `dec` and `bd` (decimation: aliasing survives) the neighbours
 /// carry what the base lacks: a floor of 0.2 (0.05: -0.05 dB under `dec`;
-/// 1: -0.10), the dynamic prior at 0.5 (+0.13 dB over none under `dec`,
-/// +0.11 over 1), the Wiener ratio 0.05 (0.02: -0.12, 0.1: -0.06 dB) and
-/// no de-ringing (under `bd` with it -0.19 dB at 0.05, -0.41 at 0.02).
+/// 1: -0.10), the Wiener ratio 0.05 (0.02: -0.12, 0.1: -0.06 dB) and no
+/// de-ringing (under `bd` with it -0.19 dB at 0.05, -0.41 at 0.02). The
+/// dynamic prior at 0.25, the strongest that keeps every tuning clip at
+/// or above bicubic on the decimation grid under `dec` (with the own
+/// samples kept, mean +0.45 dB, the least +0.008; 0.35: +0.47, least
+/// +0.004; 0.5: +0.48 but dog -0.010; 1: +0.45, three clips below;
+/// none: +0.28); under `bd` 0.25 gave +0.92 dB over Lanczos, 0.5 +0.90.
 ///
 /// The base is Lanczos-3 on the centred grid (bicubic: -0.06 dB on five
 /// tuning clips) and bicubic on the decimation grid.
@@ -182,7 +186,7 @@ pub fn realtime(scale: usize, blur: Blur, t: &Tuning) -> merge::Params {
     let (floor, dynamic, restore_k) = if bicubic {
         (1.5, 0.0, 0.02)
     } else {
-        (0.2, 0.5, 0.05)
+        (0.2, 0.25, 0.05)
     };
     merge::Params {
         scale,

@@ -12,7 +12,9 @@
 //! where `w_i` is the sample's kernel weight ([`super::shape`]) times its
 //! flow confidence, `r_p` the previous merged frame warped onto this one
 //! minus the base (the dynamic prior) with weight `w_p`, and `w_0` a
-//! floor that keeps a pixel no sample reaches at the base. Regressing
+//! floor that keeps a pixel no sample reaches at the base (on the
+//! decimation grid the pixels under the current frame's own samples keep
+//! it exactly: [`Merger`]). Regressing
 //! residuals rather than values lets the kernels be narrow (they only
 //! carry what the base lacks), so the merge is exact where a sample falls
 //! on an HR pixel and never further from the base than its samples say.
@@ -108,8 +110,15 @@ pub fn residuals(y: &Plane, to_cur: &Flow, base: &Plane, g: Geometry, out: &mut 
 /// smooth on this scale), and each HR pixel gathers the 2 x 2 samples
 /// around its position in each neighbour. The current frame's own samples
 /// (the 3 x 3 around the cell) enter with zero residual: the base
-/// interpolates them, so they only hold the pixels near them to it. The
-/// previous merged plane is read bicubically where the flow puts the pixel.
+/// interpolates them, so they only hold the pixels near them to it. On
+/// the decimation grid an own sample *is* the HR pixel it falls on (the
+/// model has no blur and no noise), so those pixels keep the base, which
+/// equals the sample: merging the neighbours' samples and the prior into
+/// them as well only averaged temporal noise and misregistration in
+/// (`dec`, mean over bicubic on the decimation grid: +0.54 -> +0.59 dB on
+/// the shared clips, +0.42 -> +0.48 on the tuning clips, no clip lower).
+/// The previous merged plane is read bicubically where the flow puts the
+/// pixel.
 ///
 /// Each source is first copied into a padded table of (residual x weight,
 /// weight) pairs with a border of zero-weight samples, and the prior into
@@ -176,6 +185,7 @@ impl Merger {
             offs: &offs,
             groups: &groups,
             floor,
+            pin: g.grid == Grid::Dec,
         };
         out.data_mut()
             .par_chunks_mut(hw * s)
@@ -196,6 +206,8 @@ struct Cells<'a> {
     offs: &'a [f32],
     groups: &'a [PhaseGroup<'a>],
     floor: f32,
+    /// Keep phase 0 at the base (the decimation grid).
+    pin: bool,
 }
 
 /// Up to [`LANES`] phases merged side by side: their indices
@@ -317,6 +329,13 @@ impl Cells<'_> {
             let orow = &mut rows[py * hw..(py + 1) * hw];
             for px in 0..s {
                 let ph = py * s + px;
+                if ph == 0 && self.pin {
+                    // The own sample itself (see `Merger`).
+                    for i in 0..lw {
+                        orow[i * s] = brow[i * s];
+                    }
+                    continue;
+                }
                 let num = &mut buf.num[ph * lw..(ph + 1) * lw];
                 let den = &mut buf.den[ph * lw..(ph + 1) * lw];
                 if let Some((_, z)) = self.prior {
@@ -547,6 +566,9 @@ mod tests {
             (1.0 - t).max(0.0).powi(2)
         };
         Plane::from_fn(base.width(), base.height(), |xh, yh| {
+            if g.grid == Grid::Dec && xh % s == 0 && yh % s == 0 {
+                return base.get(xh, yh);
+            }
             let (i, j) = (xh / s, yh / s);
             let (ox, oy) = (g.lr_of_hr(xh % s), g.lr_of_hr(yh % s));
             let q = shapes.at(i, j);
@@ -695,9 +717,10 @@ mod tests {
     }
 
     #[test]
-    fn a_sample_on_a_pixel_sets_it() {
+    fn a_sample_on_an_own_sample_leaves_it_and_moves_its_neighbours() {
         // One LR sample of residual 10 exactly on HR pixel (2, 2) under
-        // dec: that pixel moves by 10 w / (w + floor), its neighbours less.
+        // dec: that pixel is the current frame's own sample and keeps the
+        // base; the pixels beside it move towards the sample.
         let base = Plane::filled(8, 8, 5.0);
         let mut r = Plane::new(4, 4);
         r.set(1, 1, 10.0);
@@ -713,8 +736,6 @@ mod tests {
             flow: &still,
         };
         let mut out = Plane::new(8, 8);
-        // The current frame's own samples hold the base too: at (2, 2)
-        // its sample is on the pixel (weight 1 against the neighbour's 1).
         Merger::default().run(
             &base,
             &[src],
@@ -724,8 +745,17 @@ mod tests {
             1e-4,
             &mut out,
         );
-        assert!((out.get(2, 2) - 10.0).abs() < 1e-2, "{}", out.get(2, 2));
-        assert!(out.get(3, 2) > 5.0 && out.get(3, 2) < 15.0);
+        assert_eq!(out.get(2, 2), 5.0);
+        assert!(
+            out.get(3, 2) > 6.0 && out.get(3, 2) < 15.0,
+            "{}",
+            out.get(3, 2)
+        );
+        assert!(
+            out.get(2, 3) > 6.0 && out.get(2, 3) < 15.0,
+            "{}",
+            out.get(2, 3)
+        );
         assert_eq!(out.get(6, 6), 5.0);
     }
 }
