@@ -177,7 +177,9 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
 /// or above bicubic on the decimation grid under `dec` (with the own
 /// samples kept, mean +0.45 dB, the least +0.008; 0.35: +0.47, least
 /// +0.004; 0.5: +0.48 but dog -0.010; 1: +0.45, three clips below;
-/// none: +0.28); under `bd` 0.25 gave +0.92 dB over Lanczos, 0.5 +0.90.
+/// none: +0.28; these with the residuals read bicubically, bilinearly at
+/// 0.25: +0.46, least +0.005); under `bd` 0.25 gave +0.92 dB over
+/// Lanczos, 0.5 +0.90.
 ///
 /// The base is Lanczos-3 on the centred grid (bicubic: -0.06 dB on five
 /// tuning clips) and bicubic on the decimation grid.

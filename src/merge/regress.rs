@@ -31,7 +31,7 @@ use crate::flow::Flow;
 use crate::frame::Plane;
 use crate::interp::Grid;
 use crate::ops::kernel::keys4;
-use crate::ops::sample::sample_bicubic;
+use crate::ops::sample::sample_bilinear;
 
 /// Where LR and HR samples sit relative to each other.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,15 +79,19 @@ pub struct Prior<'a> {
     pub weight: f32,
 }
 
-/// `r(j) = y(j) - base(P_j)`: each sample of `y` against the HR base
-/// (bicubically) at the HR position `P_j` of the current-frame position
-/// `p_j` the flow `to_cur` (this frame -> current, on this frame's grid)
-/// gives it, into `out` (the size of `y`). A residual is what the base
-/// misses at the sample (aliasing, noise), measured against the plane it
-/// corrects: against the current LR frame's own bicubic interpolant
-/// instead, the difference between that interpolant and the base
-/// (Lanczos-3 under a blur) entered every correction (0.04 to 0.1 dB
-/// lower under `bi`, 0.02 under `bd`, on the tuning clips).
+/// `r(j) = y(j) - base(P_j)`: each sample of `y` against the HR base at
+/// the HR position `P_j` of the current-frame position `p_j` the flow
+/// `to_cur` (this frame -> current, on this frame's grid) gives it, into
+/// `out` (the size of `y`). A residual is what the base misses at the
+/// sample (aliasing, noise), measured against the plane it corrects:
+/// against the current LR frame's own bicubic interpolant instead, the
+/// difference between that interpolant and the base (Lanczos-3 under a
+/// blur) entered every correction (0.04 to 0.1 dB lower under `bi`, 0.02
+/// under `bd`, on the tuning clips). The base is read bilinearly: it is
+/// already an interpolant at twice the rate, and reading it bicubically
+/// took twice as long (6.7 against 3.2 ms at 640x480, one thread) for no
+/// gain (tuning clips `bi` 0.690 dB over
+/// Lanczos either way, `dec` 0.458 bilinear against 0.450).
 pub fn residuals(y: &Plane, to_cur: &Flow, base: &Plane, g: Geometry, out: &mut Plane) {
     let w = y.width();
     out.data_mut()
@@ -97,7 +101,7 @@ pub fn residuals(y: &Plane, to_cur: &Flow, base: &Plane, g: Geometry, out: &mut 
             let (yr, ur, vr) = (y.row(j), to_cur.u.row(j), to_cur.v.row(j));
             for (i, o) in row.iter_mut().enumerate() {
                 let (x, y) = (g.hr_of_lr(i as f32 + ur[i]), g.hr_of_lr(j as f32 + vr[i]));
-                *o = yr[i] - sample_bicubic(base, x, y);
+                *o = yr[i] - sample_bilinear(base, x, y);
             }
         });
 }
@@ -115,8 +119,9 @@ pub fn residuals(y: &Plane, to_cur: &Flow, base: &Plane, g: Geometry, out: &mut 
 /// model has no blur and no noise), so those pixels keep the base, which
 /// equals the sample: merging the neighbours' samples and the prior into
 /// them as well only averaged temporal noise and misregistration in
-/// (`dec`, mean over bicubic on the decimation grid: +0.54 -> +0.59 dB on
-/// the shared clips, +0.42 -> +0.48 on the tuning clips, no clip lower).
+/// (`dec`, mean over bicubic on the decimation grid with the prior at
+/// 0.5: +0.54 -> +0.59 dB on the shared clips, +0.42 -> +0.48 on the
+/// tuning clips, no clip lower).
 /// The previous merged plane is read bicubically where the flow puts the
 /// pixel.
 ///
