@@ -53,21 +53,21 @@ impl Shapes {
     pub fn of(luma: &Plane, p: &ShapeParams) -> Self {
         let (w, h) = (luma.width(), luma.height());
         let (gx, gy) = gradient(luma);
-        let prod = |f: &dyn Fn(f32, f32) -> f32| {
-            Plane::from_vec(
-                w,
-                h,
-                gx.data()
-                    .iter()
-                    .zip(gy.data())
-                    .map(|(&a, &b)| f(a, b))
-                    .collect(),
-            )
-        };
-        // The structure tensor, averaged over about a patch.
-        let jxx = gaussian_blur(&prod(&|a, _| a * a), 1.0);
-        let jxy = gaussian_blur(&prod(&|a, b| a * b), 1.0);
-        let jyy = gaussian_blur(&prod(&|_, b| b * b), 1.0);
+        // The structure tensor's three products in one pass, then each
+        // averaged over about a patch.
+        let n = w * h;
+        let (mut xx, mut xy, mut yy) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        );
+        for (&a, &b) in gx.data().iter().zip(gy.data()) {
+            xx.push(a * a);
+            xy.push(a * b);
+            yy.push(b * b);
+        }
+        let blur = |v: Vec<f32>| gaussian_blur(&Plane::from_vec(w, h, v), 1.0);
+        let (jxx, jxy, jyy) = (blur(xx), blur(xy), blur(yy));
         let mut q = vec![[0f32; 3]; w * h];
         q.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
             let (rxx, rxy, ryy) = (jxx.row(y), jxy.row(y), jyy.row(y));
