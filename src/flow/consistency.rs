@@ -29,8 +29,8 @@ pub fn confidence_photometric(
     confidence_with(fwd, bwd, sigma, Some((a, b, sigma_ph)))
 }
 
-/// Both confidences in one pass over the rows, in parallel (each pixel's
-/// value is the same product as computing them one after the other).
+/// Both confidences in one pass over the rows, in parallel, their product
+/// taken as one exponential of the summed exponents (one `exp` a pixel).
 fn confidence_with(
     fwd: &Flow,
     bwd: &Flow,
@@ -51,19 +51,19 @@ fn confidence_with(
                 let (tx, ty) = (x as f32 + u, y as f32 + v);
                 // The three planes sampled at the target share one cell.
                 let cell = BilinearCell::new(w, h, tx, ty);
-                let mut conf =
-                    if tx < -0.5 || ty < -0.5 || tx > w as f32 - 0.5 || ty > h as f32 - 0.5 {
-                        0.0
-                    } else {
-                        let eu = u + cell.sample(&bwd.u);
-                        let ev = v + cell.sample(&bwd.v);
-                        (-(eu * eu + ev * ev) * k).exp()
-                    };
-                if let Some((a, b, kp)) = photo {
-                    let r = a.row(y)[x] - cell.sample(b);
-                    conf *= (-r * r * kp).exp();
-                }
-                *o = conf;
+                *o = if tx < -0.5 || ty < -0.5 || tx > w as f32 - 0.5 || ty > h as f32 - 0.5 {
+                    0.0
+                } else {
+                    let eu = u + cell.sample(&bwd.u);
+                    let ev = v + cell.sample(&bwd.v);
+                    // exp(-a) exp(-b) as one exp(-(a + b)).
+                    let mut e = (eu * eu + ev * ev) * k;
+                    if let Some((a, b, kp)) = photo {
+                        let r = a.row(y)[x] - cell.sample(b);
+                        e += r * r * kp;
+                    }
+                    (-e).exp()
+                };
             }
         });
     c
