@@ -25,7 +25,7 @@
 //! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation), its adjoint and PSF |
 //! | [`ops`] | plane operations shared by the above: kernels, resampling tables, blur, gradients, sampling, warps |
 //! | [`reconstruct`] | multi-frame SR: motion (flows, confidences, cuts, re-registration), assembly of each plane's problem, fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
-//! | [`merge`] | the real-time tier: one-pass kernel-regression merge of the window (footprints from the local structure, residuals against the interpolated frame, the dynamic prior), a fixed Wiener restoration |
+//! | [`merge`] | the real-time tier: one-pass kernel-regression merge of the window (footprints from the local structure, residuals against the interpolated HR base, the dynamic prior), a fixed Wiener restoration de-ringed under the bicubic model |
 //! | [`window`] | the previous/current/next window state machine, repeated frames |
 //! | [`strategy`] | the `Reconstruct` trait (how a window becomes an HR frame) and `SingleFrame` |
 //! | [`presets`] | every preset and tuned constant, with the measurement that chose it |

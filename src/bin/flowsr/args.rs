@@ -372,7 +372,8 @@ pub struct SrArgs {
     #[arg(long, value_name = "DELTA", value_parser = parse_weight)]
     pub robust: Option<f32>,
     /// Weight of the dynamic-SR prior (the previous HR output warped onto
-    /// the current frame); 0 turns it off. Default 0.05 (0.25 with --blur none).
+    /// the current frame); 0 turns it off. Default 0.05 (0.25 with --blur
+    /// none); realtime: 0 under --blur bicubic, 0.25 under the others.
     #[arg(long, value_name = "WEIGHT", value_parser = parse_weight)]
     pub dynamic: Option<f32>,
     /// Use only the current LR frame in the data term (single-frame
