@@ -34,7 +34,9 @@ use crate::io::Sink;
 /// default. Measured on carphone (x2, frames 30-39 of a run started `W`
 /// frames early, against a single run): the first frame reaches 55 dB at
 /// W = 1, 62 at 2, 72 (balanced) / 76 (realtime) at 4, 84 / identical at
-/// 8. Eight frames are a few percent of a shard of a few hundred.
+/// 8 (realtime before its prior was dropped under `bi`; now it keeps no
+/// state there). Eight frames are a few percent of a shard of a few
+/// hundred.
 pub const DEFAULT_WARM_UP: u64 = 8;
 
 /// Version of the plan file format ([`Plan::to_json`]).
