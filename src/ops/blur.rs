@@ -35,15 +35,10 @@ pub fn separable(p: &Plane, k: &[f32]) -> Plane {
         .for_each(|(y, row)| {
             let src = p.row(y);
             let ru = r as usize;
-            // Interior: tap by tap across the row (it vectorises), each
-            // output's sum in the same order as at the clamped borders.
+            // Interior: no clamps, each output's sum in the same order as
+            // at the clamped borders.
             if w > 2 * ru {
-                let inner = &mut row[ru..w - ru];
-                for (j, &kv) in k.iter().enumerate() {
-                    for (o, &sv) in inner.iter_mut().zip(&src[j..j + w - 2 * ru]) {
-                        *o += kv * sv;
-                    }
-                }
+                taps_into(&mut row[ru..w - ru], k, |j| &src[j..]);
             }
             let borders = if w > 2 * ru {
                 (0..ru).chain(w - ru..w)
@@ -64,14 +59,40 @@ pub fn separable(p: &Plane, k: &[f32]) -> Plane {
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(y, row)| {
-            for (j, &kv) in k.iter().enumerate() {
-                let yy = (y as isize + j as isize - r).clamp(0, h as isize - 1) as usize;
-                for (o, &s) in row.iter_mut().zip(tmp.row(yy)) {
-                    *o += kv * s;
-                }
-            }
+            taps_into(row, k, |j| {
+                tmp.row((y as isize + j as isize - r).clamp(0, h as isize - 1) as usize)
+            })
         });
     out
+}
+
+/// `out[x] = sum_j k[j] src(j)[x]`, the taps in order from a zero sum,
+/// eight outputs at a time held in registers across the taps (one store
+/// per output rather than one per tap; the compiler vectorises the
+/// eight lanes). `src(j)` is at least as long as `out`.
+#[inline]
+fn taps_into<'a>(out: &mut [f32], k: &[f32], src: impl Fn(usize) -> &'a [f32]) {
+    const L: usize = 8;
+    let x0 = out.len() / L * L;
+    let mut chunks = out.chunks_exact_mut(L);
+    for (c, o) in chunks.by_ref().enumerate() {
+        let x0 = c * L;
+        let mut acc = [0f32; L];
+        for (j, &kv) in k.iter().enumerate() {
+            let s: &[f32; L] = src(j)[x0..x0 + L].try_into().expect("L samples");
+            for l in 0..L {
+                acc[l] += kv * s[l];
+            }
+        }
+        o.copy_from_slice(&acc);
+    }
+    for (x, o) in (x0..).zip(chunks.into_remainder()) {
+        let mut acc = 0.0;
+        for (j, &kv) in k.iter().enumerate() {
+            acc += kv * src(j)[x];
+        }
+        *o = acc;
+    }
 }
 
 #[cfg(test)]
