@@ -167,7 +167,10 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
 /// the merge its slowest gather), +0.62 dB with the HR residuals;
 /// de-ringing then pays for a Wiener ratio of 0.02 (0.01: -0.05, 0.05:
 /// -0.06 dB; without de-ringing 0.02 lost 0.09 dB to 0.05): +0.69, every
-/// tuning clip above Lanczos by 0.42 dB or more.
+/// tuning clip above Lanczos by 0.42 dB or more. The filter keeps 4 taps
+/// each side (2: -0.26 dB, 3: -0.19, 6: -0.02), and the flow its
+/// operating point (finest level 2: -0.06 dB, 4 iterations: -0.04,
+/// patches every 8 pixels: -0.03).
 ///
 /// Under `dec` and `bd` (decimation: aliasing survives) the neighbours
 /// carry what the base lacks: a floor of 0.2 (0.05: -0.05 dB under `dec`;
