@@ -29,6 +29,8 @@ pub mod restore;
 pub mod shape;
 
 use std::sync::Arc;
+
+use rayon::prelude::*;
 use std::time::Instant;
 
 use crate::error::Result;
@@ -107,6 +109,9 @@ pub struct Realtime {
     ahead_pair: Option<Pair>,
     /// The previous merged luma (before restoration).
     prev_z: Option<Plane>,
+    /// The plane before it, whose memory the next merge writes into (a
+    /// video's frames have one size: no fresh plane per frame).
+    spare_z: Option<Plane>,
     restore: Restore,
     merger: Merger,
     times: StageTimes,
@@ -121,6 +126,7 @@ impl Realtime {
             next_link: None,
             ahead_pair: None,
             prev_z: None,
+            spare_z: None,
             restore: Restore::new(taps, p.dering),
             merger: Merger::default(),
             times: StageTimes::default(),
@@ -264,23 +270,24 @@ impl Realtime {
             }),
             _ => None,
         };
-        let mut z = Plane::new(hw, hh);
+        let mut z = match self.spare_z.take() {
+            Some(z) if (z.width(), z.height()) == (hw, hh) => z,
+            _ => Plane::new(hw, hh),
+        };
         self.merger
             .run(&base, &sources, prior.as_ref(), &shapes, g, p.floor, &mut z);
 
         // 4. The correction, then chroma.
         let t2 = Instant::now();
         let mut luma = self.restore.apply(&z);
-        luma.data_mut()
-            .iter_mut()
-            .for_each(|v| *v = v.clamp(0.0, max));
-        self.prev_z = Some(z);
+        clamp_codes(&mut luma, max);
+        self.spare_z = self.prev_z.replace(z);
         self.next_link = next_link;
         let mut planes = vec![luma];
         let sizes = cur.format.plane_sizes(hw, hh);
         for (pi, &(cw, ch)) in sizes.iter().enumerate().skip(1) {
             let mut c = resize_plane(&cur.planes[pi], s, cw, ch, Method::Lanczos3, grid);
-            c.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
+            clamp_codes(&mut c, max);
             planes.push(c);
         }
         let t3 = Instant::now();
@@ -295,6 +302,13 @@ impl Realtime {
             meta: cur.meta,
         })
     }
+}
+
+/// Every sample of `p` clamped to the code range `[0, max]`, in parallel.
+fn clamp_codes(p: &mut Plane, max: f32) {
+    p.data_mut()
+        .par_chunks_mut(1 << 14)
+        .for_each(|c| c.iter_mut().for_each(|v| *v = v.clamp(0.0, max)));
 }
 
 impl Reconstruct for Realtime {
