@@ -12,8 +12,8 @@
 //! 2. a base estimate: the current frame interpolated on the model's grid
 //!    (Lanczos-3 centred, bicubic on the decimation grid);
 //! 3. the merge ([`regress`]): every LR sample of the three frames,
-//!    compared with the base where the flow puts it on the HR grid, and the previous
-//!    merged frame warped onto this one (dynamic SR), enter one
+//!    compared with the base where the flow puts it on the HR grid, and
+//!    the previous merged frame warped onto this one (dynamic SR), enter one
 //!    normalised kernel regression of corrections to the base, with
 //!    footprints shaped by the current frame's local structure
 //!    ([`shape`]) and weighted by the flow confidence;
@@ -29,9 +29,9 @@ pub mod restore;
 pub mod shape;
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use rayon::prelude::*;
-use std::time::Instant;
 
 use crate::error::Result;
 use crate::flow::{self, Flow, Solver, consistency, dis};
