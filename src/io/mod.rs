@@ -318,6 +318,15 @@ fn named_files(
     }
 }
 
+/// Removes a failed run's output at `path` if it is a regular file; a
+/// device or pipe (`/dev/full`, `-`) is never removed. Errors are ignored:
+/// the run has failed already and says why.
+pub fn remove_failed_output(path: &str) {
+    if std::fs::symlink_metadata(path).is_ok_and(|m| m.is_file()) {
+        let _ = std::fs::remove_file(path);
+    }
+}
+
 /// Refuses an output that would write over any file the input reads,
 /// compared by identity (a hard link, a symbolic link or another spelling
 /// of the same path is the same file), for every file an image pattern

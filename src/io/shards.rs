@@ -47,7 +47,7 @@ fn video_index(path: &str) -> Result<InputIndex> {
 
 #[cfg(not(feature = "ffmpeg"))]
 fn video_index(path: &str) -> Result<InputIndex> {
-    super::open_source(path, Limits::default()).map(|_| InputIndex::default())
+    Err(super::needs_ffmpeg(path))
 }
 
 /// Frames (and, for video files, copied packets) a join wrote.
@@ -110,7 +110,7 @@ fn join_video(
     _output: &str,
     _original: Option<&str>,
 ) -> Result<Joined> {
-    super::open_source(&shards[0], Limits::default()).map(|_| Joined::default())
+    Err(super::needs_ffmpeg(&shards[0]))
 }
 
 fn join_y4m(plan: &Plan, shards: &[String], output: &str, limits: Limits) -> Result<Joined> {
@@ -167,11 +167,8 @@ fn join_y4m(plan: &Plan, shards: &[String], output: &str, limits: Limits) -> Res
         sink.finish()?;
         Ok(Joined { frames, copied: 0 })
     })();
-    if result.is_err()
-        && output != "-"
-        && std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file())
-    {
-        let _ = std::fs::remove_file(output);
+    if result.is_err() && output != "-" {
+        super::remove_failed_output(output);
     }
     result
 }

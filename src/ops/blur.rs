@@ -58,10 +58,15 @@ pub fn separable(p: &Plane, k: &[f32]) -> Plane {
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
-        .for_each(|(y, row)| {
-            taps_into(row, k, |j| {
-                tmp.row((y as isize + j as isize - r).clamp(0, h as isize - 1) as usize)
-            })
+        .for_each_init(Vec::new, |rows, (y, row)| {
+            // The tap rows, edges clamped, found once per output row.
+            rows.clear();
+            rows.extend(
+                (0..k.len()).map(|j| {
+                    tmp.row((y as isize + j as isize - r).clamp(0, h as isize - 1) as usize)
+                }),
+            );
+            taps_into(row, k, |j| rows[j])
         });
     out
 }

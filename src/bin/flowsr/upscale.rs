@@ -203,9 +203,8 @@ fn exit_stopped(frames: u64, output: &str) -> ! {
 /// are kept: they are a valid stream of the frames done. Only a regular
 /// file is removed, never a device such as /dev/full.
 fn remove_if_empty(output: &str, frames_written: u64) {
-    let regular = std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file());
     let kind = io::kind_of(output).ok();
-    if frames_written == 0 && regular && matches!(kind, Some(io::Kind::Y4m | io::Kind::Video)) {
-        let _ = std::fs::remove_file(output);
+    if frames_written == 0 && matches!(kind, Some(io::Kind::Y4m | io::Kind::Video)) {
+        io::remove_failed_output(output);
     }
 }

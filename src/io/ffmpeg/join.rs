@@ -170,6 +170,8 @@ pub fn join(
     original: Option<&str>,
 ) -> Result<Joined> {
     init()?;
+    let (n, d) = plan.frame_rate.unwrap_or((25, 1));
+    let rate = ff::Rational::new(n as i32, d as i32);
     // Frame numbers as times: the plan's pts, or the frame rate's ticks.
     let (start_tb, starts): (ff::Rational, Vec<i64>) = match plan.time_base {
         Some((n, d)) if plan.shards.iter().all(|s| s.start_pts.is_some()) => (
@@ -179,16 +181,11 @@ pub fn join(
                 .map(|s| s.start_pts.unwrap_or(0))
                 .collect(),
         ),
-        _ => {
-            let (n, d) = plan.frame_rate.unwrap_or((25, 1));
-            (
-                ff::Rational::new(d as i32, n as i32),
-                plan.shards.iter().map(|s| s.start as i64).collect(),
-            )
-        }
+        _ => (
+            rate.invert(),
+            plan.shards.iter().map(|s| s.start as i64).collect(),
+        ),
     };
-    let (n, d) = plan.frame_rate.unwrap_or((25, 1));
-    let rate = ff::Rational::new(n as i32, d as i32);
     let mut parts = Vec::with_capacity(shards.len());
     let mut first: Option<Format> = None;
     for ((path, shard), &start) in shards.iter().zip(&plan.shards).zip(&starts) {
@@ -213,8 +210,8 @@ pub fn join(
     })?;
     let result = write_all(&mut octx, output, &mut parts, source.as_mut());
     drop(octx);
-    if result.is_err() && std::fs::symlink_metadata(output).is_ok_and(|m| m.is_file()) {
-        let _ = std::fs::remove_file(output);
+    if result.is_err() {
+        crate::io::remove_failed_output(output);
     }
     result
 }

@@ -494,9 +494,7 @@ impl FfmpegSink {
             Err(e) => {
                 // Close the file, then remove it: it holds no video.
                 drop(octx);
-                if std::fs::symlink_metadata(path).is_ok_and(|m| m.is_file()) {
-                    let _ = std::fs::remove_file(path);
-                }
+                crate::io::remove_failed_output(path);
                 Err(e)
             }
         }
