@@ -11,12 +11,13 @@
 
 use std::time::Instant;
 
-use crate::engine::{Config, Preset};
+use crate::engine::{Config, FlowChoice, Preset, Tuning};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, Plane, quantize};
 use crate::interp::Method;
 use crate::metrics::{self, FrameScore};
 use crate::observe::{Blur, Observation};
+use crate::strategy::StageTimes;
 
 /// A degradation protocol.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -132,22 +133,113 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
     v
 }
 
+/// The methods of `flowsr eval --sweep`, the seed report's Table 1
+/// widened: every single-frame interpolator on the protocol's own grid
+/// (the centred grid under `bi` and `bd`, the decimation grid under
+/// `dec`), then the multi-frame `preset` with each flow estimator
+/// ([`FlowChoice::sweep`]), named by the estimator. The realtime preset
+/// has its own flow and cannot take another: an error.
+pub fn sweep_entries(scale: usize, protocol: Protocol, preset: Preset) -> Result<Vec<Entry>> {
+    if preset == Preset::Realtime {
+        return Err(Error::InvalidArgument(
+            "--sweep compares flow estimators inside an iterative preset; realtime has \
+             its own flow (use fast, balanced or quality)"
+                .into(),
+        ));
+    }
+    let blur = protocol.blur(scale);
+    let mut v: Vec<Entry> = Method::ALL
+        .iter()
+        .map(|&m| Entry {
+            name: m.name().to_string(),
+            config: Config::new(scale).with_interp(Some(m)).with_blur(blur),
+        })
+        .collect();
+    for flow in FlowChoice::sweep() {
+        v.push(Entry {
+            name: flow.name(),
+            config: Config::new(scale)
+                .with_preset(preset)
+                .with_blur(blur)
+                .with_tuning(Tuning {
+                    flow: Some(flow),
+                    ..Tuning::default()
+                }),
+        });
+    }
+    Ok(v)
+}
+
+/// A sweep's table in the shape of the seed's Table 1: a row per frame
+/// (Y-PSNR, dB), a column per method, then the mean, the SSIM, the
+/// end-to-end fps and the motion stage's fps (frames per second of flow
+/// time; `-` for single-frame methods).
+pub fn sweep_table(rows: &[Row]) -> String {
+    let width = |r: &Row| r.name.len().max(8);
+    let mut s = format!("{:<6}", "frame");
+    for r in rows {
+        s.push_str(&format!(" {:>w$}", r.name, w = width(r)));
+    }
+    s.push('\n');
+    let frames = rows.iter().map(|r| r.frame_psnr.len()).max().unwrap_or(0);
+    for k in 0..frames {
+        s.push_str(&format!("{:<6}", k + 1));
+        for r in rows {
+            match r.frame_psnr.get(k) {
+                Some(p) => s.push_str(&format!(" {:>w$.3}", p, w = width(r))),
+                None => s.push_str(&format!(" {:>w$}", "-", w = width(r))),
+            }
+        }
+        s.push('\n');
+    }
+    let line = |label: &str, f: &dyn Fn(&Row) -> String| {
+        let mut l = format!("{label:<6}");
+        for r in rows {
+            l.push_str(&format!(" {:>w$}", f(r), w = width(r)));
+        }
+        l.push('\n');
+        l
+    };
+    s.push_str(&line("mean", &|r| format!("{:.3}", r.psnr_y)));
+    s.push_str(&line("SSIM", &|r| format!("{:.4}", r.ssim_y)));
+    s.push_str(&line("fps", &|r| format!("{:.2}", r.fps)));
+    s.push_str(&line("flow", &|r| {
+        if r.flow_secs > 0.0 {
+            format!("{:.2}", r.frames as f64 / r.flow_secs)
+        } else {
+            "-".into()
+        }
+    }));
+    s
+}
+
 /// Scores of one method.
 #[derive(Clone, Debug)]
 pub struct Row {
     pub name: String,
+    /// Mean over frames of each frame's Y-PSNR.
     pub psnr_y: f64,
     pub ssim_y: f64,
+    /// Frames per second, end to end (all stages, all planes).
     pub fps: f64,
     pub frames: usize,
+    /// Each frame's Y-PSNR, in order.
+    pub frame_psnr: Vec<f64>,
+    /// Time in the motion stage (flows and their confidences), zero for
+    /// single-frame methods.
+    pub flow_secs: f64,
 }
 
 /// Runs `config` over the LR frames, returning the HR outputs in order.
 pub fn upscale_all(config: &Config, lr: &[Frame]) -> Result<Vec<Frame>> {
-    let out: Vec<Frame> = config
-        .engine()?
-        .process(lr.iter().cloned().map(Ok))
-        .collect::<Result<_>>()?;
+    upscale_timed(config, lr).map(|(out, _)| out)
+}
+
+/// [`upscale_all`], with the time each stage took.
+pub fn upscale_timed(config: &Config, lr: &[Frame]) -> Result<(Vec<Frame>, StageTimes)> {
+    let mut process = config.engine()?.process(lr.iter().cloned().map(Ok));
+    let out: Vec<Frame> = process.by_ref().collect::<Result<_>>()?;
+    let times = process.stage_times();
     if out.len() != lr.len() {
         return Err(Error::Mismatch(format!(
             "{} frames in, {} out",
@@ -155,27 +247,34 @@ pub fn upscale_all(config: &Config, lr: &[Frame]) -> Result<Vec<Frame>> {
             out.len()
         )));
     }
-    Ok(out)
+    Ok((out, times))
 }
 
 /// Mean Y-PSNR and Y-SSIM of `test` against `truth`, 8-pixel crop.
 pub fn score(truth: &[Frame], test: &[Frame]) -> Result<(f64, f64)> {
+    score_frames(truth, test).map(|(psnr, ssim, _)| (psnr, ssim))
+}
+
+/// [`score`], with each frame's Y-PSNR.
+pub fn score_frames(truth: &[Frame], test: &[Frame]) -> Result<(f64, f64, Vec<f64>)> {
     let mut acc = metrics::Accumulator::new();
+    let mut each = Vec::with_capacity(test.len());
     for (t, x) in truth.iter().zip(test) {
         let s: FrameScore = metrics::score_frame(t, x, 8)?;
+        each.push(s.planes[0].psnr);
         acc.push(&s)?;
     }
     let report = acc.report();
     let y = report
         .luma()
         .ok_or_else(|| Error::Mismatch("no luma scores".into()))?;
-    Ok((y.psnr, y.ssim.unwrap_or(f64::NAN)))
+    Ok((y.psnr, y.ssim.unwrap_or(f64::NAN), each))
 }
 
 /// Runs one entry: upscale, time, score.
 pub fn run_entry(entry: &Entry, truth: &[Frame], lr: &[Frame]) -> Result<(Row, Vec<Frame>)> {
     let start = Instant::now();
-    let mut out = upscale_all(&entry.config, lr)?;
+    let (mut out, times) = upscale_timed(&entry.config, lr)?;
     let secs = start.elapsed().as_secs_f64();
     // Scored as written: rounded and clamped to the clip's depth.
     for f in &mut out {
@@ -186,7 +285,7 @@ pub fn run_entry(entry: &Entry, truth: &[Frame], lr: &[Frame]) -> Result<(Row, V
                 .for_each(|v| *v = quantize(*v, max) as f32);
         }
     }
-    let (psnr_y, ssim_y) = score(truth, &out)?;
+    let (psnr_y, ssim_y, frame_psnr) = score_frames(truth, &out)?;
     Ok((
         Row {
             name: entry.name.clone(),
@@ -194,6 +293,8 @@ pub fn run_entry(entry: &Entry, truth: &[Frame], lr: &[Frame]) -> Result<(Row, V
             ssim_y,
             fps: lr.len() as f64 / secs.max(1e-9),
             frames: lr.len(),
+            frame_psnr,
+            flow_secs: times.flow.as_secs_f64(),
         },
         out,
     ))

@@ -22,12 +22,61 @@ pub enum Preset {
     Realtime,
 }
 
+impl Preset {
+    /// Every preset, cheapest first.
+    pub const ALL: [Preset; 4] = [
+        Preset::Realtime,
+        Preset::Fast,
+        Preset::Balanced,
+        Preset::Quality,
+    ];
+
+    /// Name as used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Fast => "fast",
+            Preset::Balanced => "balanced",
+            Preset::Quality => "quality",
+            Preset::Realtime => "realtime",
+        }
+    }
+}
+
 /// Which flow solver a preset or the user picks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum FlowChoice {
     Variational,
     Dis,
+}
+
+impl FlowChoice {
+    /// One of each estimator, with default settings: the columns of
+    /// `flowsr eval --sweep`.
+    pub fn sweep() -> Vec<FlowChoice> {
+        vec![FlowChoice::Dis, FlowChoice::Variational]
+    }
+
+    /// Name as used on the command line (`--flow NAME`); it parses back.
+    pub fn name(self) -> String {
+        match self {
+            FlowChoice::Variational => "variational".into(),
+            FlowChoice::Dis => "dis".into(),
+        }
+    }
+}
+
+impl std::str::FromStr for FlowChoice {
+    type Err = String;
+
+    /// `dis` or `variational`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "dis" => Ok(FlowChoice::Dis),
+            "variational" => Ok(FlowChoice::Variational),
+            _ => Err(format!("flow {s:?}: expected dis or variational")),
+        }
+    }
 }
 
 /// Overrides of single knobs of a preset; `None` keeps the preset's value.

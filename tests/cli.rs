@@ -482,3 +482,64 @@ fn bench_reports_each_configuration() {
     let o = bin().args(["bench", "/nonexistent.y4m"]).output().unwrap();
     assert_clean_failure(&o, "cannot open");
 }
+
+/// `eval --sweep`: a row per frame and a column per method (every
+/// interpolator, then the preset with each flow estimator), for each clip;
+/// the realtime preset (its own flow) and unknown --only names are refused.
+#[test]
+fn eval_sweep_tables() {
+    let tiny = root().join("tests/data/tiny.y4m");
+    let tiny = tiny.to_str().unwrap();
+    let o = bin()
+        .args(["eval", "--sweep", "--frames", "3", tiny, tiny])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8(o.stdout).unwrap();
+    let headers: Vec<&str> = out.lines().filter(|l| l.starts_with("frame ")).collect();
+    assert_eq!(headers.len(), 2, "one table per clip:\n{out}");
+    for name in [
+        "nearest",
+        "bilinear",
+        "bicubic",
+        "lanczos",
+        "dis",
+        "variational",
+    ] {
+        assert!(
+            headers[0].split_whitespace().any(|c| c == name),
+            "{name}: {out}"
+        );
+    }
+    let columns = headers[0].split_whitespace().count() - 1;
+    for label in ["1", "2", "3", "mean", "SSIM", "fps", "flow"] {
+        let rows: Vec<&str> = out
+            .lines()
+            .filter(|l| l.split_whitespace().next() == Some(label))
+            .collect();
+        assert_eq!(rows.len(), 2, "{label}:\n{out}");
+        assert_eq!(rows[0].split_whitespace().count() - 1, columns, "{label}");
+    }
+    // PSNR figures are numbers; the single-frame methods have no flow time.
+    let mean = out.lines().find(|l| l.starts_with("mean")).unwrap();
+    assert!(
+        mean.split_whitespace()
+            .skip(1)
+            .all(|v| v.parse::<f64>().is_ok())
+    );
+    let flow = out.lines().find(|l| l.starts_with("flow")).unwrap();
+    assert_eq!(flow.split_whitespace().nth(1), Some("-"));
+
+    let o = bin()
+        .args(["eval", "--sweep", "--preset", "realtime", tiny])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("realtime"), "{}", stderr(&o));
+    let o = bin()
+        .args(["eval", "--only", "lanczso", tiny])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("lanczso"), "{}", stderr(&o));
+}

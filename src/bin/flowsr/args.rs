@@ -178,8 +178,9 @@ pub struct BenchArgs {
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// The high-resolution clip (ground truth).
-    pub hr: String,
+    /// The high-resolution clips (ground truth), each scored on its own.
+    #[arg(required = true, value_name = "HR")]
+    pub hr: Vec<String>,
     /// Upscaling factor.
     #[arg(short, long, default_value_t = 2)]
     pub scale: usize,
@@ -205,6 +206,14 @@ pub struct EvalArgs {
     /// Repeated frames rule for every method (see the upscaling --repeats).
     #[arg(long, value_enum, value_name = "RULE")]
     pub repeats: Option<RepeatsArg>,
+    /// Compare the toolbox instead: every interpolator on the protocol's
+    /// grid and the multi-frame --preset with each flow estimator, one
+    /// table per clip with a row per frame (the seed report's Table 1).
+    #[arg(long)]
+    pub sweep: bool,
+    /// The multi-frame preset of --sweep.
+    #[arg(long, value_enum, default_value_t = PresetArg::Fast)]
+    pub preset: PresetArg,
     /// Overrides for the presets, as upscaling flags in one argument, e.g.
     /// --tune "--flow dis --dynamic 0" (the model follows --degrade).
     #[arg(long, value_name = "FLAGS", allow_hyphen_values = true)]
@@ -350,8 +359,8 @@ pub struct SrArgs {
     /// Optical flow solver: dis (dense inverse search; every preset's, it
     /// measured best in the reconstruction) or variational (Brox/Liu
     /// coarse-to-fine, the most accurate on smooth motion, slower).
-    #[arg(long, value_enum)]
-    pub flow: Option<FlowArg>,
+    #[arg(long, value_name = "NAME", value_parser = parse_flow)]
+    pub flow: Option<FlowChoice>,
     /// Initial estimate: the interpolated frame fused with its warped
     /// neighbours by mean, median or robust (similarity-weighted) fusion;
     /// none starts from the interpolated frame alone. Default robust.
@@ -419,10 +428,7 @@ impl SrArgs {
     /// The overrides these flags name.
     pub fn tuning(&self) -> Tuning {
         Tuning {
-            flow: self.flow.map(|f| match f {
-                FlowArg::Variational => FlowChoice::Variational,
-                FlowArg::Dis => FlowChoice::Dis,
-            }),
+            flow: self.flow,
             fusion: self.fusion.map(|f| match f {
                 FusionArg::None => None,
                 FusionArg::Mean => Some(Fusion::Mean),
@@ -447,10 +453,9 @@ impl SrArgs {
     }
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum FlowArg {
-    Variational,
-    Dis,
+/// Parses `--flow NAME` (see [`FlowChoice`]'s `FromStr`).
+fn parse_flow(s: &str) -> std::result::Result<FlowChoice, String> {
+    s.parse::<FlowChoice>()
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

@@ -1,66 +1,30 @@
 //! `flowsr eval`: the EVAL.md protocol on a real clip, one table row per
 //! method, and an optional side-by-side PNG.
 
+use std::io::Write as _;
 use std::path::Path;
 
 use clap::Parser;
 
-use flowsr::engine::Tuning;
+use flowsr::engine::{Preset, Tuning};
+use flowsr::eval::{self, Protocol};
 use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result, interp, io, metrics};
 
 use crate::args::{DegradeArg, EvalArgs, SrArgs};
 
 pub fn run(args: &EvalArgs) -> Result<()> {
-    use flowsr::eval::{self, Protocol};
-    use std::io::Write as _;
-
     interp::check_scale(args.scale)?;
     let protocol = match args.degrade {
         DegradeArg::Bi => Protocol::Bi,
         DegradeArg::Bd => Protocol::Bd,
         DegradeArg::Dec => Protocol::Dec,
     };
-    let mut source = io::open_source(&args.hr, Limits::default())?;
-    let mut truth = Vec::new();
-    while args.frames.is_none_or(|k| truth.len() < k) {
-        match source.read_frame()? {
-            Some(f) => truth.push(eval::crop_to_multiple(&f, args.scale)),
-            None => break,
-        }
+    if args.png.is_some() && args.hr.len() > 1 {
+        return Err(Error::InvalidArgument(
+            "--png takes one clip (each clip would overwrite the panels)".into(),
+        ));
     }
-    if args.hold > 1 {
-        truth = truth
-            .iter()
-            .flat_map(|f| std::iter::repeat_n(f, args.hold as usize))
-            .cloned()
-            .collect();
-    }
-    let Some(first) = truth.first() else {
-        return Err(Error::InvalidArgument(format!("{}: no frames", args.hr)));
-    };
-    let blur = protocol.blur(args.scale);
-    let lr: Vec<_> = truth
-        .iter()
-        .map(|f| eval::degrade(f, args.scale, blur))
-        .collect();
-    println!(
-        "{}: {} frames, {}x{} -> {}x{} -> {}x{}, x{} {} ({blur})",
-        args.hr,
-        truth.len(),
-        first.width,
-        first.height,
-        lr[0].width,
-        lr[0].height,
-        first.width,
-        first.height,
-        args.scale,
-        protocol.name()
-    );
-    println!(
-        "Y-PSNR: mean over frames of each frame's PSNR, capped at {} dB (libvmaf's cap)",
-        metrics::psnr_cap(first.format.depth())
-    );
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads)
         .build()
@@ -80,34 +44,122 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         }
         None => Tuning::default(),
     };
-    let entries: Vec<_> = eval::default_entries(args.scale, protocol)
+    let entries = if args.sweep {
+        eval::sweep_entries(args.scale, protocol, args.preset.into())?
+    } else {
+        eval::default_entries(args.scale, protocol)
+    };
+    let names: Vec<&str> = entries.iter().map(|e| e.name.as_str()).collect();
+    if let Some(bad) = args.only.iter().find(|n| !names.contains(&n.as_str())) {
+        return Err(Error::InvalidArgument(format!(
+            "--only {bad:?}: no such method here (these are: {})",
+            names.join(", ")
+        )));
+    }
+    let entries: Vec<_> = entries
         .into_iter()
         .filter(|e| args.only.is_empty() || args.only.contains(&e.name))
         .map(|mut e| {
             if e.config.interp().is_none() {
-                e.config = e.config.with_tuning(tuning);
+                // A sweep's column names its flow; the other knobs follow --tune.
+                let flow = e.config.tuning().flow.or(tuning.flow);
+                e.config = e.config.with_tuning(Tuning { flow, ..tuning });
             }
             e.config = e.config.with_repeats(args.repeats.map(Repeats::from));
             e
         })
         .collect();
+    for (k, clip) in args.hr.iter().enumerate() {
+        if k > 0 {
+            println!();
+        }
+        run_clip(args, clip, protocol, &entries, &pool)?;
+    }
+    Ok(())
+}
+
+/// Reads, degrades and scores one clip with every entry.
+fn run_clip(
+    args: &EvalArgs,
+    clip: &str,
+    protocol: Protocol,
+    entries: &[eval::Entry],
+    pool: &rayon::ThreadPool,
+) -> Result<()> {
+    let mut source = io::open_source(clip, Limits::default())?;
+    let mut truth = Vec::new();
+    while args.frames.is_none_or(|k| truth.len() < k) {
+        match source.read_frame()? {
+            Some(f) => truth.push(eval::crop_to_multiple(&f, args.scale)),
+            None => break,
+        }
+    }
+    drop(source);
+    if args.hold > 1 {
+        truth = truth
+            .iter()
+            .flat_map(|f| std::iter::repeat_n(f, args.hold as usize))
+            .cloned()
+            .collect();
+    }
+    let Some(first) = truth.first() else {
+        return Err(Error::InvalidArgument(format!("{clip}: no frames")));
+    };
+    let blur = protocol.blur(args.scale);
+    let lr: Vec<_> = truth
+        .iter()
+        .map(|f| eval::degrade(f, args.scale, blur))
+        .collect();
+    println!(
+        "{}: {} frames, {}x{} -> {}x{} -> {}x{}, x{} {} ({blur})",
+        clip,
+        truth.len(),
+        first.width,
+        first.height,
+        lr[0].width,
+        lr[0].height,
+        first.width,
+        first.height,
+        args.scale,
+        protocol.name()
+    );
+    println!(
+        "Y-PSNR: mean over frames of each frame's PSNR, capped at {} dB (libvmaf's cap)",
+        metrics::psnr_cap(first.format.depth())
+    );
+    if args.sweep {
+        let grid = match protocol {
+            Protocol::Dec => "decimation",
+            _ => "centred",
+        };
+        println!(
+            "interpolators on the {grid} grid; each flow estimator inside --preset {}",
+            Preset::from(args.preset).name()
+        );
+    }
     let mut rows = Vec::new();
     let mut panels: Vec<(String, Vec<flowsr::Frame>)> = Vec::new();
-    println!("{}", eval::table(&[]).trim_end());
-    for entry in &entries {
+    if !args.sweep {
+        println!("{}", eval::table(&[]).trim_end());
+    }
+    for entry in entries {
         let (row, out) = pool.install(|| eval::run_entry(entry, &truth, &lr))?;
-        println!(
-            "{}",
-            eval::table(std::slice::from_ref(&row))
-                .lines()
-                .nth(1)
-                .unwrap_or("")
-        );
+        let line = eval::table(std::slice::from_ref(&row));
+        let line = line.lines().nth(1).unwrap_or("");
+        if args.sweep {
+            // The table comes at the end; progress meanwhile.
+            eprintln!("flowsr: {line}");
+        } else {
+            println!("{line}");
+        }
         let _ = std::io::stdout().flush();
         if args.png.is_some() && (entry.name == "lanczos" || entry.config.interp().is_none()) {
             panels.push((entry.name.clone(), out));
         }
         rows.push(row);
+    }
+    if args.sweep {
+        print!("{}", eval::sweep_table(&rows));
     }
     if let Some(dir) = &args.png {
         write_panels(dir, &truth, &panels, &rows)?;
