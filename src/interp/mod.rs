@@ -10,10 +10,13 @@
 //! - [`kernel`]: the kernels (nearest, bilinear, Keys bicubic, Lanczos-3);
 //! - [`separable`]: the fast path (weight tables, vertical then horizontal
 //!   pass per output row, rows in parallel on the current rayon pool);
+//! - [`nedi`]: new edge-directed interpolation (Li and Orchard 2001) for
+//!   the power-of-two scales, covariance-weighted with a bicubic fallback;
 //! - `reference` (feature `unstable`): a naive per-pixel implementation the fast one is tested
 //!   against.
 
 pub mod kernel;
+pub mod nedi;
 #[cfg(any(test, feature = "unstable"))]
 pub mod reference;
 pub mod separable;
