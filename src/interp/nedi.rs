@@ -25,12 +25,13 @@
 //!
 //! Larger powers of two repeat the step. The Dec grid is then exact (LR
 //! pixel `i` is output `s*i`). For [`Grid::Centred`], output `o` sits at
-//! LR `(o + 0.5)/s - 0.5`, which is `o - (s-1)/2` on the Dec result: a
-//! half-pixel diagonal offset from its samples (`s` is even), so the
-//! centred output is exactly the diagonal pass of one more NEDI step, at
-//! the sites that fall on the centred grid. This keeps the shift edge-
-//! directed instead of resampling the result with a bicubic (measured in
-//! `tests/nedi.rs`).
+//! LR `(o + 0.5)/s - 0.5`, which is `o - (s-1)/2` on the Dec result, so
+//! that result is shifted by `(s-1)/2` HR pixels each way with a Keys
+//! bicubic resampling (a weight table of [`crate::ops::resample`]). The
+//! alternative tried, NEDI's own diagonal pass at those half-pixel
+//! offsets (exact for even `s`: one more step's diagonal sites), measured
+//! 0.18 dB worse at x2 and 0.04 dB worse at x4 under `bi` on the sample
+//! clip, so the bicubic shift is kept.
 //!
 //! Borders: pass 1 clamps coordinates; pass 2 reflects them about the edge
 //! samples (whole-sample symmetric), since a clamped quincunx coordinate
@@ -42,7 +43,8 @@ use rayon::prelude::*;
 
 use super::Grid;
 use crate::frame::Plane;
-use crate::ops::kernel::keys4;
+use crate::ops::kernel::{keys, keys4};
+use crate::ops::resample::{WeightTable, apply_phased};
 
 /// Side of the training window, in lattice steps (LR pixels in pass 1).
 pub const WINDOW: isize = 8;
@@ -84,7 +86,7 @@ pub fn upscale(
     for _ in 1..scale.trailing_zeros() {
         d = step(&d, flat);
     }
-    let mut out = match grid {
+    match grid {
         Grid::Dec => {
             let mut out = Plane::new(out_w, out_h);
             out.data_mut()
@@ -92,22 +94,21 @@ pub fn upscale(
                 .enumerate()
                 .for_each(|(y, row)| {
                     for (x, v) in row.iter_mut().enumerate() {
-                        *v = d.get_clamped(x as isize, y as isize);
+                        let s = d.get_clamped(x as isize, y as isize);
+                        *v = max.map_or(s, |m| s.clamp(0.0, m));
                     }
                 });
             out
         }
         Grid::Centred => {
-            let k0 = -((scale / 2) as isize);
-            diagonal(&d, (k0, k0), out_w, out_h, flat)
+            let off = (scale as f64 - 1.0) / 2.0;
+            let table = |n_in, n_out| {
+                WeightTable::build(n_in, n_out, 4, 2.0, |o| o as f64 - off, |x| keys(x, -0.5))
+            };
+            let (tx, ty) = (table(d.width(), out_w), table(d.height(), out_h));
+            apply_phased(&d, &tx, &ty, None, max)
         }
-    };
-    if let Some(m) = max {
-        out.data_mut()
-            .par_iter_mut()
-            .for_each(|v| *v = v.clamp(0.0, m));
     }
-    out
 }
 
 /// The value range the flatness threshold is relative to: `max` when
@@ -175,6 +176,9 @@ fn diagonal(src: &Plane, k0: (isize, isize), nx: usize, ny: usize, flat: f32) ->
     let mut out = Plane::new(nx, ny);
     let half = keys4(0.5);
     let get = |x: isize, y: isize| src.get_clamped(x, y);
+    let (w, h) = (src.width() as isize, src.height() as isize);
+    let data = src.data();
+    let direct = |x: isize, y: isize| data[(y * w + x) as usize];
     out.data_mut()
         .par_chunks_mut(nx)
         .enumerate()
@@ -183,19 +187,24 @@ fn diagonal(src: &Plane, k0: (isize, isize), nx: usize, ny: usize, flat: f32) ->
             for (a, v) in row.iter_mut().enumerate() {
                 let i = k0.0 + a as isize;
                 let n = [get(i, j), get(i + 1, j), get(i, j + 1), get(i + 1, j + 1)];
-                *v = estimate(&get, (i, j), ((1, 0), (0, 1)), &DIAGONAL, n, flat)
-                    .unwrap_or_else(|| {
-                        // Keys bicubic at (i + 0.5, j + 0.5).
-                        let mut acc = 0.0;
-                        for (dy, wy) in (-1..3).zip(half) {
-                            let r: f32 = (-1..3)
-                                .zip(half)
-                                .map(|(dx, wx)| wx * get(i + dx, j + dy))
-                                .sum();
-                            acc += wy * r;
-                        }
-                        acc
-                    });
+                let e = ((1, 0), (0, 1));
+                let fit = if inside(i, j, w, h) {
+                    estimate(&direct, (i, j), e, &DIAGONAL, n, flat)
+                } else {
+                    estimate(&get, (i, j), e, &DIAGONAL, n, flat)
+                };
+                *v = fit.unwrap_or_else(|| {
+                    // Keys bicubic at (i + 0.5, j + 0.5).
+                    let mut acc = 0.0;
+                    for (dy, wy) in (-1..3).zip(half) {
+                        let r: f32 = (-1..3)
+                            .zip(half)
+                            .map(|(dx, wx)| wx * get(i + dx, j + dy))
+                            .sum();
+                        acc += wy * r;
+                    }
+                    acc
+                });
             }
         });
     out
@@ -206,11 +215,19 @@ fn diagonal(src: &Plane, k0: (isize, isize), nx: usize, ny: usize, flat: f32) ->
 fn axial(q: &Plane, l: &Plane, x: usize, y: usize, flat: f32) -> f32 {
     let (w, h) = (q.width() as isize, q.height() as isize);
     let get = |x: isize, y: isize| q.get(reflect(x, w), reflect(y, h));
+    let data = q.data();
+    let direct = |x: isize, y: isize| data[(y * w + x) as usize];
     let (x, y) = (x as isize, y as isize);
     let n = [get(x - 1, y), get(x + 1, y), get(x, y - 1), get(x, y + 1)];
     // Training points: the quincunx lattice around the site, stepped along
     // the diagonals from its left neighbour.
-    estimate(&get, (x - 1, y), ((1, 1), (1, -1)), &AXIAL, n, flat).unwrap_or_else(|| {
+    let e = ((1, 1), (1, -1));
+    let fit = if inside(x, y, w, h) {
+        estimate(&direct, (x - 1, y), e, &AXIAL, n, flat)
+    } else {
+        estimate(&get, (x - 1, y), e, &AXIAL, n, flat)
+    };
+    fit.unwrap_or_else(|| {
         // Keys bicubic along the axis, from the LR samples.
         let half = keys4(0.5);
         let (i, j) = (x / 2, y / 2);
@@ -226,6 +243,15 @@ fn axial(q: &Plane, l: &Plane, x: usize, y: usize, flat: f32) -> f32 {
                 .sum()
         }
     })
+}
+
+/// True when every sample the fit of the site at `(x, y)` reads (either
+/// pass: window and lags within `WINDOW + 2` each way) is inside a `w` x
+/// `h` plane, so it can be read without clamping or reflection.
+#[inline]
+fn inside(x: isize, y: isize, w: isize, h: isize) -> bool {
+    let r = WINDOW + 2;
+    x >= r && y >= r && x + r < w && y + r < h
 }
 
 /// `i` reflected into `0..n` about the edge samples; keeps the parity of
@@ -453,7 +479,10 @@ mod tests {
                 })
             })
             .collect();
-        let d2: Vec<f64> = pos.windows(3).map(|t| (t[0] - 2.0 * t[1] + t[2]).abs()).collect();
+        let d2: Vec<f64> = pos
+            .windows(3)
+            .map(|t| (t[0] - 2.0 * t[1] + t[2]).abs())
+            .collect();
         d2.iter().sum::<f64>() / d2.len() as f64
     }
 
@@ -467,11 +496,20 @@ mod tests {
             let lr = decimate(&truth, 2);
             let ne = upscale(&lr, 2, 128, 128, Grid::Dec, Some(255.0));
             let bc = resize_plane(&lr, 2, 128, 128, Method::Bicubic, Grid::Dec);
-            let (pn, pb) = (psnr_near_edge(&truth, &ne, deg), psnr_near_edge(&truth, &bc, deg));
+            let (pn, pb) = (
+                psnr_near_edge(&truth, &ne, deg),
+                psnr_near_edge(&truth, &bc, deg),
+            );
             let t = |p: &Plane| Plane::from_fn(p.height(), p.width(), |x, y| p.get(y, x));
-            let (ne_r, bc_r) = if deg < 45.0 { (t(&ne), t(&bc)) } else { (ne, bc) };
+            let (ne_r, bc_r) = if deg < 45.0 {
+                (t(&ne), t(&bc))
+            } else {
+                (ne, bc)
+            };
             let (wn, wb) = (edge_wobble(&ne_r, 125.0), edge_wobble(&bc_r, 125.0));
-            println!("{deg} deg: PSNR near edge NEDI {pn:.2} bicubic {pb:.2} dB, wobble {wn:.4} {wb:.4} px");
+            println!(
+                "{deg} deg: PSNR near edge NEDI {pn:.2} bicubic {pb:.2} dB, wobble {wn:.4} {wb:.4} px"
+            );
             assert!(pn > pb + 1.0, "{deg}: {pn} vs {pb}");
             assert!(wn < 0.7 * wb, "{deg}: {wn} vs {wb}");
         }
@@ -494,12 +532,18 @@ mod tests {
         for (w, h) in [(1, 1), (1, 5), (2, 3), (13, 7), (33, 17)] {
             let lr = Plane::from_fn(w, h, |x, y| p.get(50 + 3 * x, 40 + 5 * y));
             for s in [2, 4, 8] {
-                for (ow, oh) in [(s * w, s * h), (s * w + 1, s * h - 1), (s * w - 1, s * h + 1)] {
+                for (ow, oh) in [
+                    (s * w, s * h),
+                    (s * w + 1, s * h - 1),
+                    (s * w - 1, s * h + 1),
+                ] {
                     for grid in [Grid::Dec, Grid::Centred] {
                         let o = upscale(&lr, s, ow, oh, grid, Some(255.0));
                         assert_eq!((o.width(), o.height()), (ow, oh));
                         assert!(
-                            o.data().iter().all(|v| v.is_finite() && (0.0..=255.0).contains(v)),
+                            o.data()
+                                .iter()
+                                .all(|v| v.is_finite() && (0.0..=255.0).contains(v)),
                             "{w}x{h} x{s} to {ow}x{oh} {grid:?}"
                         );
                     }
@@ -512,7 +556,10 @@ mod tests {
     fn parallel_equals_serial() {
         let lr = decimate(&carphone(), 2);
         let run = |threads| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
             pool.install(|| upscale(&lr, 4, 352, 288, Grid::Centred, Some(255.0)))
         };
         assert_eq!(run(1), run(3));
