@@ -47,7 +47,13 @@ use crate::ops::kernel::{keys, keys4};
 use crate::ops::resample::{WeightTable, apply_phased};
 
 /// Side of the training window, in lattice steps (LR pixels in pass 1).
-pub const WINDOW: isize = 8;
+///
+/// 4 rather than the 8 of the brief's example: on the sample clip (30
+/// frames, Y-PSNR gain over bicubic) 8 gains more under `dec` (+0.72 dB
+/// x2, +0.48 x4, against +0.45 and +0.19 with 4) but nothing under `bi` x2
+/// and loses 0.25 dB under `bi` x4 (4: +0.27 and -0.03), at twice the
+/// cost (64 against 32 ms per 352x288 output, one thread).
+pub const WINDOW: isize = 4;
 
 /// Sites whose four neighbours span less than this fraction of the value
 /// range are interpolated bicubically.
@@ -524,6 +530,26 @@ mod tests {
         let (pn, pb) = (psnr(&hr, &ne, 255.0, 4), psnr(&hr, &bc, 255.0, 4));
         println!("carphone dec x2: NEDI {pn:.3} dB, bicubic {pb:.3} dB");
         assert!(pn > pb, "{pn} vs {pb}");
+    }
+
+    #[test]
+    fn centred_grid_is_aligned() {
+        // A bicubic-antialiased x2 downscale (the `bi` model) sits on the
+        // centred grid: NEDI there is as close to the truth as bicubic,
+        // while the same input placed on the Dec grid (half an HR pixel
+        // off) is far worse.
+        let hr = carphone();
+        let lr = crate::observe::Observation::new(176, 144, 2, crate::observe::Blur::Bicubic)
+            .degrade(&hr);
+        let up = |g| upscale(&lr, 2, 176, 144, g, Some(255.0));
+        let bc = resize_plane(&lr, 2, 176, 144, Method::Bicubic, Grid::Centred);
+        let (pc, pd) = (
+            psnr(&hr, &up(Grid::Centred), 255.0, 8),
+            psnr(&hr, &up(Grid::Dec), 255.0, 8),
+        );
+        let pb = psnr(&hr, &bc, 255.0, 8);
+        println!("carphone bi x2: NEDI centred {pc:.3} dB, on Dec {pd:.3} dB, bicubic {pb:.3} dB");
+        assert!(pc > pb - 0.3 && pc > pd + 2.0, "{pc} {pd} {pb}");
     }
 
     #[test]
