@@ -11,7 +11,6 @@ use flowsr::eval::degrade;
 use flowsr::interp::{Grid, Method, nedi, separable};
 use flowsr::metrics::psnr;
 use flowsr::observe::Blur;
-use flowsr::ops::sample::sample_bicubic;
 use flowsr::{Frame, Plane};
 
 fn frames() -> Vec<Frame> {
@@ -40,15 +39,6 @@ fn real_frames_keep_their_plane_sizes() {
     }
 }
 
-/// `d` (the Dec-grid result at `s`) moved onto the centred grid by a
-/// bicubic resampling: the alternative to NEDI's own diagonal pass.
-fn bicubic_shift(d: &Plane, s: usize) -> Plane {
-    let off = (s as f32 - 1.0) / 2.0;
-    Plane::from_fn(d.width(), d.height(), |x, y| {
-        sample_bicubic(d, x as f32 - off, y as f32 - off).clamp(0.0, 255.0)
-    })
-}
-
 fn ms(f: impl FnMut()) -> f64 {
     let mut f = f;
     f();
@@ -69,7 +59,7 @@ fn figures() {
             ("dec", Blur::None, Grid::Dec),
             ("bi", Blur::Bicubic, Grid::Centred),
         ] {
-            let (mut pn, mut pb, mut ps) = (0.0, 0.0, 0.0);
+            let (mut pn, mut pb) = (0.0, 0.0);
             for f in &hr {
                 let lr = degrade(f, s, blur);
                 let (y, ly) = (&f.planes[0], &lr.planes[0]);
@@ -86,21 +76,13 @@ fn figures() {
                 );
                 pn += psnr(y, &ne, 255.0, 8);
                 pb += psnr(y, &bc, 255.0, 8);
-                if grid == Grid::Centred {
-                    let d = nedi::upscale(ly, s, w, h, Grid::Dec, Some(255.0));
-                    ps += psnr(y, &bicubic_shift(&d, s), 255.0, 8);
-                }
             }
             let n = hr.len() as f64;
-            print!(
+            println!(
                 "x{s} {name}: Y-PSNR NEDI {:.3} dB, bicubic {:.3} dB",
                 pn / n,
                 pb / n
             );
-            if grid == Grid::Centred {
-                print!(", NEDI + bicubic shift {:.3} dB", ps / n);
-            }
-            println!();
         }
     }
     let ly = &hr[0].planes[0];

@@ -31,7 +31,7 @@
 //! alternative tried, NEDI's own diagonal pass at those half-pixel
 //! offsets (exact for even `s`: one more step's diagonal sites), measured
 //! 0.18 dB worse at x2 and 0.04 dB worse at x4 under `bi` on the sample
-//! clip, so the bicubic shift is kept.
+//! clip (30 frames, training window 8), so the bicubic shift is kept.
 //!
 //! Borders: pass 1 clamps coordinates; pass 2 reflects them about the edge
 //! samples (whole-sample symmetric), since a clamped quincunx coordinate
@@ -323,6 +323,8 @@ fn estimate(
 /// A hand-written 4x4 Cholesky: the project prefers a linear-algebra crate
 /// for real solves, but a fixed 4x4 system per pixel is cheaper inline than
 /// any general routine, and needs no dependency.
+// Triangular loops over a 4x4 matrix read best with indices.
+#[allow(clippy::needless_range_loop)]
 fn solve_sum_one(r: [f32; 10], c: [f32; 4]) -> Option<[f32; 4]> {
     let mut m = [[0.0f64; 4]; 4];
     let mut k = 0;
@@ -334,7 +336,7 @@ fn solve_sum_one(r: [f32; 10], c: [f32; 4]) -> Option<[f32; 4]> {
         }
     }
     let trace = (0..4).map(|i| m[i][i]).sum::<f64>() / 4.0;
-    if !(trace > 0.0) || !trace.is_finite() {
+    if !trace.is_finite() || trace <= 0.0 {
         return None;
     }
     let ridge = RIDGE as f64 * trace;
