@@ -131,6 +131,15 @@ impl Config {
                 ),
             ));
         }
+        if self.interp == Some(Method::Nedi) && !interp::nedi::supports(self.scale) {
+            return Err(ConfigError::new(
+                "interp",
+                format!(
+                    "nedi doubles the size per step, so it takes scales 2, 4 and 8, not {}",
+                    self.scale
+                ),
+            ));
+        }
         if let Blur::Gaussian(sigma) = self.blur
             && !(sigma.is_finite() && sigma > 0.0 && sigma <= 16.0)
         {

@@ -111,6 +111,12 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
             config: Config::new(scale).with_interp(Some(m)),
         })
         .collect();
+    if crate::interp::nedi::supports(scale) {
+        v.push(Entry {
+            name: "nedi".into(),
+            config: Config::new(scale).with_interp(Some(Method::Nedi)),
+        });
+    }
     if protocol == Protocol::Dec {
         v.push(Entry {
             name: "bicubic (dec grid)".into(),
@@ -118,6 +124,14 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
                 .with_interp(Some(Method::Bicubic))
                 .with_blur(blur),
         });
+        if crate::interp::nedi::supports(scale) {
+            v.push(Entry {
+                name: "nedi (dec grid)".into(),
+                config: Config::new(scale)
+                    .with_interp(Some(Method::Nedi))
+                    .with_blur(blur),
+            });
+        }
     }
     for (name, p) in [
         ("realtime", Preset::Realtime),
@@ -155,6 +169,14 @@ pub fn sweep_entries(scale: usize, protocol: Protocol, preset: Preset) -> Result
             config: Config::new(scale).with_interp(Some(m)).with_blur(blur),
         })
         .collect();
+    if crate::interp::nedi::supports(scale) {
+        v.push(Entry {
+            name: "nedi".into(),
+            config: Config::new(scale)
+                .with_interp(Some(Method::Nedi))
+                .with_blur(blur),
+        });
+    }
     for flow in FlowChoice::sweep() {
         v.push(Entry {
             name: flow.name(),

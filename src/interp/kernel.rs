@@ -15,10 +15,16 @@ pub enum Method {
     Bicubic,
     /// Windowed sinc with 3 lobes.
     Lanczos3,
+    /// New edge-directed interpolation (Li and Orchard 2001; [`super::nedi`]):
+    /// not a kernel, and only for powers of two. As a kernel (a weight
+    /// table) it stands for the one it falls back to on flat sites, Keys
+    /// bicubic; [`super::resize_plane`] and [`super::upscale_frame`] run NEDI
+    /// itself.
+    Nedi,
 }
 
 impl Method {
-    /// All methods, in order of cost.
+    /// The separable kernels, in order of cost (NEDI is not one).
     pub const ALL: [Method; 4] = [
         Method::Nearest,
         Method::Bilinear,
@@ -31,7 +37,7 @@ impl Method {
         match self {
             Method::Nearest => 0.5,
             Method::Bilinear => 1.0,
-            Method::Bicubic => 2.0,
+            Method::Bicubic | Method::Nedi => 2.0,
             Method::Lanczos3 => 3.0,
         }
     }
@@ -42,7 +48,7 @@ impl Method {
             // Half-open so that exactly one input sample is chosen.
             Method::Nearest => nearest(x),
             Method::Bilinear => triangle(x),
-            Method::Bicubic => keys(x, -0.5),
+            Method::Bicubic | Method::Nedi => keys(x, -0.5),
             Method::Lanczos3 => lanczos(x, 3.0),
         }
     }
@@ -54,6 +60,7 @@ impl Method {
             Method::Bilinear => "bilinear",
             Method::Bicubic => "bicubic",
             Method::Lanczos3 => "lanczos",
+            Method::Nedi => "nedi",
         }
     }
 }

@@ -1,11 +1,11 @@
 //! Single-frame interpolation to the target size.
 //!
-//! Every method is a separable kernel. On the sample-centred grid
+//! Every method but NEDI is a separable kernel. On the sample-centred grid
 //! ([`Grid::Centred`], the convention of ffmpeg's scaler and of the `bi`
 //! protocol) output pixel `o` has its centre at `(o + 0.5) / s - 0.5` in
 //! input coordinates; on the decimation grid ([`Grid::Dec`]) at `o / s`. Samples
 //! outside the picture repeat the edge (clamp); weights are normalised to
-//! sum to one.
+//! sum to one. NEDI is aligned with the same grids.
 //!
 //! - [`kernel`]: the kernels (nearest, bilinear, Keys bicubic, Lanczos-3);
 //! - [`separable`]: the fast path (weight tables, vertical then horizontal
@@ -77,7 +77,10 @@ pub fn resize_plane(
     method: Method,
     grid: Grid,
 ) -> Plane {
-    separable::resize(plane, scale as f64, out_w, out_h, method, grid)
+    match method {
+        Method::Nedi => nedi::upscale(plane, scale, out_w, out_h, grid, None),
+        _ => separable::resize(plane, scale as f64, out_w, out_h, method, grid),
+    }
 }
 
 /// Upscales every plane of `frame` by `scale` with `method`; overshoot
@@ -90,8 +93,9 @@ pub fn upscale_frame(frame: &Frame, scale: usize, method: Method, grid: Grid) ->
         .planes
         .par_iter()
         .zip(sizes)
-        .map(|(p, (pw, ph))| {
-            separable::resize_clamped(p, scale as f64, pw, ph, method, grid, Some(max))
+        .map(|(p, (pw, ph))| match method {
+            Method::Nedi => nedi::upscale(p, scale, pw, ph, grid, Some(max)),
+            _ => separable::resize_clamped(p, scale as f64, pw, ph, method, grid, Some(max)),
         })
         .collect();
     Frame {

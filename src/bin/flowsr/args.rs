@@ -515,6 +515,8 @@ pub enum InterpArg {
     Bilinear,
     Bicubic,
     Lanczos,
+    /// Edge-directed (NEDI; scales 2, 4, 8).
+    Nedi,
 }
 
 impl From<PresetArg> for Preset {
@@ -535,6 +537,7 @@ impl From<InterpArg> for Method {
             InterpArg::Bilinear => Method::Bilinear,
             InterpArg::Bicubic => Method::Bicubic,
             InterpArg::Lanczos => Method::Lanczos3,
+            InterpArg::Nedi => Method::Nedi,
         }
     }
 }
