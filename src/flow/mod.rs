@@ -13,12 +13,16 @@
 //! - [`dis`]: Dense Inverse Search (Kroeger et al. 2016): patch-wise inverse
 //!   compositional search on a pyramid, densified by patch averaging, with
 //!   a short variational refinement;
+//! - [`block`]: full-search block matching (SAD or MSE) with half- and
+//!   quarter-pixel refinement, densified per block or bilinearly between
+//!   block centres;
 //! - [`consistency`]: forward-backward confidence;
 //! - `synth` (feature `unstable`): views of a real scene with exactly known flow (tests, tuning).
 //!
 //! Solvers work on luma in the unit range (`[0, 1]`), so their parameters
 //! do not depend on the bit depth.
 
+pub mod block;
 pub mod consistency;
 pub mod dis;
 pub mod pyramid;
