@@ -52,9 +52,15 @@ fn global_subpixel_shift() {
             };
             let e = epe(&hr, &d, &p);
             println!("shift ({sx}, {sy}) {subpel:?}: EPE {e:.4} px");
-            if subpel != Subpel::None {
-                assert!(e < 0.25, "({sx}, {sy}) {subpel:?}: EPE {e}");
-            }
+            // Half-pel vectors cannot be nearer than 0.25 px to
+            // (2.5, -1.25): that shift gets the quantisation floor plus a
+            // margin at half-pel, 0.25 at quarter-pel.
+            let max = match (subpel, sy) {
+                (Subpel::None, _) => 1.0,
+                (Subpel::Half, -1.25) => 0.4,
+                _ => 0.25,
+            };
+            assert!(e < max, "({sx}, {sy}) {subpel:?}: EPE {e}");
         }
     }
 }
@@ -67,11 +73,10 @@ fn sad_and_mse_both_work() {
             let d = move |_: f64, _: f64| (sx, sy);
             let p = Params {
                 criterion,
-                subpel: Subpel::Half,
                 ..Params::default()
             };
             let e = epe(&hr, &d, &p);
-            println!("{criterion:?} ({sx}, {sy}) half-pel: EPE {e:.4} px");
+            println!("{criterion:?} ({sx}, {sy}): EPE {e:.4} px");
             assert!(e < 0.25, "{criterion:?} ({sx}, {sy}): EPE {e}");
         }
     }
@@ -94,11 +99,15 @@ fn integer_shift_of_a_real_crop_is_exact() {
                 };
                 let f = flow(&a, &b, &p, None);
                 let what = format!("{criterion:?} {subpel:?} smooth {smooth}");
-                // Away from the right and bottom edges, where the true
-                // match reaches outside B.
-                for y in 0..96 - 8 {
-                    for x in 0..128 - 8 {
-                        assert_eq!((f.u.get(x, y), f.v.get(x, y)), (3.0, -2.0), "{what}: ({x}, {y})");
+                // Away from the top and right edges, where the true match
+                // reaches outside B (and a block further with smoothing).
+                for y in 12..96 {
+                    for x in 0..128 - 12 {
+                        assert_eq!(
+                            (f.u.get(x, y), f.v.get(x, y)),
+                            (3.0, -2.0),
+                            "{what}: ({x}, {y})"
+                        );
                     }
                 }
             }
@@ -172,7 +181,17 @@ fn thread_count_does_not_change_output() {
 #[test]
 fn degenerate_sizes_do_not_panic() {
     let s = scene();
-    for &(w, h) in &[(0, 0), (0, 5), (1, 1), (1, 9), (9, 1), (5, 3), (7, 7), (8, 8), (9, 17)] {
+    for &(w, h) in &[
+        (0, 0),
+        (0, 5),
+        (1, 1),
+        (1, 9),
+        (9, 1),
+        (5, 3),
+        (7, 7),
+        (8, 8),
+        (9, 17),
+    ] {
         let a = crop(&s, 40, 40, w, h);
         let b = crop(&s, 41, 39, w, h);
         for smooth in [false, true] {
@@ -219,28 +238,45 @@ fn measure_defaults() {
     let s1 = |_: f64, _: f64| SHIFTS[1];
     let cases: [(&str, &dyn Fn(f64, f64) -> (f64, f64)); 3] =
         [("shift0", &s0), ("shift1", &s1), ("nonrigid", &nonrigid)];
-    println!("block range crit subpel smooth bicubic | shift0 shift1 nonrigid");
-    for block in [4, 8, 12, 16] {
+    // Where the blocks go wrong: the block vectors of the first shift.
+    let (a, b, _) = pair(&hr, &s0);
+    let raw = Params {
+        smooth: false,
+        subpel: Subpel::Half,
+        ..Params::default()
+    };
+    let f = flow(&a, &b, &raw, None);
+    for y in (3..a.height()).step_by(8) {
+        let row: Vec<String> = (3..a.width())
+            .step_by(8)
+            .map(|x| format!("{:5.1},{:5.1}", f.u.get(x, y), f.v.get(x, y)))
+            .collect();
+        println!("{}", row.join(" "));
+    }
+    println!("block crit subpel smooth median | shift0 shift1 nonrigid");
+    for block in [8, 12, 16] {
         for criterion in [Criterion::Sad, Criterion::Mse] {
-            for subpel in [Subpel::None, Subpel::Half, Subpel::Quarter] {
+            for subpel in [Subpel::Half, Subpel::Quarter] {
                 for smooth in [false, true] {
-                    for bicubic in [false, true] {
-                        let p = Params {
-                            block,
-                            range: 7,
-                            criterion,
-                            subpel,
-                            smooth,
-                            bicubic,
-                        };
-                        let e: Vec<String> = cases
-                            .iter()
-                            .map(|(_, d)| format!("{:.4}", epe(&hr, *d, &p)))
-                            .collect();
-                        println!(
-                            "{block} 7 {criterion:?} {subpel:?} {smooth} {bicubic} | {}",
-                            e.join(" ")
-                        );
+                    {
+                        for median in [false, true] {
+                            let p = Params {
+                                block,
+                                criterion,
+                                subpel,
+                                smooth,
+                                median,
+                                ..Params::default()
+                            };
+                            let e: Vec<String> = cases
+                                .iter()
+                                .map(|(_, d)| format!("{:.4}", epe(&hr, *d, &p)))
+                                .collect();
+                            println!(
+                                "{block} {criterion:?} {subpel:?} {smooth} {median} | {}",
+                                e.join(" ")
+                            );
+                        }
                     }
                 }
             }
@@ -258,10 +294,7 @@ fn timing() {
     for (name, hr) in [("176x144", &s), ("640x480", &big)] {
         let d = |_: f64, _: f64| (1.3, -0.7);
         let (a, b) = if hr.width() == 176 {
-            (
-                view(hr, 1, &|_, _| (0.0, 0.0)),
-                view(hr, 1, &d),
-            )
+            (view(hr, 1, &|_, _| (0.0, 0.0)), view(hr, 1, &d))
         } else {
             (view(hr, 2, &|_, _| (0.0, 0.0)), view(hr, 2, &d))
         };

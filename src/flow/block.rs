@@ -75,20 +75,33 @@ pub struct Params {
     /// Interpolate B for the sub-pixel candidates by Keys bicubic
     /// ([`sample_bicubic`]); bilinear ([`sample_bilinear`]) if false.
     pub bicubic: bool,
+    /// Replace each block vector by the component-wise median of its 3x3
+    /// block neighbourhood (clipped at the grid edges) before
+    /// densification: removes isolated outliers.
+    pub median: bool,
 }
 
 impl Default for Params {
     fn default() -> Self {
-        // See tests/flow_block.rs (`measure_defaults`, ignored) for the
-        // EPE figures behind these choices on flow::synth views of the
-        // sample.
+        // Mean EPE (border 8) on flow::synth x2 views of the sample
+        // (88x72; tests/flow_block.rs `measure_defaults`), shifts
+        // (0.37, -0.61) / (2.5, -1.25) / the smooth non-rigid warp:
+        //   8 Sad Quarter smooth median   0.191 / 0.184 / 0.149
+        //   8 Mse Quarter smooth median   0.193 / 0.139 / 0.144  (chosen)
+        //   8 Mse Half    smooth median   0.216 / 0.330 / 0.213
+        //   8 Mse Quarter smooth, no median 0.769 / 0.831 / 0.380
+        //   8 Mse Quarter median, no smooth 0.221 / 0.141 / 0.201
+        // Without the median, blocks in flat regions take arbitrary
+        // vectors; bilinear B in the refinement is 2-10% worse than
+        // bicubic; MSE also stops its rows earlier (faster than SAD).
         Params {
             block: 8,
             range: 7,
-            criterion: Criterion::Sad,
+            criterion: Criterion::Mse,
             subpel: Subpel::Quarter,
             smooth: true,
             bicubic: true,
+            median: true,
         }
     }
 }
@@ -131,7 +144,40 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
             search::<Sq, _>(a, b, p, init.as_deref(), &xs, &ys, sample_bilinear)
         }
     };
+    let vectors = if p.median { median3(&vectors) } else { vectors };
     densify(w, h, side, &xs, &ys, &vectors, p.smooth)
+}
+
+/// The component-wise median of each block's 3x3 neighbourhood of
+/// vectors (fewer at the grid edges; an even count takes the mean of the
+/// middle two).
+fn median3(v: &[Vec<(f32, f32)>]) -> Vec<Vec<(f32, f32)>> {
+    let (rows, cols) = (v.len(), v[0].len());
+    let med = |xs: &mut Vec<f32>| {
+        xs.sort_by(f32::total_cmp);
+        let n = xs.len();
+        if n % 2 == 1 {
+            xs[n / 2]
+        } else {
+            0.5 * (xs[n / 2 - 1] + xs[n / 2])
+        }
+    };
+    (0..rows)
+        .map(|j| {
+            (0..cols)
+                .map(|i| {
+                    let (mut us, mut vs) = (Vec::with_capacity(9), Vec::with_capacity(9));
+                    for r in &v[j.saturating_sub(1)..(j + 2).min(rows)] {
+                        for &(u, w) in &r[i.saturating_sub(1)..(i + 2).min(cols)] {
+                            us.push(u);
+                            vs.push(w);
+                        }
+                    }
+                    (med(&mut us), med(&mut vs))
+                })
+                .collect()
+        })
+        .collect()
 }
 
 /// The blocks along an axis of `len` samples: one per cell of `side`
@@ -322,6 +368,8 @@ fn integer<E: Err>(
     r: usize,
 ) -> Best {
     let r = r as isize;
+    // Stops summing once past `bound` and returns infinity: such a
+    // candidate loses (partial sums of non-negative terms only grow).
     let cost = |dx: isize, dy: isize, bound: f32| -> f32 {
         let mut total = 0f32;
         for j in 0..bh {
@@ -329,7 +377,7 @@ fn integer<E: Err>(
             let br = pad.row(x0 as isize + dx, (y0 + j) as isize + dy, bw);
             total += row_cost::<E>(ar, br);
             if total > bound {
-                break;
+                return f32::INFINITY;
             }
         }
         total
@@ -345,8 +393,6 @@ fn integer<E: Err>(
             if (dx, dy) == centre {
                 continue;
             }
-            // Stops summing once past the best: such a candidate loses
-            // (the partial sums of non-negative terms only grow).
             best.offer(cost(dx, dy, best.cost), (dx as f32, dy as f32), c);
         }
     }
@@ -385,6 +431,7 @@ fn refine<E: Err, S: Fn(&Plane, f32, f32) -> f32>(
                 }
                 total += row_cost::<E>(&a.row(y0 + jj)[x0..x0 + bw], row);
                 if total > out.cost {
+                    total = f32::INFINITY;
                     break;
                 }
             }
