@@ -38,6 +38,9 @@ fn epe(hr: &Plane, d: &dyn Fn(f64, f64) -> (f64, f64), p: &Params) -> f64 {
     f.mean_epe(&t, 8)
 }
 
+/// A displacement field, as `flow::synth` takes it.
+type Displacement = dyn Fn(f64, f64) -> (f64, f64);
+
 const SHIFTS: [(f64, f64); 2] = [(0.37, -0.61), (2.5, -1.25)];
 
 #[test]
@@ -236,8 +239,7 @@ fn measure_defaults() {
     };
     let s0 = |_: f64, _: f64| SHIFTS[0];
     let s1 = |_: f64, _: f64| SHIFTS[1];
-    let cases: [(&str, &dyn Fn(f64, f64) -> (f64, f64)); 3] =
-        [("shift0", &s0), ("shift1", &s1), ("nonrigid", &nonrigid)];
+    let cases: [&Displacement; 3] = [&s0, &s1, &nonrigid];
     // Where the blocks go wrong: the block vectors of the first shift.
     let (a, b, _) = pair(&hr, &s0);
     let raw = Params {
@@ -270,7 +272,7 @@ fn measure_defaults() {
                             };
                             let e: Vec<String> = cases
                                 .iter()
-                                .map(|(_, d)| format!("{:.4}", epe(&hr, *d, &p)))
+                                .map(|d| format!("{:.4}", epe(&hr, *d, &p)))
                                 .collect();
                             println!(
                                 "{block} {criterion:?} {subpel:?} {smooth} {median} | {}",
