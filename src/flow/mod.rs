@@ -13,6 +13,11 @@
 //! - [`dis`]: Dense Inverse Search (Kroeger et al. 2016): patch-wise inverse
 //!   compositional search on a pyramid, densified by patch averaging, with
 //!   a short variational refinement;
+//! - [`lk`]: dense pyramidal Lucas-Kanade: per-pixel windowed least
+//!   squares with Tikhonov damping, iterative warping refinement on a
+//!   3-level pyramid;
+//! - [`hs`]: Horn-Schunck (quadratic data and smoothness), coarse to fine
+//!   with warping, red-black SOR;
 //! - [`consistency`]: forward-backward confidence;
 //! - `synth` (feature `unstable`): views of a real scene with exactly known flow (tests, tuning).
 //!
@@ -21,6 +26,8 @@
 
 pub mod consistency;
 pub mod dis;
+pub mod hs;
+pub mod lk;
 pub mod pyramid;
 #[cfg(any(test, feature = "unstable"))]
 pub mod synth;
