@@ -42,16 +42,21 @@ fn each_solver(d: &dyn Fn(f64, f64) -> (f64, f64), what: &str, max_epe: [f64; 2]
     }
 }
 
+// Mean EPE (border 8) with the defaults, on the 88x72 views: LK 0.069,
+// HS 0.060 px (DIS default 0.043).
 #[test]
 fn lkhs_global_subpixel_shift() {
     each_solver(&|_, _| (0.37, -0.61), "shift (0.37, -0.61)", [0.1, 0.1]);
 }
 
+// LK 0.069, HS 0.061 px (DIS default 0.038).
 #[test]
 fn lkhs_global_large_shift() {
     each_solver(&|_, _| (2.6, -1.9), "shift (2.6, -1.9)", [0.1, 0.1]);
 }
 
+// LK 0.142, HS 0.069 px (DIS default 0.102): LK's 13x13 window averages
+// over the varying flow.
 #[test]
 fn lkhs_smooth_nonrigid_warp() {
     let (w, h) = (88.0, 72.0);
@@ -61,7 +66,7 @@ fn lkhs_smooth_nonrigid_warp() {
             0.6 * (2.0 * std::f64::consts::PI * x / w).cos() - 0.2,
         )
     };
-    each_solver(&d, "non-rigid", [0.2, 0.2]);
+    each_solver(&d, "non-rigid", [0.16, 0.08]);
 }
 
 #[test]
