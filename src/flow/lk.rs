@@ -15,11 +15,16 @@
 //!    is computed once for the level: the three gradient products are
 //!    filtered by the separable window ([`crate::ops::blur::separable`]);
 //! 2. [`Params::iterations`] times, B is warped by the current flow
-//!    ([`warp_bicubic`]), the windowed mismatch `sum_window grad A (B(x + w)
-//!    - A)` is filtered the same way, and each pixel's damped 2x2 system is
-//!    solved for the increment, which is added to its flow (the gradients
-//!    of A stand in for those of the warped B, as in the inverse
-//!    compositional form, so the tensor is not rebuilt per iteration);
+//!    ([`warp_bicubic`]) and each pixel's window system is re-solved with
+//!    the data linearised at that pixel's own flow: a neighbour `j` with
+//!    flow `w_j` contributes `I_t(j) + grad A(j) . (w - w_j)`, so the
+//!    window's right-hand side is the filtered product
+//!    `grad A (I_t - grad A . w)`, one separable filter per component for
+//!    the whole plane, and the new flow is
+//!    `(T + lambda I)^-1 (lambda w - sum_window grad A (I_t - grad A . w))`
+//!    (Levenberg-Marquardt damping towards the previous iterate). The
+//!    gradients of A stand in for those of the warped B, as in the inverse
+//!    compositional form, so the tensor is not rebuilt per iteration;
 //! 3. optionally a 5x5 median filter of the flow ([`median5`]) removes
 //!    outliers before the flow is upsampled to the next level.
 //!
@@ -154,7 +159,6 @@ fn level(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, k: &[f32]) {
     let txx = tensor(|x, _| x * x);
     let txy = tensor(|x, y| x * y);
     let tyy = tensor(|_, y| y * y);
-    drop(tensor);
     // The inverse of the damped tensor, per pixel: [i11, i12, i22].
     let lambda = p.lambda.max(1e-12) as f64;
     let mut inv = vec![[0f32; 3]; width * height];
