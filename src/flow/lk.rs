@@ -63,6 +63,11 @@ pub struct Params {
     pub lambda: f32,
     /// 5x5 median filtering of the flow after each level.
     pub median: bool,
+    /// Use the average of the gradients of A and of the warped B (tensor
+    /// rebuilt every iteration) rather than those of A alone: on the
+    /// known-answer views about 5% better on the non-rigid warp, mixed on
+    /// shifts, and 1.5x the time, so off by default.
+    pub symmetric: bool,
 }
 
 impl Default for Params {
@@ -82,6 +87,7 @@ impl Default for Params {
             gaussian: true,
             lambda: 2e-4,
             median: true,
+            symmetric: false,
         }
     }
 }
@@ -147,21 +153,26 @@ fn zip_into(out: &mut Plane, x: &Plane, y: &Plane, f: impl Fn(f32, f32) -> f32 +
         });
 }
 
-/// Refines `w` on one level.
-fn level(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, k: &[f32]) {
-    let (width, height) = (a.width(), a.height());
-    let (ax, ay) = gradient(a);
-    let mut prod = Plane::new(width, height);
+/// The inverse of each pixel's damped window tensor
+/// `sum_window g g^T + lambda I`, as `[i11, i12, i22]`, into `inv`
+/// (`prod` is scratch).
+#[allow(clippy::too_many_arguments)]
+fn damped_inverse(
+    gx: &Plane,
+    gy: &Plane,
+    k: &[f32],
+    lambda: f64,
+    prod: &mut Plane,
+    inv: &mut [[f32; 3]],
+) {
+    let width = gx.width();
     let mut tensor = |f: fn(f32, f32) -> f32| {
-        zip_into(&mut prod, &ax, &ay, f);
-        separable(&prod, k)
+        zip_into(prod, gx, gy, f);
+        separable(prod, k)
     };
     let txx = tensor(|x, _| x * x);
     let txy = tensor(|x, y| x * y);
     let tyy = tensor(|_, y| y * y);
-    // The inverse of the damped tensor, per pixel: [i11, i12, i22].
-    let lambda = p.lambda.max(1e-12) as f64;
-    let mut inv = vec![[0f32; 3]; width * height];
     inv.par_chunks_mut(width).enumerate().for_each(|(y, row)| {
         let (xx, xy, yy) = (txx.row(y), txy.row(y), tyy.row(y));
         for (i, o) in row.iter_mut().enumerate() {
@@ -170,10 +181,31 @@ fn level(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, k: &[f32]) {
             *o = [(a22 / det) as f32, (-a12 / det) as f32, (a11 / det) as f32];
         }
     });
+}
+
+/// Refines `w` on one level.
+fn level(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, k: &[f32]) {
+    let (width, height) = (a.width(), a.height());
+    let (ax, ay) = gradient(a);
+    let lambda = p.lambda.max(1e-12) as f64;
+    let mut prod = Plane::new(width, height);
+    let mut inv = vec![[0f32; 3]; width * height];
+    // The gradients the window systems use: those of A, or (symmetric)
+    // the average of A's and the warped B's, rebuilt per iteration.
+    let (mut gx, mut gy) = (ax.clone(), ay.clone());
+    if !p.symmetric {
+        damped_inverse(&gx, &gy, k, lambda, &mut prod, &mut inv);
+    }
     let mut pxt = Plane::new(width, height);
     let mut pyt = Plane::new(width, height);
     for _ in 0..p.iterations {
         let warped = warp_bicubic(b, &w.u, &w.v);
+        if p.symmetric {
+            let (bx, by) = gradient(&warped);
+            zip_into(&mut gx, &ax, &bx, |x, y| 0.5 * (x + y));
+            zip_into(&mut gy, &ay, &by, |x, y| 0.5 * (x + y));
+            damped_inverse(&gx, &gy, k, lambda, &mut prod, &mut inv);
+        }
         // The data term linearised at each pixel's own flow, as seen from
         // zero displacement: `grad A (I_t - grad A . w)`.
         pxt.data_mut()
@@ -181,7 +213,7 @@ fn level(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, k: &[f32]) {
             .zip(pyt.data_mut().par_chunks_mut(width))
             .enumerate()
             .for_each(|(y, (ox, oy))| {
-                let (gx, gy, bw, ar) = (ax.row(y), ay.row(y), warped.row(y), a.row(y));
+                let (gx, gy, bw, ar) = (gx.row(y), gy.row(y), warped.row(y), a.row(y));
                 let (ur, vr) = (w.u.row(y), w.v.row(y));
                 for i in 0..width {
                     let r = bw[i] - ar[i] - gx[i] * ur[i] - gy[i] * vr[i];
@@ -244,15 +276,16 @@ mod tests {
         let a = waves(64, 48, 0.0, 0.0);
         for (dx, dy) in [(0.4, -0.3), (1.3, 0.9)] {
             let b = waves(64, 48, dx, dy);
-            for gaussian in [true, false] {
+            for (gaussian, symmetric) in [(true, false), (false, false), (true, true)] {
                 let p = Params {
                     gaussian,
+                    symmetric,
                     ..Params::default()
                 };
                 let f = flow(&a, &b, &p, None);
                 assert!(f.is_finite());
                 let e = f.mean_epe(&Flow::constant(64, 48, dx, dy), 8);
-                assert!(e < 0.02, "({dx}, {dy}) gaussian {gaussian}: {e}");
+                assert!(e < 0.02, "({dx}, {dy}) {p:?}: {e}");
             }
         }
     }
