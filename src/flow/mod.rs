@@ -16,6 +16,11 @@
 //! - [`block`]: full-search block matching (SAD or MSE) with half- and
 //!   quarter-pixel refinement, densified per block or bilinearly between
 //!   block centres;
+//! - [`lk`]: dense pyramidal Lucas-Kanade: per-pixel windowed least
+//!   squares with Tikhonov damping, iterative warping refinement on a
+//!   3-level pyramid;
+//! - [`hs`]: Horn-Schunck (quadratic data and smoothness), coarse to fine
+//!   with warping, red-black SOR;
 //! - [`consistency`]: forward-backward confidence;
 //! - `synth` (feature `unstable`): views of a real scene with exactly known flow (tests, tuning).
 //!
@@ -25,6 +30,8 @@
 pub mod block;
 pub mod consistency;
 pub mod dis;
+pub mod hs;
+pub mod lk;
 pub mod pyramid;
 #[cfg(any(test, feature = "unstable"))]
 pub mod synth;
