@@ -13,6 +13,12 @@
 //! - [`dis`]: Dense Inverse Search (Kroeger et al. 2016): patch-wise inverse
 //!   compositional search on a pyramid, densified by patch averaging, with
 //!   a short variational refinement;
+//! - [`global`]: parametric global motion (translation, similarity,
+//!   affine, homography) fitted robustly (RANSAC, then IRLS) to a dense
+//!   field, and as a solver: DIS flow replaced by its fitted model;
+//! - [`fourier`]: frequency-domain registration after Vandewalle et al.
+//!   (2006): a global rotation from the amplitude spectra, then the shift
+//!   by phase correlation, as a dense field;
 //! - [`consistency`]: forward-backward confidence;
 //! - `synth` (feature `unstable`): views of a real scene with exactly known flow (tests, tuning).
 //!
@@ -21,6 +27,8 @@
 
 pub mod consistency;
 pub mod dis;
+pub mod fourier;
+pub mod global;
 pub mod pyramid;
 #[cfg(any(test, feature = "unstable"))]
 pub mod synth;
