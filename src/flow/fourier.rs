@@ -13,19 +13,28 @@
 //!    [`Params::angle_step`]. The angle maximising the circular
 //!    correlation of the two functions (within [`Params::max_angle`]),
 //!    refined by a parabola through the peak and its neighbours, is the
-//!    rotation; A is then rotated by it about the frame centre (bicubic).
-//! 2. Shift: phase correlation of the (rotated) A and B under a separable
-//!    Tukey window: the peak of the inverse transform of the normalised
-//!    cross-power spectrum, with a parabolic sub-pixel fit, then
-//!    [`Params::refine`] rounds of Vandewalle's phase-plane fit: B is
+//!    rotation.
+//! 2. Shift: A is turned by the rotation about the frame centre
+//!    (bicubic), and phase correlation of it and B under a separable
+//!    Tukey window gives the shift: the peak of the inverse transform of
+//!    the normalised cross-power spectrum, with a parabolic sub-pixel fit,
+//!    then [`Params::refine`] rounds of Vandewalle's phase-plane fit: B is
 //!    resampled at the current shift (bicubic), and the weighted
 //!    least-squares plane through the phase of the cross-power spectrum at
 //!    low frequencies ([`Params::shift_band`]) is the residual shift. The
 //!    rounds remove the windowing bias: at convergence the two windowed
 //!    pictures coincide.
+//! 3. Up to [`Params::rounds`] times, the residual rotation between the
+//!    turned A and B moved back by its shift (as in 2, one phase-plane
+//!    round) is estimated as in 1 and
+//!    added: the window sees different content in two shifted frames,
+//!    which biases the first estimate (0.4 degrees for a 1.5 px shift on
+//!    88x72 views), but not in frames that differ by a rotation about the
+//!    centre alone. The shift is then estimated again as in 2.
 //!
 //! Transforms are planned once per call (rustfft, any size), rows and
-//! columns in parallel. Intensities may be in any range (constant frames
+//! columns in parallel, the two real frames of a pair in one complex
+//! transform. Intensities may be in any range (constant frames
 //! register as no motion).
 
 use std::sync::Arc;
@@ -142,22 +151,22 @@ pub fn register(a: &Plane, b: &Plane, p: &Params) -> Registration {
             a.clone()
         }
     };
-    let mut ar = turned(angle);
-    let mut shift = shift(&ar, b, &fft, p);
     if rotating {
         // Alternate: with B moved back by the shift, the two frames differ
         // by a rotation about the centre alone, so the window sees the
         // same content in both and the residual rotation is unbiased.
         for _ in 0..p.rounds {
-            let da = rotation(&ar, &translate(b, shift), &fft, p);
+            let ar = turned(angle);
+            let t = shift(&ar, b, &fft, p, 1);
+            let da = rotation(&ar, &translate(b, t), &fft, p);
             angle += da;
-            ar = turned(angle);
-            shift = self::shift(&ar, b, &fft, p);
-            if da.abs() < 1e-5 {
+            // 0.005 degrees.
+            if da.abs() < 1e-4 {
                 break;
             }
         }
     }
+    let shift = shift(&turned(angle), b, &fft, p, p.refine);
     let r = Registration { angle, shift };
     if r.angle.is_finite() && r.shift.0.is_finite() && r.shift.1.is_finite() {
         r
@@ -199,6 +208,30 @@ impl Fft2 {
     /// Inverse transform in place (unnormalised).
     fn inverse(&self, d: &mut [C]) {
         self.run(d, &self.irows, &self.icols);
+    }
+
+    /// The spectra of two real arrays from one complex transform of
+    /// `a + i b` (`F_a(k) = (Z(k) + conj Z(-k)) / 2`,
+    /// `F_b(k) = (Z(k) - conj Z(-k)) / 2i`).
+    fn forward_pair(&self, a: &[C], b: &[C]) -> (Vec<C>, Vec<C>) {
+        let (w, h) = (self.w, self.h);
+        let mut z: Vec<C> = a.iter().zip(b).map(|(x, y)| C::new(x.re, y.re)).collect();
+        self.forward(&mut z);
+        let mut fa = vec![C::default(); w * h];
+        let mut fb = vec![C::default(); w * h];
+        fa.par_chunks_mut(w)
+            .zip(fb.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (ra, rb))| {
+                let ny = (h - y) % h;
+                for x in 0..w {
+                    let zk = z[y * w + x];
+                    let zc = z[ny * w + (w - x) % w].conj();
+                    ra[x] = (zk + zc) * 0.5;
+                    rb[x] = (zk - zc) * C::new(0.0, -0.5);
+                }
+            });
+        (fa, fb)
     }
 
     fn run(&self, d: &mut [C], rows: &Arc<dyn Fft<f64>>, cols: &Arc<dyn Fft<f64>>) {
@@ -285,18 +318,7 @@ fn windowed(p: &Plane, win: &[f64]) -> Vec<C> {
 /// The rotation from `a` to `b`, radians.
 fn rotation(a: &Plane, b: &Plane, fft: &Fft2, p: &Params) -> f64 {
     let win = window_circular(fft.w, fft.h);
-    let (fa, fb) = rayon::join(
-        || {
-            let mut f = windowed(a, &win);
-            fft.forward(&mut f);
-            f
-        },
-        || {
-            let mut f = windowed(b, &win);
-            fft.forward(&mut f);
-            f
-        },
-    );
+    let (fa, fb) = fft.forward_pair(&windowed(a, &win), &windowed(b, &win));
     let step = p.angle_step.clamp(1e-3, 10.0);
     let n = (180.0 / step).round().max(4.0) as usize;
     let step = 180.0 / n as f64;
@@ -410,7 +432,7 @@ fn translate(b: &Plane, t: (f64, f64)) -> Plane {
 }
 
 /// The shift from `a` to `b`: phase correlation, then phase-plane rounds.
-fn shift(a: &Plane, b: &Plane, fft: &Fft2, p: &Params) -> (f64, f64) {
+fn shift(a: &Plane, b: &Plane, fft: &Fft2, p: &Params, refine: usize) -> (f64, f64) {
     let (w, h) = (fft.w, fft.h);
     let win = window_separable(w, h);
     let spectrum = |p: &Plane| {
@@ -418,7 +440,7 @@ fn shift(a: &Plane, b: &Plane, fft: &Fft2, p: &Params) -> (f64, f64) {
         fft.forward(&mut f);
         f
     };
-    let (fa, fb) = rayon::join(|| spectrum(a), || spectrum(b));
+    let (fa, fb) = fft.forward_pair(&windowed(a, &win), &windowed(b, &win));
     // Normalised cross-power spectrum; its inverse peaks at the shift.
     let mut q: Vec<C> = fb
         .iter()
@@ -460,7 +482,7 @@ fn shift(a: &Plane, b: &Plane, fft: &Fft2, p: &Params) -> (f64, f64) {
         }
     };
     let mut t = (signed(px, w) + fx, signed(py, h) + fy);
-    for _ in 0..p.refine {
+    for _ in 0..refine {
         let fbt = spectrum(&translate(b, t));
         let d = phase_plane(&fa, &fbt, w, h, p.shift_band);
         t = (t.0 + d.0, t.1 + d.1);

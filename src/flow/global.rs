@@ -142,10 +142,6 @@ impl Motion {
         f
     }
 
-    fn matrix(&self) -> Matrix3<f64> {
-        Matrix3::from_fn(|r, c| self.h[r][c])
-    }
-
     fn from_matrix(m: &Matrix3<f64>) -> Self {
         let s = m[(2, 2)];
         let s = if s != 0.0 && s.is_finite() { s } else { 1.0 };
@@ -594,7 +590,7 @@ impl Fitter<'_> {
             }
             let step = d.iter().map(|v| (lambda * v).abs()).fold(0.0, f64::max);
             t = next;
-            if step < 1e-12 {
+            if step < 1e-10 {
                 break;
             }
         }
