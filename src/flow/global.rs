@@ -17,8 +17,8 @@
 //!    error `r = |M(x) - (x + w(x))|`, `k = 2.385 sigma` with sigma from
 //!    the median residual (floored at 0.01 px), each step a Gauss-Newton
 //!    step on the weighted geometric error (exact for the three linear
-//!    models; with step halving for the homography), until the step is
-//!    negligible.
+//!    models; with step halving for the homography), at most 20 times,
+//!    until the step is below 1e-8 (normalised units).
 //!
 //! The small normal equations are solved through nalgebra's SVD (the
 //! minimum-norm step where they are rank deficient, as on a one-row frame).
@@ -250,7 +250,7 @@ const RANSAC_ITERS: usize = 256;
 const RANSAC_SCORED: usize = 2048;
 /// Floor of the Cauchy scale (px).
 const K_MIN: f64 = 0.01;
-const IRLS_ITERS: usize = 30;
+const IRLS_ITERS: usize = 20;
 
 fn fit_points(pts: &[Corr], model: Model) -> Motion {
     let mut model = model;
@@ -409,8 +409,9 @@ impl Fitter<'_> {
     /// step and the rank of the normal matrix.
     fn gn_step(&self, t: &[f64], idx: &[usize], w: &[f64]) -> Option<(Vec<f64>, usize)> {
         let k = self.model.dof();
-        let mut a = DMatrix::<f64>::zeros(k, k);
-        let mut g = DVector::<f64>::zeros(k);
+        // Accumulated in fixed arrays (the hot loop), solved as nalgebra matrices.
+        let mut acc = [[0.0f64; 8]; 8];
+        let mut grad = [0.0f64; 8];
         for (&i, &wi) in idx.iter().zip(w) {
             if wi <= 0.0 {
                 continue;
@@ -422,17 +423,14 @@ impl Fitter<'_> {
             let (ru, rv) = (c.q[0] - m[0], c.q[1] - m[1]);
             for r in 0..k {
                 let (ur, vr) = (wi * ju[r], wi * jv[r]);
-                g[r] += ur * ru + vr * rv;
+                grad[r] += ur * ru + vr * rv;
                 for col in r..k {
-                    a[(r, col)] += ur * ju[col] + vr * jv[col];
+                    acc[r][col] += ur * ju[col] + vr * jv[col];
                 }
             }
         }
-        for r in 0..k {
-            for col in 0..r {
-                a[(r, col)] = a[(col, r)];
-            }
-        }
+        let a = DMatrix::<f64>::from_fn(k, k, |r, c| acc[r.min(c)][r.max(c)]);
+        let g = DVector::<f64>::from_fn(k, |r, _| grad[r]);
         let svd = a.svd(true, true);
         let smax = svd.singular_values.max();
         if !(smax > 0.0 && smax.is_finite()) {
@@ -590,7 +588,7 @@ impl Fitter<'_> {
             }
             let step = d.iter().map(|v| (lambda * v).abs()).fold(0.0, f64::max);
             t = next;
-            if step < 1e-10 {
+            if step < 1e-8 {
                 break;
             }
         }
