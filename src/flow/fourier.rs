@@ -459,7 +459,7 @@ fn shift(a: &Plane, b: &Plane, fft: &Fft2, p: &Params, refine: usize) -> (f64, f
         .fold((0, f64::NEG_INFINITY), |(bi, bv), (i, c)| {
             if c.re > bv { (i, c.re) } else { (bi, bv) }
         });
-    if !(peak > 1e-9 * (w * h) as f64) {
+    if !peak.is_finite() || peak <= 1e-9 * (w * h) as f64 {
         return (0.0, 0.0);
     }
     let (px, py) = (imax % w, imax / w);
@@ -521,7 +521,7 @@ fn phase_plane(fa: &[C], fb: &[C], w: usize, h: usize, band: f64) -> (f64, f64) 
             }
             let c = fb[j * w + i] * fa[j * w + i].conj();
             let wt = c.norm();
-            if !(wt > 0.0) {
+            if !wt.is_finite() || wt <= 0.0 {
                 continue;
             }
             let row = Vector2::new(-tau * kx, -tau * ky);

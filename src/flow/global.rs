@@ -475,7 +475,7 @@ impl Fitter<'_> {
         // A unique solution needs the other eigenvalues clearly above it.
         let mut ev: Vec<f64> = e.eigenvalues.iter().copied().collect();
         ev.sort_by(f64::total_cmp);
-        if !(ev[1] > 1e-10 * ev[8].max(1e-300)) {
+        if ev[1].is_nan() || ev[1] <= 1e-10 * ev[8].max(1e-300) {
             return None;
         }
         let col = e.eigenvectors.column(imin);
