@@ -21,6 +21,12 @@
 //!   3-level pyramid;
 //! - [`hs`]: Horn-Schunck (quadratic data and smoothness), coarse to fine
 //!   with warping, red-black SOR;
+//! - [`global`]: parametric global motion (translation, similarity,
+//!   affine, homography) fitted robustly (RANSAC, then IRLS) to a dense
+//!   field, and as a solver: DIS flow replaced by its fitted model;
+//! - [`fourier`]: frequency-domain registration after Vandewalle et al.
+//!   (2006): a global rotation from the amplitude spectra, then the shift
+//!   by phase correlation, as a dense field;
 //! - [`consistency`]: forward-backward confidence;
 //! - `synth` (feature `unstable`): views of a real scene with exactly known flow (tests, tuning).
 //!
@@ -30,6 +36,8 @@
 pub mod block;
 pub mod consistency;
 pub mod dis;
+pub mod fourier;
+pub mod global;
 pub mod hs;
 pub mod lk;
 pub mod pyramid;
