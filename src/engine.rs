@@ -194,7 +194,7 @@ impl Config {
             // The one-pass merge has no solver, fusion or post-steps.
             let knob = |set: bool, name: &'static str| set.then_some(name);
             let unused = [
-                knob(t.flow == Some(FlowChoice::Variational), "flow"),
+                knob(t.flow.is_some_and(|f| f != FlowChoice::Dis), "flow"),
                 knob(t.fusion.is_some(), "fusion"),
                 knob(t.outer.is_some(), "iterations"),
                 knob(t.cg.is_some(), "cg"),

@@ -5,7 +5,8 @@
 //! and the user's [`Tuning`] overrides to them. A new constant belongs here,
 //! beside the figures that justify it.
 
-use crate::flow::{Solver, dis, variational};
+use crate::flow::global::Model;
+use crate::flow::{Solver, block, dis, fourier, global, hs, lk, variational};
 use crate::merge;
 use crate::merge::shape::ShapeParams;
 use crate::observe::Blur;
@@ -48,13 +49,40 @@ impl Preset {
 pub enum FlowChoice {
     Variational,
     Dis,
+    /// Block matching: `block` x `block` blocks searched over +-`range`
+    /// pixels, then sub-pixel refinement ([`block`]).
+    Block {
+        block: usize,
+        range: usize,
+    },
+    /// Dense pyramidal Lucas-Kanade ([`lk`]).
+    Lk,
+    /// Horn-Schunck, coarse to fine with warping ([`hs`]).
+    Hs,
+    /// Global rotation and shift from the Fourier spectra ([`fourier`]).
+    Fourier,
+    /// A global parametric motion fitted to DIS flow ([`global`]).
+    Global(Model),
 }
 
 impl FlowChoice {
     /// One of each estimator, with default settings: the columns of
     /// `flowsr eval --sweep`.
     pub fn sweep() -> Vec<FlowChoice> {
-        vec![FlowChoice::Dis, FlowChoice::Variational]
+        let d = block::Params::default();
+        let mut v = vec![
+            FlowChoice::Dis,
+            FlowChoice::Variational,
+            FlowChoice::Block {
+                block: d.block,
+                range: d.range,
+            },
+            FlowChoice::Lk,
+            FlowChoice::Hs,
+            FlowChoice::Fourier,
+        ];
+        v.extend(MODELS.map(FlowChoice::Global));
+        v
     }
 
     /// Name as used on the command line (`--flow NAME`); it parses back.
@@ -62,20 +90,81 @@ impl FlowChoice {
         match self {
             FlowChoice::Variational => "variational".into(),
             FlowChoice::Dis => "dis".into(),
+            FlowChoice::Block { block: b, range: r } => {
+                let d = block::Params::default();
+                if (b, r) == (d.block, d.range) {
+                    "block".into()
+                } else {
+                    format!("block:{b}:{r}")
+                }
+            }
+            FlowChoice::Lk => "lk".into(),
+            FlowChoice::Hs => "hs".into(),
+            FlowChoice::Fourier => "fourier".into(),
+            FlowChoice::Global(m) => format!("global:{}", m.name()),
         }
     }
 }
 
+/// The global models, simplest first.
+const MODELS: [Model; 4] = [
+    Model::Translation,
+    Model::Similarity,
+    Model::Affine,
+    Model::Homography,
+];
+
+/// Block sides and search ranges `--flow block:SIZE:RANGE` takes.
+pub const BLOCK_SIZES: std::ops::RangeInclusive<usize> = 2..=64;
+pub const BLOCK_RANGES: std::ops::RangeInclusive<usize> = 1..=64;
+
 impl std::str::FromStr for FlowChoice {
     type Err = String;
 
-    /// `dis` or `variational`.
+    /// `dis`, `variational`, `block[:SIZE[:RANGE]]`, `lk`, `hs`,
+    /// `fourier` or `global:MODEL`.
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "dis" => Ok(FlowChoice::Dis),
-            "variational" => Ok(FlowChoice::Variational),
-            _ => Err(format!("flow {s:?}: expected dis or variational")),
-        }
+        let expected = || {
+            format!(
+                "flow {s:?}: expected dis, variational, block[:SIZE[:RANGE]] (SIZE {}..={}, \
+                 RANGE {}..={}), lk, hs, fourier or global:MODEL (MODEL one of {})",
+                BLOCK_SIZES.start(),
+                BLOCK_SIZES.end(),
+                BLOCK_RANGES.start(),
+                BLOCK_RANGES.end(),
+                MODELS.map(Model::name).join(", ")
+            )
+        };
+        let mut parts = s.split(':');
+        let choice = match (parts.next(), parts.next(), parts.next(), parts.next()) {
+            (Some("dis"), None, ..) => FlowChoice::Dis,
+            (Some("variational"), None, ..) => FlowChoice::Variational,
+            (Some("lk"), None, ..) => FlowChoice::Lk,
+            (Some("hs"), None, ..) => FlowChoice::Hs,
+            (Some("fourier"), None, ..) => FlowChoice::Fourier,
+            (Some("global"), Some(m), None, _) => {
+                FlowChoice::Global(Model::parse(m).ok_or_else(expected)?)
+            }
+            (Some("block"), size, range, None) => {
+                let d = block::Params::default();
+                let num = |v: Option<&str>,
+                           default: usize,
+                           ok: &std::ops::RangeInclusive<usize>| match v {
+                    None => Ok(default),
+                    Some(v) => v
+                        .parse::<usize>()
+                        .ok()
+                        .filter(|n| ok.contains(n))
+                        .ok_or_else(expected),
+                };
+                FlowChoice::Block {
+                    block: num(size, d.block, &BLOCK_SIZES)?,
+                    range: num(range, d.range, &BLOCK_RANGES)?,
+                }
+            }
+            _ => return Err(expected()),
+        };
+        Ok(choice)
     }
 }
 
@@ -137,11 +226,25 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
             Preset::Quality | Preset::Realtime => 3,
         };
     }
+    let dis = dis::Params {
+        refine_outer: refine,
+        ..dis::Params::default()
+    };
     let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
         FlowChoice::Variational => Solver::Variational(variational::Params::default()),
-        FlowChoice::Dis => Solver::Dis(dis::Params {
-            refine_outer: refine,
-            ..dis::Params::default()
+        FlowChoice::Dis => Solver::Dis(dis),
+        FlowChoice::Block { block, range } => Solver::Block(block::Params {
+            block,
+            range,
+            ..block::Params::default()
+        }),
+        FlowChoice::Lk => Solver::Lk(lk::Params::default()),
+        FlowChoice::Hs => Solver::Hs(hs::Params::default()),
+        FlowChoice::Fourier => Solver::Fourier(fourier::Params::default()),
+        FlowChoice::Global(model) => Solver::Global(global::Params {
+            model,
+            dense: dis,
+            ..global::Params::default()
         }),
     };
     Params {
@@ -268,5 +371,79 @@ pub fn realtime(scale: usize, blur: Blur, t: &Tuning) -> merge::Params {
         restore_radius: 4,
         restore_k,
         dering: bicubic,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flow_names_parse_back() {
+        for f in FlowChoice::sweep() {
+            assert_eq!(f.name().parse::<FlowChoice>(), Ok(f), "{}", f.name());
+        }
+        let custom = FlowChoice::Block {
+            block: 16,
+            range: 4,
+        };
+        assert_eq!(custom.name(), "block:16:4");
+        assert_eq!("block:16:4".parse::<FlowChoice>(), Ok(custom));
+        assert_eq!(
+            "block:12".parse::<FlowChoice>(),
+            Ok(FlowChoice::Block {
+                block: 12,
+                range: block::Params::default().range
+            })
+        );
+        assert_eq!(
+            "global:affine".parse::<FlowChoice>(),
+            Ok(FlowChoice::Global(Model::Affine))
+        );
+    }
+
+    #[test]
+    fn bad_flow_names_are_refused() {
+        for s in [
+            "",
+            "lk:3",
+            "block:1",
+            "block:65",
+            "block:8:0",
+            "block:8:7:1",
+            "block:x",
+            "global",
+            "global:",
+            "global:spline",
+            "fourier:2",
+            "DIS",
+        ] {
+            let e = s.parse::<FlowChoice>().unwrap_err();
+            assert!(e.contains("expected"), "{s:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn each_choice_names_its_solver() {
+        for f in FlowChoice::sweep() {
+            let t = Tuning {
+                flow: Some(f),
+                ..Tuning::default()
+            };
+            let p = multi_frame(2, Preset::Fast, Blur::Bicubic, &t);
+            let ok = match (f, p.flow) {
+                (FlowChoice::Dis, Solver::Dis(_))
+                | (FlowChoice::Variational, Solver::Variational(_))
+                | (FlowChoice::Lk, Solver::Lk(_))
+                | (FlowChoice::Hs, Solver::Hs(_))
+                | (FlowChoice::Fourier, Solver::Fourier(_)) => true,
+                (FlowChoice::Block { block, range }, Solver::Block(b)) => {
+                    (b.block, b.range) == (block, range)
+                }
+                (FlowChoice::Global(m), Solver::Global(g)) => g.model == m,
+                _ => false,
+            };
+            assert!(ok, "{f:?} -> {:?}", p.flow);
+        }
     }
 }

@@ -543,3 +543,43 @@ fn eval_sweep_tables() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("lanczso"), "{}", stderr(&o));
 }
+
+/// `--flow` names every estimator; a bad name, a flow for the realtime
+/// preset and NEDI at x3 are clear errors.
+#[test]
+fn flow_and_interp_choices() {
+    let tiny = root().join("tests/data/tiny.y4m");
+    let tiny = tiny.to_str().unwrap();
+    for flow in ["block:4:3", "lk", "hs", "fourier", "global:affine"] {
+        let o = bin()
+            .args(["-q", "--preset", "fast", "--flow", flow, tiny, "-"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{flow}: {}", stderr(&o));
+        assert!(!o.stdout.is_empty());
+    }
+    let o = bin()
+        .args(["--flow", "block:1", tiny, "-"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("block[:SIZE[:RANGE]]"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(o.stdout.is_empty());
+    let o = bin()
+        .args(["--preset", "realtime", "--flow", "lk", tiny, "-"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("flow"), "{}", stderr(&o));
+    let o = bin()
+        .args(["--interp", "nedi", "-s", "3", tiny, "-"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("nedi"), "{}", stderr(&o));
+    assert!(o.stdout.is_empty());
+}

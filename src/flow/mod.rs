@@ -126,6 +126,11 @@ impl Flow {
 pub enum Solver {
     Variational(variational::Params),
     Dis(dis::Params),
+    Block(block::Params),
+    Lk(lk::Params),
+    Hs(hs::Params),
+    Fourier(fourier::Params),
+    Global(global::Params),
 }
 
 impl Solver {
@@ -134,6 +139,11 @@ impl Solver {
         match self {
             Solver::Variational(p) => variational::flow(a, b, p, init),
             Solver::Dis(p) => dis::flow(a, b, p, init),
+            Solver::Block(p) => block::flow(a, b, p, init),
+            Solver::Lk(p) => lk::flow(a, b, p, init),
+            Solver::Hs(p) => hs::flow(a, b, p, init),
+            Solver::Fourier(p) => fourier::flow(a, b, p, init),
+            Solver::Global(p) => global::flow(a, b, p, init),
         }
     }
 

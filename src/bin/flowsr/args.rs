@@ -357,8 +357,12 @@ pub struct SrArgs {
     #[arg(long, value_name = "MODEL", default_value = "bicubic", value_parser = parse_blur)]
     pub blur: Blur,
     /// Optical flow solver: dis (dense inverse search; every preset's, it
-    /// measured best in the reconstruction) or variational (Brox/Liu
-    /// coarse-to-fine, the most accurate on smooth motion, slower).
+    /// measured best in the reconstruction), variational (Brox/Liu
+    /// coarse-to-fine), block[:SIZE[:RANGE]] (block matching, default 8
+    /// px blocks searched +-7 px, quarter-pel refinement), lk (pyramidal
+    /// Lucas-Kanade), hs (Horn-Schunck), fourier (global rotation and shift
+    /// from the spectra) or global:MODEL (translation, similarity, affine or
+    /// homography fitted to DIS flow). `flowsr eval --sweep` compares them.
     #[arg(long, value_name = "NAME", value_parser = parse_flow)]
     pub flow: Option<FlowChoice>,
     /// Initial estimate: the interpolated frame fused with its warped
