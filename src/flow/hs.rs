@@ -79,18 +79,7 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
     let min = p.min_size.max(1).min(width).min(height);
     let pa = pyramid::build(a, p.ratio, min, 64);
     let pb = pyramid::build(b, p.ratio, min, 64);
-    let coarsest = pa.last().expect("a pyramid has a level");
-    let mut w = match init {
-        Some(f) => f.resized(coarsest.width(), coarsest.height()),
-        None => Flow::zero(coarsest.width(), coarsest.height()),
-    };
-    for (la, lb) in pa.iter().zip(&pb).rev() {
-        if (w.width(), w.height()) != (la.width(), la.height()) {
-            w = w.resized(la.width(), la.height());
-        }
-        refine(la, lb, &mut w, p);
-    }
-    w
+    pyramid::coarse_to_fine(&pa, &pb, init, |la, lb, w| refine(la, lb, w, p))
 }
 
 /// A plane split by colour: colour `c` of row `y` holds the pixels

@@ -107,19 +107,8 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
     let min = MIN_SIDE.min(width).min(height);
     let pa = pyramid::build(a, 0.5, min, levels);
     let pb = pyramid::build(b, 0.5, min, levels);
-    let coarsest = pa.last().expect("a pyramid has a level");
-    let mut w = match init {
-        Some(f) => f.resized(coarsest.width(), coarsest.height()),
-        None => Flow::zero(coarsest.width(), coarsest.height()),
-    };
     let k = window(p);
-    for (la, lb) in pa.iter().zip(&pb).rev() {
-        if (w.width(), w.height()) != (la.width(), la.height()) {
-            w = w.resized(la.width(), la.height());
-        }
-        level(la, lb, &mut w, p, &k);
-    }
-    w
+    pyramid::coarse_to_fine(&pa, &pb, init, |la, lb, w| level(la, lb, w, p, &k))
 }
 
 /// The normalised 1-D window taps.

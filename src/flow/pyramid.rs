@@ -1,7 +1,9 @@
 //! Image pyramids for the coarse-to-fine flow solvers: each level blurred
 //! ([`gaussian_blur`]) and resized ([`resize_bilinear`]) from the previous
-//! one. The plane operations themselves live in [`crate::ops`].
+//! one, and the coarse-to-fine loop that runs over them ([`coarse_to_fine`]).
+//! The plane operations themselves live in [`crate::ops`].
 
+use super::Flow;
 use crate::frame::Plane;
 use crate::ops::blur::gaussian_blur;
 use crate::ops::resample::resize_bilinear;
@@ -22,6 +24,30 @@ pub fn build(p: &Plane, ratio: f32, min_size: usize, max_levels: usize) -> Vec<P
         levels.push(resize_bilinear(&blurred, w, h));
     }
     levels
+}
+
+/// The coarse-to-fine loop of the warping solvers: starts from `init`
+/// (resized to the coarsest level) or zero, and at each level from the
+/// coarsest to the finest resizes the flow to it and lets `level` refine
+/// it with that level of `pa` and `pb` (pyramids of one shape).
+pub fn coarse_to_fine(
+    pa: &[Plane],
+    pb: &[Plane],
+    init: Option<&Flow>,
+    mut level: impl FnMut(&Plane, &Plane, &mut Flow),
+) -> Flow {
+    let coarsest = pa.last().expect("a pyramid has a level");
+    let mut w = match init {
+        Some(f) => f.resized(coarsest.width(), coarsest.height()),
+        None => Flow::zero(coarsest.width(), coarsest.height()),
+    };
+    for (la, lb) in pa.iter().zip(pb).rev() {
+        if (w.width(), w.height()) != (la.width(), la.height()) {
+            w = w.resized(la.width(), la.height());
+        }
+        level(la, lb, &mut w);
+    }
+    w
 }
 
 #[cfg(test)]
