@@ -1,4 +1,4 @@
-//! Each interpolator at 640x360 -> 2x on a seeded pseudo-random plane, plus
+//! Each interpolator (NEDI too) at 640x360 -> 2x on a seeded pseudo-random plane, plus
 //! the naive reference on a small plane for scale.
 
 mod common;
@@ -11,7 +11,7 @@ use std::hint::black_box;
 fn interpolators(c: &mut Criterion) {
     let src = seeded(640, 360, 0x5eed);
     let mut g = c.benchmark_group("interp_640x360_x2");
-    for m in Method::ALL {
+    for m in Method::ALL.into_iter().chain([Method::Nedi]) {
         g.bench_function(m.name(), |b| {
             b.iter(|| resize_plane(black_box(&src), 2, 1280, 720, m, Grid::Centred))
         });

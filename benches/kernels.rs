@@ -1,6 +1,9 @@
 //! The hot kernels of the multi-frame path, one criterion bench each, on
 //! real frames of the sample upscaled to 640x480 (LR) and their x2 HR grid:
 //! DIS (whole, and stopped one level early), the variational solver, the
+//! rest of the toolbox's estimators (block matching, Lucas-Kanade,
+//! Horn-Schunck, Fourier registration, a global homography fitted to DIS
+//! flow, and the fit alone), the
 //! warp and its adjoint, the observation model and its adjoint, the TV
 //! weights and operator, one CG solve step, fusion, and Y4M reading and
 //! writing of a 1280x960 frame.
@@ -10,7 +13,7 @@ mod common;
 use common::real_luma;
 use criterion::{Criterion, criterion_group, criterion_main};
 use flowsr::Plane;
-use flowsr::flow::{self, Flow, dis, variational};
+use flowsr::flow::{self, Flow, block, dis, fourier, global, hs, lk, variational};
 use flowsr::observe::{Blur, Observation};
 use flowsr::reconstruct::solver::{self, Observed, Problem, Settings};
 use flowsr::reconstruct::{Fusion, fusion};
@@ -34,6 +37,26 @@ fn flows(c: &mut Criterion) {
     let v = variational::Params::default();
     g.bench_function("variational", |x| {
         x.iter(|| variational::flow(black_box(&a), &b, &v, None))
+    });
+    let bm = block::Params::default();
+    g.bench_function("block", |x| {
+        x.iter(|| block::flow(black_box(&a), &b, &bm, None))
+    });
+    let l = lk::Params::default();
+    g.bench_function("lk", |x| x.iter(|| lk::flow(black_box(&a), &b, &l, None)));
+    let h = hs::Params::default();
+    g.bench_function("hs", |x| x.iter(|| hs::flow(black_box(&a), &b, &h, None)));
+    let f = fourier::Params::default();
+    g.bench_function("fourier", |x| {
+        x.iter(|| fourier::flow(black_box(&a), &b, &f, None))
+    });
+    let gp = global::Params::default();
+    g.bench_function("global_homography", |x| {
+        x.iter(|| global::flow(black_box(&a), &b, &gp, None))
+    });
+    let dense = dis::flow(&a, &b, &p, None);
+    g.bench_function("global_fit_homography", |x| {
+        x.iter(|| global::fit(black_box(&dense), global::Model::Homography, None))
     });
     g.finish();
 }

@@ -35,9 +35,12 @@ fn psnr(cfg: &Config, truth: &[Frame], lr: &[Frame]) -> f64 {
     eval::score(truth, &out).unwrap().0
 }
 
-/// Every estimator's motion is good enough to help: under `bi` each beats
-/// ffmpeg's Lanczos by half a dB (measured: +1.2 to +1.5 dB), under `dec`
-/// each beats bicubic on the decimation grid (measured: +0.25 to +1.6 dB).
+/// Every estimator's motion is good enough to help on the sample (a
+/// passenger in a moving car): under `bi` each beats ffmpeg's Lanczos by
+/// half a dB (measured: +1.2 to +1.5 dB), under `dec` each beats bicubic on
+/// the decimation grid (measured: +0.25 to +1.6 dB). This is not so on
+/// every clip: under `dec` the global models lose on scenes that do not
+/// move as one (README, "The seed report's toolbox, compared").
 #[test]
 fn every_estimator_helps_the_reconstruction() {
     for (protocol, base, margin) in [
