@@ -19,8 +19,8 @@
 //! | [`io::image`] | still images and `%05d` image sequences (PNG/JPEG in, PNG out) |
 //! | [`io::color`] | RGB <-> YUV (BT.601/709, full/limited) for the image formats |
 //! | `io::ffmpeg` | video files through FFmpeg (feature `ffmpeg`): decode, encode, stream copy |
-//! | [`interp`] | single-frame interpolators: nearest, bilinear, bicubic, Lanczos-3, on the centred or decimation grid |
-//! | [`flow`] | dense optical flow: variational (Brox/Liu), DIS, pyramids, forward-backward confidence |
+//! | [`interp`] | single-frame interpolators: nearest, bilinear, bicubic, Lanczos-3, NEDI, on the centred or decimation grid |
+//! | [`flow`] | optical flow: variational (Brox/Liu), DIS, block matching, Lucas-Kanade, Horn-Schunck, Fourier registration, parametric global motion; pyramids, forward-backward confidence |
 //! | [`warp`] | HR backward warping as a linear operator with its adjoint; flow upscaling |
 //! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation), its adjoint and PSF |
 //! | [`ops`] | plane operations shared by the above: kernels, resampling tables, blur, gradients, sampling, warps |
@@ -30,7 +30,7 @@
 //! | [`strategy`] | the `Reconstruct` trait (how a window becomes an HR frame) and `SingleFrame` |
 //! | [`presets`] | every preset and tuned constant, with the measurement that chose it |
 //! | [`engine`] | `Config` (validated) and `Engine`: frame checks, push/pop/flush, `process` |
-//! | [`eval`] | the EVAL.md protocol: degrade, upscale with each method, score |
+//! | [`eval`] | the EVAL.md protocol: degrade, upscale with each method, score; the toolbox sweep |
 //! | [`pipeline`] | reader / processing / writer threads, bounded channels, errors |
 //! | [`shard`] | scale-out: a plan of shards (owned and read frame ranges, keyframe cuts) saved as JSON, the sink that keeps a shard's own frames |
 //! | [`metrics`] | PSNR and SSIM per plane, mean over frames |
