@@ -523,6 +523,64 @@ mod tests {
         }
     }
 
+    /// A real edge of the sample: the steepest monotonic 4-pixel step along
+    /// a row of carphone's first frame, laid out as a straight edge through
+    /// the centre at `deg` from the horizontal (the cross-section at signed
+    /// distance `d` is the step's samples, linear between them, flat
+    /// beyond); also the level halfway up the step.
+    fn real_edge(w: usize, h: usize, deg: f64) -> (Plane, f32) {
+        let p = carphone();
+        let mut best = (0.0f32, 0usize, 0usize);
+        for y in 16..128 {
+            let r = p.row(y);
+            for x in 16..156 {
+                let monotonic = (x..x + 4).all(|i| r[i + 1] > r[i]);
+                if monotonic && r[x + 4] - r[x] > best.0 {
+                    best = (r[x + 4] - r[x], x, y);
+                }
+            }
+        }
+        let (_, x0, y0) = best;
+        let prof: Vec<f32> = (0..5).map(|i| p.get(x0 + i, y0)).collect();
+        let (s, c) = deg.to_radians().sin_cos();
+        let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+        let plane = Plane::from_fn(w, h, |x, y| {
+            let d = (x as f64 - cx) * -s + (y as f64 - cy) * c;
+            let t = (d + 2.0).clamp(0.0, 4.0);
+            let i = (t.floor() as usize).min(3);
+            let f = (t - i as f64) as f32;
+            prof[i] + f * (prof[i + 1] - prof[i])
+        });
+        (plane, (prof[0] + prof[4]) / 2.0)
+    }
+
+    #[test]
+    fn a_rotated_real_edge_is_less_jagged_than_bicubic() {
+        for deg in [60.0, 30.0] {
+            let (truth, mid) = real_edge(128, 128, deg);
+            let lr = decimate(&truth, 2);
+            let ne = upscale(&lr, 2, 128, 128, Grid::Dec, Some(255.0));
+            let bc = resize_plane(&lr, 2, 128, 128, Method::Bicubic, Grid::Dec);
+            let (pn, pb) = (
+                psnr_near_edge(&truth, &ne, deg),
+                psnr_near_edge(&truth, &bc, deg),
+            );
+            let t = |p: &Plane| Plane::from_fn(p.height(), p.width(), |x, y| p.get(y, x));
+            let (ne_r, bc_r) = if deg < 45.0 {
+                (t(&ne), t(&bc))
+            } else {
+                (ne, bc)
+            };
+            let (wn, wb) = (edge_wobble(&ne_r, mid), edge_wobble(&bc_r, mid));
+            println!(
+                "real edge, {deg} deg: PSNR near edge NEDI {pn:.2} bicubic {pb:.2} dB, \
+                 wobble {wn:.4} {wb:.4} px"
+            );
+            assert!(pn > pb, "{deg}: {pn} vs {pb}");
+            assert!(wn < 0.8 * wb, "{deg}: {wn} vs {wb}");
+        }
+    }
+
     #[test]
     fn real_frame_beats_bicubic_under_decimation() {
         let hr = carphone();
