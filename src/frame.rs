@@ -405,6 +405,18 @@ impl Frame {
     }
 }
 
+/// The luma of the first frame of the committed carphone sample
+/// (176x144, codes), for unit tests.
+#[cfg(test)]
+pub(crate) fn sample_luma() -> Plane {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/samples/carphone_qcif_30f.y4m");
+    let bytes = std::fs::read(path).unwrap();
+    let header = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
+    assert!(bytes[header..].starts_with(b"FRAME\n"));
+    let y = &bytes[header + 6..header + 6 + 176 * 144];
+    Plane::from_fn(176, 144, |x, j| y[j * 176 + x] as f32)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

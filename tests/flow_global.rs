@@ -56,15 +56,6 @@ fn rotation(deg: f64, shift: (f64, f64), w: usize, h: usize) -> Motion {
     .to_motion(w, h)
 }
 
-fn max_diff(a: &Flow, b: &Flow) -> f64 {
-    a.u.data()
-        .iter()
-        .zip(b.u.data())
-        .chain(a.v.data().iter().zip(b.v.data()))
-        .map(|(x, y)| (x - y).abs() as f64)
-        .fold(0.0, f64::max)
-}
-
 #[test]
 fn synth_view_models_a_rotation() {
     let hr = scene();
@@ -72,7 +63,7 @@ fn synth_view_models_a_rotation() {
     let m = rotation(2.0, (0.4, -0.3), w, h);
     let (a, b, t) = views(&hr, &m);
     // synth::truth solves w = d(x + w): exactly the motion's field.
-    let d = max_diff(&t, &m.to_flow(w, h));
+    let d = t.max_diff(&m.to_flow(w, h));
     assert!(d < 1e-4, "truth vs motion: {d}");
     // And B warped back by it lays over A (away from the edges, where
     // the rotated view sees past the scene's border).

@@ -651,15 +651,6 @@ mod tests {
         ]
     }
 
-    fn max_diff(a: &Flow, b: &Flow) -> f64 {
-        a.u.data()
-            .iter()
-            .zip(b.u.data())
-            .chain(a.v.data().iter().zip(b.v.data()))
-            .map(|(x, y)| (x - y).abs() as f64)
-            .fold(0.0, f64::max)
-    }
-
     #[test]
     fn exact_fields_are_recovered() {
         for (w, h) in [(88, 72), (176, 144), (640, 480)] {
@@ -667,7 +658,7 @@ mod tests {
                 let f = m.to_flow(w, h);
                 let g = fit(&f, model, None);
                 let e = g.to_flow(w, h).mean_epe(&f, 0);
-                let d = max_diff(&g.to_flow(w, h), &f);
+                let d = g.to_flow(w, h).max_diff(&f);
                 println!("{} {w}x{h}: EPE {e:.2e} max {d:.2e}", model.name());
                 assert!(e < 1e-6, "{} {w}x{h}: EPE {e}", model.name());
                 assert!(d < 1e-5, "{} {w}x{h}: max {d}", model.name());

@@ -110,6 +110,17 @@ impl Flow {
         if n == 0 { 0.0 } else { sum / n as f64 }
     }
 
+    /// The largest difference of a component against `other` (same size).
+    pub fn max_diff(&self, other: &Flow) -> f64 {
+        self.u
+            .data()
+            .iter()
+            .zip(other.u.data())
+            .chain(self.v.data().iter().zip(other.v.data()))
+            .map(|(x, y)| (x - y).abs() as f64)
+            .fold(0.0, f64::max)
+    }
+
     /// True if every component is finite.
     pub fn is_finite(&self) -> bool {
         self.u

@@ -381,18 +381,9 @@ fn solve_sum_one(r: [f32; 10], c: [f32; 4]) -> Option<[f32; 4]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::frame::sample_luma as carphone;
     use crate::interp::{Method, resize_plane};
     use crate::metrics::psnr;
-
-    /// The luma of the first frame of the committed carphone sample (176x144).
-    fn carphone() -> Plane {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/samples/carphone_qcif_30f.y4m");
-        let bytes = std::fs::read(path).unwrap();
-        let header = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
-        assert!(bytes[header..].starts_with(b"FRAME\n"));
-        let y = &bytes[header + 6..header + 6 + 176 * 144];
-        Plane::from_fn(176, 144, |x, j| y[j * 176 + x] as f32)
-    }
 
     fn decimate(p: &Plane, s: usize) -> Plane {
         Plane::from_fn(p.width() / s, p.height() / s, |x, y| p.get(s * x, s * y))
@@ -494,27 +485,26 @@ mod tests {
         d2.iter().sum::<f64>() / d2.len() as f64
     }
 
+    /// NEDI and bicubic on `truth` (an edge at `deg`) decimated x2: each
+    /// one's PSNR near the edge and its wobble at the level `mid`. A steep
+    /// edge (over 45 degrees from the horizontal) is crossed once by each
+    /// row; a shallow one is measured along columns by transposing.
+    fn jaggedness(truth: &Plane, deg: f64, mid: f32) -> [(f64, f64); 2] {
+        let lr = decimate(truth, 2);
+        let (w, h) = (truth.width(), truth.height());
+        let ne = upscale(&lr, 2, w, h, Grid::Dec, Some(255.0));
+        let bc = resize_plane(&lr, 2, w, h, Method::Bicubic, Grid::Dec);
+        let t = |p: &Plane| Plane::from_fn(p.height(), p.width(), |x, y| p.get(y, x));
+        [ne, bc].map(|o| {
+            let along = if deg < 45.0 { t(&o) } else { o.clone() };
+            (psnr_near_edge(truth, &o, deg), edge_wobble(&along, mid))
+        })
+    }
+
     #[test]
     fn edges_are_less_jagged_than_bicubic() {
-        // A steep edge (60 degrees from the horizontal, so each row
-        // crosses it once) and a shallow one (30 degrees, measured along
-        // columns by transposing).
         for deg in [60.0, 30.0] {
-            let truth = edge(128, 128, deg);
-            let lr = decimate(&truth, 2);
-            let ne = upscale(&lr, 2, 128, 128, Grid::Dec, Some(255.0));
-            let bc = resize_plane(&lr, 2, 128, 128, Method::Bicubic, Grid::Dec);
-            let (pn, pb) = (
-                psnr_near_edge(&truth, &ne, deg),
-                psnr_near_edge(&truth, &bc, deg),
-            );
-            let t = |p: &Plane| Plane::from_fn(p.height(), p.width(), |x, y| p.get(y, x));
-            let (ne_r, bc_r) = if deg < 45.0 {
-                (t(&ne), t(&bc))
-            } else {
-                (ne, bc)
-            };
-            let (wn, wb) = (edge_wobble(&ne_r, 125.0), edge_wobble(&bc_r, 125.0));
+            let [(pn, wn), (pb, wb)] = jaggedness(&edge(128, 128, deg), deg, 125.0);
             println!(
                 "{deg} deg: PSNR near edge NEDI {pn:.2} bicubic {pb:.2} dB, wobble {wn:.4} {wb:.4} px"
             );
@@ -558,20 +548,7 @@ mod tests {
     fn a_rotated_real_edge_is_less_jagged_than_bicubic() {
         for deg in [60.0, 30.0] {
             let (truth, mid) = real_edge(128, 128, deg);
-            let lr = decimate(&truth, 2);
-            let ne = upscale(&lr, 2, 128, 128, Grid::Dec, Some(255.0));
-            let bc = resize_plane(&lr, 2, 128, 128, Method::Bicubic, Grid::Dec);
-            let (pn, pb) = (
-                psnr_near_edge(&truth, &ne, deg),
-                psnr_near_edge(&truth, &bc, deg),
-            );
-            let t = |p: &Plane| Plane::from_fn(p.height(), p.width(), |x, y| p.get(y, x));
-            let (ne_r, bc_r) = if deg < 45.0 {
-                (t(&ne), t(&bc))
-            } else {
-                (ne, bc)
-            };
-            let (wn, wb) = (edge_wobble(&ne_r, mid), edge_wobble(&bc_r, mid));
+            let [(pn, wn), (pb, wb)] = jaggedness(&truth, deg, mid);
             println!(
                 "real edge, {deg} deg: PSNR near edge NEDI {pn:.2} bicubic {pb:.2} dB, \
                  wobble {wn:.4} {wb:.4} px"
