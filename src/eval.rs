@@ -99,51 +99,45 @@ pub struct Entry {
     pub config: Config,
 }
 
-/// The methods `flowsr eval` compares by default: the four interpolators
-/// on the centred grid (what ffmpeg does), bicubic on the protocol's own
-/// grid under `dec`, and each preset with the protocol's model.
+/// Every single-frame method that takes `scale`: the kernels, and NEDI
+/// at the powers of two.
+fn interpolators(scale: usize) -> impl Iterator<Item = Method> {
+    let nedi = crate::interp::nedi::supports(scale).then_some(Method::Nedi);
+    Method::ALL.into_iter().chain(nedi)
+}
+
+/// A single-frame entry: `method` on the grid of `blur` (the centred grid
+/// when `None`, as ffmpeg), named with `suffix`.
+fn single_frame(scale: usize, method: Method, blur: Option<Blur>, suffix: &str) -> Entry {
+    let config = Config::new(scale).with_interp(Some(method));
+    Entry {
+        name: format!("{}{suffix}", method.name()),
+        config: match blur {
+            Some(b) => config.with_blur(b),
+            None => config,
+        },
+    }
+}
+
+/// The methods `flowsr eval` compares by default: the interpolators on
+/// the centred grid (what ffmpeg does), bicubic and NEDI on the protocol's
+/// own grid under `dec`, and each preset with the protocol's model.
 pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
     let blur = protocol.blur(scale);
-    let mut v: Vec<Entry> = Method::ALL
-        .iter()
-        .map(|&m| Entry {
-            name: m.name().to_string(),
-            config: Config::new(scale).with_interp(Some(m)),
-        })
+    let mut v: Vec<Entry> = interpolators(scale)
+        .map(|m| single_frame(scale, m, None, ""))
         .collect();
-    if crate::interp::nedi::supports(scale) {
-        v.push(Entry {
-            name: "nedi".into(),
-            config: Config::new(scale).with_interp(Some(Method::Nedi)),
-        });
-    }
     if protocol == Protocol::Dec {
-        v.push(Entry {
-            name: "bicubic (dec grid)".into(),
-            config: Config::new(scale)
-                .with_interp(Some(Method::Bicubic))
-                .with_blur(blur),
-        });
-        if crate::interp::nedi::supports(scale) {
-            v.push(Entry {
-                name: "nedi (dec grid)".into(),
-                config: Config::new(scale)
-                    .with_interp(Some(Method::Nedi))
-                    .with_blur(blur),
-            });
-        }
+        v.extend(
+            interpolators(scale)
+                .filter(|&m| matches!(m, Method::Bicubic | Method::Nedi))
+                .map(|m| single_frame(scale, m, Some(blur), " (dec grid)")),
+        );
     }
-    for (name, p) in [
-        ("realtime", Preset::Realtime),
-        ("fast", Preset::Fast),
-        ("balanced", Preset::Balanced),
-        ("quality", Preset::Quality),
-    ] {
-        v.push(Entry {
-            name: name.into(),
-            config: Config::new(scale).with_preset(p).with_blur(blur),
-        });
-    }
+    v.extend(Preset::ALL.map(|p| Entry {
+        name: p.name().into(),
+        config: Config::new(scale).with_preset(p).with_blur(blur),
+    }));
     v
 }
 
@@ -162,21 +156,9 @@ pub fn sweep_entries(scale: usize, protocol: Protocol, preset: Preset) -> Result
         ));
     }
     let blur = protocol.blur(scale);
-    let mut v: Vec<Entry> = Method::ALL
-        .iter()
-        .map(|&m| Entry {
-            name: m.name().to_string(),
-            config: Config::new(scale).with_interp(Some(m)).with_blur(blur),
-        })
+    let mut v: Vec<Entry> = interpolators(scale)
+        .map(|m| single_frame(scale, m, Some(blur), ""))
         .collect();
-    if crate::interp::nedi::supports(scale) {
-        v.push(Entry {
-            name: "nedi".into(),
-            config: Config::new(scale)
-                .with_interp(Some(Method::Nedi))
-                .with_blur(blur),
-        });
-    }
     for flow in FlowChoice::sweep() {
         v.push(Entry {
             name: flow.name(),
