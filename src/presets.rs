@@ -10,7 +10,7 @@ use crate::flow::{Solver, block, dis, fourier, global, hs, lk, variational};
 use crate::merge;
 use crate::merge::shape::ShapeParams;
 use crate::observe::Blur;
-use crate::reconstruct::{ChromaMode, Fusion, Params, Settings};
+use crate::reconstruct::{ChromaMode, Fusion, Params, SampleCheck, Settings};
 
 /// Quality/speed trade-off chosen on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -291,6 +291,30 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         denoise: t.denoise.unwrap_or(None),
         register: Some(t.register.unwrap_or(register)).filter(|&n| n > 0),
         anchor: t.anchor.unwrap_or(anchor),
+        // The prior and each neighbour trusted only as far as they predict
+        // the current frame's own samples (`reconstruct::SampleCheck`),
+        // tuned on the tuning clips (dec x2, fast, gain over bicubic on
+        // the decimation grid, mean of 7; first value with neighbours,
+        // second without): no check +0.91 / +0.14 (bikes +0.50 / -0.89);
+        // the prior checked at (noise, texture) (2, 0) +0.63 / +0.12,
+        // (0.5, 0.5) +0.95 / +0.55, (1, 0.25) +0.93 / +0.53; with the
+        // neighbours checked at (0.5, 0.5) as well +1.20 (bikes +1.98,
+        // bedroom +1.67; realshort 3.65 -> 3.39), and at (0.5, 1) +1.16.
+        // The prior's texture share 0.2 rather than 0.5 (+1.20 / +0.56 at
+        // 0.25, +1.15 / +0.44 at 0.1) keeps a prior 3 px off within 0.05
+        // dB of no prior at all (`tests/never_worse.rs`). Under a blur the
+        // neighbours' pictures are smooth interpolants that miss more of
+        // the texture, so their check tolerates more of it (bi x2, fast,
+        // over Lanczos, tuning clips: no check +0.98, texture 0.5 +1.03,
+        // 1 +1.04, 2 +1.05).
+        prior_check: Some(SampleCheck {
+            noise: 0.5,
+            texture: 0.2,
+        }),
+        neighbour_check: Some(SampleCheck {
+            noise: 0.5,
+            texture: if blur == Blur::None { 0.5 } else { 2.0 },
+        }),
     }
 }
 

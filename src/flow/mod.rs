@@ -142,6 +142,13 @@ pub enum Solver {
     Hs(hs::Params),
     Fourier(fourier::Params),
     Global(global::Params),
+    /// No estimation: the same known displacement `(u, v)` at every pixel,
+    /// in pixels of the planes given (zero for a locked-off camera, or a
+    /// pan measured elsewhere); the reverse flow is its negation.
+    Translation {
+        u: f32,
+        v: f32,
+    },
 }
 
 impl Solver {
@@ -155,6 +162,7 @@ impl Solver {
             Solver::Hs(p) => hs::flow(a, b, p, init),
             Solver::Fourier(p) => fourier::flow(a, b, p, init),
             Solver::Global(p) => global::flow(a, b, p, init),
+            Solver::Translation { u, v } => Flow::constant(a.width(), a.height(), *u, *v),
         }
     }
 
@@ -163,6 +171,10 @@ impl Solver {
     pub fn pair(&self, a: &Plane, b: &Plane) -> (Flow, Flow) {
         match self {
             Solver::Dis(p) => dis::pair(a, b, p),
+            Solver::Translation { u, v } => (
+                Flow::constant(a.width(), a.height(), *u, *v),
+                Flow::constant(b.width(), b.height(), -u, -v),
+            ),
             _ => rayon::join(|| self.estimate(a, b, None), || self.estimate(b, a, None)),
         }
     }
@@ -176,4 +188,19 @@ pub fn unit(p: &Plane, max: f32) -> Plane {
         p.height(),
         p.data().iter().map(|&v| v * k).collect(),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_given_translation_is_returned_both_ways() {
+        let (a, b) = (Plane::new(7, 5), Plane::new(7, 5));
+        let s = Solver::Translation { u: 3.0, v: -0.5 };
+        let (ab, ba) = s.pair(&a, &b);
+        assert_eq!(ab.max_diff(&Flow::constant(7, 5, 3.0, -0.5)), 0.0);
+        assert_eq!(ba.max_diff(&Flow::constant(7, 5, -3.0, 0.5)), 0.0);
+        assert_eq!(s.estimate(&a, &b, None).max_diff(&ab), 0.0);
+    }
 }

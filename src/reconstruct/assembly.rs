@@ -65,19 +65,46 @@ impl MultiFrame {
                 WarpOp::new(&upscale_flow(&to_cur, s, grid, phw, phh), phw, phh)
             })
             .collect();
-        let confs: Vec<Plane> = neighbours
-            .iter()
-            .map(|n| resize_conf(&n.conf, lw, lh))
-            .collect();
-
         // The backward warps (neighbour HR -> current), each built once for
-        // the fusion and the dynamic prior.
+        // the fusion, the neighbours' check and the dynamic prior.
         let dynamic = p.dynamic > 0.0 && self.prev_hr.is_some();
         let fuse = start.is_none() && p.fusion.is_some();
+        let check = p.neighbour_check.filter(|_| p.neighbours || fuse);
+        let pictures = fuse || check.is_some();
         let backs: Vec<Option<WarpOp>> = neighbours
             .iter()
             .enumerate()
-            .map(|(i, n)| (fuse || (dynamic && prev_idx == Some(i))).then(|| back_warp(n)))
+            .map(|(i, n)| (pictures || (dynamic && prev_idx == Some(i))).then(|| back_warp(n)))
+            .collect();
+        // Each neighbour's picture on the current grid, and how far it
+        // predicts the current frame's own samples there.
+        let warped: Vec<Option<Plane>> = neighbours
+            .iter()
+            .zip(&backs)
+            .map(|(n, back)| {
+                let back = back.as_ref().filter(|_| pictures)?;
+                Some(back.apply(&interp(&n.frame.planes[pi])))
+            })
+            .collect();
+        let trusts: Vec<Option<Plane>> = warped
+            .iter()
+            .map(|w| Some(check?.trust(&obs, w.as_ref()?, y_cur, max / 255.0)))
+            .collect();
+        // The data term's confidences (on each neighbour's grid), with the
+        // trust carried there by its flow.
+        let confs: Vec<Plane> = neighbours
+            .iter()
+            .zip(&trusts)
+            .map(|(n, t)| {
+                let c = resize_conf(&n.conf, lw, lh);
+                match t {
+                    Some(t) => {
+                        let to_cur = resize_flow(&n.to_cur, lw, lh);
+                        times(&c, &WarpOp::new(&to_cur, lw, lh).apply(t))
+                    }
+                    None => c,
+                }
+            })
             .collect();
         // The single-frame interpolation, for the fusion and the anchor.
         let mut cur_interp = (start.is_none() || p.anchor > 0.0).then(|| interp(y_cur));
@@ -88,10 +115,15 @@ impl MultiFrame {
                 let others: Vec<(Plane, Plane)> = neighbours
                     .iter()
                     .zip(&backs)
-                    .map(|(n, back)| {
+                    .zip(warped.into_iter().zip(&trusts))
+                    .map(|((n, back), (picture, trust))| {
                         let back = back.as_ref().expect("built for the fusion");
-                        let c = hr_weight(&n.conf_cur, back, 1.0);
-                        (back.apply(&interp(&n.frame.planes[pi])), c)
+                        let conf = match trust {
+                            Some(t) => times(&resize_conf(&n.conf_cur, lw, lh), t),
+                            None => n.conf_cur.clone(),
+                        };
+                        let c = hr_weight(&conf, back, 1.0);
+                        (picture.expect("built for the fusion"), c)
                     })
                     .collect();
                 let base = cur_interp.as_ref().expect("built without a start");
@@ -105,10 +137,18 @@ impl MultiFrame {
         if let (Some(prev_hr), Some(i)) = (&self.prev_hr, prev_idx) {
             if p.dynamic > 0.0 {
                 let back = backs[i].as_ref().expect("built for the prior");
-                priors.push(solver::Prior {
-                    x: back.apply(&prev_hr.planes[pi]),
-                    weight: hr_weight(&neighbours[i].conf_cur, back, p.dynamic),
-                });
+                let x = back.apply(&prev_hr.planes[pi]);
+                let mut weight = hr_weight(&neighbours[i].conf_cur, back, p.dynamic);
+                if let Some(check) = p.prior_check {
+                    let v = check.trust(&obs, &x, y_cur, max / 255.0);
+                    let v = upscale_plain(&v, s, phw, phh, grid);
+                    weight
+                        .data_mut()
+                        .iter_mut()
+                        .zip(v.data())
+                        .for_each(|(w, v)| *w *= v);
+                }
+                priors.push(solver::Prior { x, weight });
             }
         }
         drop(backs);
@@ -154,6 +194,12 @@ fn scaled(s: Settings, max: f32) -> Settings {
         robust: s.robust * k,
         ..s
     }
+}
+
+/// `a * b`, elementwise (planes of one size).
+fn times(a: &Plane, b: &Plane) -> Plane {
+    let d = a.data().iter().zip(b.data());
+    Plane::from_vec(a.width(), a.height(), d.map(|(a, b)| a * b).collect())
 }
 
 /// Bilinear upscaling of a weight plane.

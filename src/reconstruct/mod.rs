@@ -12,8 +12,10 @@
 //!    residual weight, a total-variation prior, and the dynamic-SR prior —
 //!    the previous HR output warped onto the current frame, weighted by its
 //!    flow's confidence; a scene cut (the neighbour's confidence collapses)
-//!    drops the neighbour and resets the prior; optionally an anchor to the
-//!    single-frame interpolation for pixels no frame constrains;
+//!    drops the neighbour and resets the prior; the prior and each
+//!    neighbour are trusted only where they predict the current frame's own
+//!    samples ([`SampleCheck`]); optionally an anchor to the single-frame
+//!    interpolation;
 //! 4. optionally (on by default without blur, where LR frames alias),
 //!    re-registration: the flows are measured again between antialiased
 //!    views of HR estimates (the previous output, the current estimate, a
@@ -26,10 +28,12 @@
 //! Files by job: this one holds the parameters, the state kept between
 //! frames and the per-frame order of the steps; `motion.rs` steps 1 and 4
 //! (flows, confidences, scene cuts, re-registration); `assembly.rs` steps 2
-//! and 3 for one plane (building and solving its problem); [`solver`] the
+//! and 3 for one plane (building and solving its problem); `check.rs` the
+//! check of the prior and the neighbours against the current frame; [`solver`] the
 //! IRLS-CG solve itself; [`fusion`] and [`post`] their steps.
 
 mod assembly;
+mod check;
 pub mod fusion;
 mod motion;
 pub mod post;
@@ -47,6 +51,7 @@ use crate::observe::{Blur, Observation};
 use crate::strategy::StageTimes;
 use crate::window::Triple;
 
+pub use check::SampleCheck;
 pub use fusion::Fusion;
 pub use solver::Settings;
 
@@ -95,6 +100,13 @@ pub struct Params {
     pub register: Option<usize>,
     /// Weight of the anchor to the single-frame interpolation (0: off).
     pub anchor: f32,
+    /// The check of the dynamic prior against the current frame's own
+    /// samples ([`SampleCheck`]); `None` trusts it wherever its flow is
+    /// confident.
+    pub prior_check: Option<SampleCheck>,
+    /// The same check of each neighbour's picture (its interpolation warped
+    /// onto the current frame), applied to its data and fusion weights.
+    pub neighbour_check: Option<SampleCheck>,
 }
 
 /// The state kept between frames.
