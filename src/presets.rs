@@ -299,7 +299,9 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         // the prior checked at (noise, texture) (2, 0) +0.63 / +0.12,
         // (0.5, 0.5) +0.95 / +0.55, (1, 0.25) +0.93 / +0.53; with the
         // neighbours checked at (0.5, 0.5) as well +1.20 (bikes +1.98,
-        // bedroom +1.67; realshort 3.65 -> 3.39), and at (0.5, 1) +1.16.
+        // bedroom +1.67; realshort 3.65 -> 3.39); with the prior at
+        // (0.5, 0.1), the neighbours at (0.5, 1) gave +1.16, at (0.5, 0.5)
+        // +1.15.
         // The prior's texture share 0.2 rather than 0.5 (+1.20 / +0.56 at
         // 0.25, +1.15 / +0.44 at 0.1) keeps a prior 3 px off within 0.05
         // dB of no prior at all (`tests/never_worse.rs`). Under a blur the
