@@ -24,7 +24,7 @@
 //! | [`warp`] | HR backward warping as a linear operator with its adjoint; flow upscaling |
 //! | [`observe`] | the observation model (bicubic, Gaussian, box, decimation), its adjoint and PSF |
 //! | [`ops`] | plane operations shared by the above: kernels, resampling tables, blur, gradients, sampling, warps |
-//! | [`reconstruct`] | multi-frame SR: motion (flows, confidences, cuts, re-registration), assembly of each plane's problem, fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
+//! | [`reconstruct`] | multi-frame SR: motion (flows, confidences, cuts, re-registration), assembly of each plane's problem, the checks of the prior and the neighbours against the frame's own samples, fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
 //! | [`merge`] | the real-time tier: one-pass kernel-regression merge of the window (footprints from the local structure, residuals against the interpolated HR base, the dynamic prior), a fixed Wiener restoration de-ringed under the bicubic model |
 //! | [`window`] | the previous/current/next window state machine, repeated frames |
 //! | [`strategy`] | the `Reconstruct` trait (how a window becomes an HR frame) and `SingleFrame` |
