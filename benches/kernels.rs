@@ -13,7 +13,7 @@ mod common;
 use common::real_luma;
 use criterion::{Criterion, criterion_group, criterion_main};
 use flowsr::Plane;
-use flowsr::flow::{self, Flow, block, dis, fourier, global, hs, lk, variational};
+use flowsr::flow::{self, Flow, Solver, block, dis, fourier, global, hs, lk, variational};
 use flowsr::observe::{Blur, Observation};
 use flowsr::reconstruct::solver::{self, Observed, Problem, Settings};
 use flowsr::reconstruct::{Fusion, fusion};
@@ -34,26 +34,25 @@ fn flows(c: &mut Criterion) {
     g.bench_function("dis_to_level_1", |x| {
         x.iter(|| dis::flow(black_box(&a), &b, &coarse, None))
     });
-    let v = variational::Params::default();
-    g.bench_function("variational", |x| {
-        x.iter(|| variational::flow(black_box(&a), &b, &v, None))
-    });
-    let bm = block::Params::default();
-    g.bench_function("block", |x| {
-        x.iter(|| block::flow(black_box(&a), &b, &bm, None))
-    });
-    let l = lk::Params::default();
-    g.bench_function("lk", |x| x.iter(|| lk::flow(black_box(&a), &b, &l, None)));
-    let h = hs::Params::default();
-    g.bench_function("hs", |x| x.iter(|| hs::flow(black_box(&a), &b, &h, None)));
-    let f = fourier::Params::default();
-    g.bench_function("fourier", |x| {
-        x.iter(|| fourier::flow(black_box(&a), &b, &f, None))
-    });
-    let gp = global::Params::default();
-    g.bench_function("global_homography", |x| {
-        x.iter(|| global::flow(black_box(&a), &b, &gp, None))
-    });
+    // Every estimator of the toolbox at its defaults, through `Solver`.
+    for (name, solver) in [
+        (
+            "variational",
+            Solver::Variational(variational::Params::default()),
+        ),
+        ("block", Solver::Block(block::Params::default())),
+        ("lk", Solver::Lk(lk::Params::default())),
+        ("hs", Solver::Hs(hs::Params::default())),
+        ("fourier", Solver::Fourier(fourier::Params::default())),
+        (
+            "global_homography",
+            Solver::Global(global::Params::default()),
+        ),
+    ] {
+        g.bench_function(name, |x| {
+            x.iter(|| solver.estimate(black_box(&a), &b, None))
+        });
+    }
     let dense = dis::flow(&a, &b, &p, None);
     g.bench_function("global_fit_homography", |x| {
         x.iter(|| global::fit(black_box(&dense), global::Model::Homography, None))

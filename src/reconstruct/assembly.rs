@@ -2,6 +2,7 @@
 //! current frame and its warped neighbours, the initial estimate, the
 //! dynamic prior and the anchor) built and solved.
 
+use super::check::Samples;
 use super::motion::{Neighbour, resize_conf, resize_flow};
 use super::{ChromaMode, MultiFrame, Settings, fusion, solver};
 use crate::frame::{Frame, Plane};
@@ -71,6 +72,8 @@ impl MultiFrame {
         let fuse = start.is_none() && p.fusion.is_some();
         let check = p.neighbour_check.filter(|_| p.neighbours || fuse);
         let pictures = fuse || check.is_some();
+        let samples =
+            (check.is_some() || (dynamic && p.prior_check.is_some())).then(|| Samples::new(y_cur));
         let backs: Vec<Option<WarpOp>> = neighbours
             .iter()
             .enumerate()
@@ -88,7 +91,7 @@ impl MultiFrame {
             .collect();
         let trusts: Vec<Option<Plane>> = warped
             .iter()
-            .map(|w| Some(check?.trust(&obs, w.as_ref()?, y_cur, max / 255.0)))
+            .map(|w| Some(check?.trust(&obs, w.as_ref()?, samples.as_ref()?, max / 255.0)))
             .collect();
         // The data term's confidences (on each neighbour's grid), with the
         // trust carried there by its flow.
@@ -139,14 +142,9 @@ impl MultiFrame {
                 let back = backs[i].as_ref().expect("built for the prior");
                 let x = back.apply(&prev_hr.planes[pi]);
                 let mut weight = hr_weight(&neighbours[i].conf_cur, back, p.dynamic);
-                if let Some(check) = p.prior_check {
-                    let v = check.trust(&obs, &x, y_cur, max / 255.0);
-                    let v = upscale_plain(&v, s, phw, phh, grid);
-                    weight
-                        .data_mut()
-                        .iter_mut()
-                        .zip(v.data())
-                        .for_each(|(w, v)| *w *= v);
+                if let (Some(check), Some(samples)) = (p.prior_check, &samples) {
+                    let v = check.trust(&obs, &x, samples, max / 255.0);
+                    weight = times(&weight, &upscale_plain(&v, s, phw, phh, grid));
                 }
                 priors.push(solver::Prior { x, weight });
             }
@@ -198,8 +196,9 @@ fn scaled(s: Settings, max: f32) -> Settings {
 
 /// `a * b`, elementwise (planes of one size).
 fn times(a: &Plane, b: &Plane) -> Plane {
-    let d = a.data().iter().zip(b.data());
-    Plane::from_vec(a.width(), a.height(), d.map(|(a, b)| a * b).collect())
+    let mut out = Plane::new(a.width(), a.height());
+    solver::product(out.data_mut(), a.data(), b.data());
+    out
 }
 
 /// Bilinear upscaling of a weight plane.

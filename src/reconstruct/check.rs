@@ -44,21 +44,38 @@ pub struct SampleCheck {
     pub texture: f32,
 }
 
+/// The current frame as the checks see it: its samples and their local
+/// texture energy `T`, computed once for every picture checked against it.
+pub struct Samples<'a> {
+    y: &'a Plane,
+    texture: Plane,
+}
+
+impl<'a> Samples<'a> {
+    pub fn new(y: &'a Plane) -> Self {
+        let texture = gaussian_blur(&squared_diff(&gaussian_blur(y, 1.0), y), 1.0);
+        Samples { y, texture }
+    }
+}
+
+/// `(a - b)^2`, elementwise (planes of one size).
+fn squared_diff(a: &Plane, b: &Plane) -> Plane {
+    let d = a.data().iter().zip(b.data());
+    Plane::from_vec(
+        a.width(),
+        a.height(),
+        d.map(|(a, b)| (a - b) * (a - b)).collect(),
+    )
+}
+
 impl SampleCheck {
-    /// The trust in the HR picture `x` against the current LR plane `y`
-    /// under `obs`, in `[0, 1]` on `y`'s grid; `codes` converts 8-bit codes
-    /// to the plane's depth (its peak over 255).
-    pub fn trust(&self, obs: &Observation, x: &Plane, y: &Plane, codes: f32) -> Plane {
-        let (w, h) = (y.width(), y.height());
-        let squared = |a: &Plane, b: &Plane| {
-            let d = a.data().iter().zip(b.data());
-            Plane::from_vec(w, h, d.map(|(a, b)| (a - b) * (a - b)).collect())
-        };
-        let residual = gaussian_blur(&squared(&obs.degrade(x), y), 1.0);
-        let texture = gaussian_blur(&squared(&gaussian_blur(y, 1.0), y), 1.0);
+    /// The trust in the HR picture `x` against the current frame's
+    /// `samples` under `obs`, in `[0, 1]` on their grid; `codes` converts
+    /// 8-bit codes to the plane's depth (its peak over 255).
+    pub fn trust(&self, obs: &Observation, x: &Plane, samples: &Samples, codes: f32) -> Plane {
+        let mut v = gaussian_blur(&squared_diff(&obs.degrade(x), samples.y), 1.0);
         let n2 = (self.noise * codes).powi(2);
-        let mut v = residual;
-        for (e, &t) in v.data_mut().iter_mut().zip(texture.data()) {
+        for (e, &t) in v.data_mut().iter_mut().zip(samples.texture.data()) {
             let tol = (2.0 * (n2 + self.texture * t)).max(f32::MIN_POSITIVE);
             *e = (-*e / tol).exp();
         }
@@ -79,11 +96,8 @@ mod tests {
 
     /// A shifted copy of `p` (edges clamped), by whole pixels.
     fn shifted(p: &Plane, dx: isize, dy: isize) -> Plane {
-        let (w, h) = (p.width() as isize, p.height() as isize);
         Plane::from_fn(p.width(), p.height(), |x, y| {
-            let xx = (x as isize + dx).clamp(0, w - 1) as usize;
-            let yy = (y as isize + dy).clamp(0, h - 1) as usize;
-            p.get(xx, yy)
+            p.get_clamped(x as isize + dx, y as isize + dy)
         })
     }
 
@@ -97,11 +111,12 @@ mod tests {
         for blur in [Blur::None, Blur::Bicubic] {
             let obs = Observation::new(truth.width(), truth.height(), 2, blur);
             let y = obs.degrade(&truth);
-            let right = check.trust(&obs, &truth, &y, 1.0);
+            let samples = Samples::new(&y);
+            let right = check.trust(&obs, &truth, &samples, 1.0);
             assert!(right.data().iter().all(|&v| v == 1.0), "{blur:?}");
             // The previous output 3 HR px off: distrusted over most of
             // a real frame, and never trusted more than the right one.
-            let wrong = check.trust(&obs, &shifted(&truth, 3, 0), &y, 1.0);
+            let wrong = check.trust(&obs, &shifted(&truth, 3, 0), &samples, 1.0);
             assert!(wrong.data().iter().all(|&v| (0.0..=1.0).contains(&v)));
             assert!(mean(&wrong) < 0.5, "{blur:?}: {}", mean(&wrong));
         }
@@ -126,15 +141,16 @@ mod tests {
             texture: 0.5,
             ..strict
         };
+        let samples = Samples::new(&y);
         let (a, b) = (
-            mean(&strict.trust(&obs, &interp, &y, 1.0)),
-            mean(&tolerant.trust(&obs, &interp, &y, 1.0)),
+            mean(&strict.trust(&obs, &interp, &samples, 1.0)),
+            mean(&tolerant.trust(&obs, &interp, &samples, 1.0)),
         );
         assert!(b > a, "{b} vs {a}");
         let dec = Observation::new(w, h, 2, Blur::None);
         let yd = dec.degrade(&truth);
         let bicubic = resize_plane(&yd, 2, w, h, Method::Bicubic, Grid::Dec);
-        let t = strict.trust(&dec, &bicubic, &yd, 1.0);
+        let t = strict.trust(&dec, &bicubic, &Samples::new(&yd), 1.0);
         assert!(mean(&t) > 0.99, "{}", mean(&t));
     }
 }

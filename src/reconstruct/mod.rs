@@ -51,7 +51,7 @@ use crate::observe::{Blur, Observation};
 use crate::strategy::StageTimes;
 use crate::window::Triple;
 
-pub use check::SampleCheck;
+pub use check::{SampleCheck, Samples};
 pub use fusion::Fusion;
 pub use solver::Settings;
 

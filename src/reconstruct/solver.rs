@@ -80,7 +80,7 @@ fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
 }
 
 /// `out = a * b`, elementwise.
-fn product(out: &mut [f32], a: &[f32], b: &[f32]) {
+pub(super) fn product(out: &mut [f32], a: &[f32], b: &[f32]) {
     out.par_chunks_mut(CHUNK)
         .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
         .for_each(|(o, (a, b))| {
