@@ -1,5 +1,6 @@
 //! Each interpolator (NEDI too) at 640x360 -> 2x on a seeded pseudo-random plane, plus
-//! the naive reference on a small plane for scale.
+//! the naive reference on a small plane for scale, and the learned filters
+//! (the built-in x2 set) split into their hash and their dot products.
 
 mod common;
 
@@ -16,6 +17,23 @@ fn interpolators(c: &mut Criterion) {
             b.iter(|| resize_plane(black_box(&src), 2, 1280, 720, m, Grid::Centred))
         });
     }
+    g.finish();
+    let set = flowsr::learned::shipped::builtin(
+        2,
+        flowsr::observe::Blur::Bicubic,
+        flowsr::learned::Stage::Interp,
+    )
+    .unwrap();
+    let cheap = resize_plane(&src, 2, 1280, 720, Method::Bicubic, Grid::Centred);
+    let mut g = c.benchmark_group("learned_640x360_x2");
+    g.bench_function("hash", |b| {
+        b.iter(|| set.layout.keys_of(black_box(&src), 1.0 / 255.0))
+    });
+    let keys = set.layout.keys_of(&src, 1.0 / 255.0);
+    let mut out = flowsr::Plane::new(1280, 720);
+    g.bench_function("filters", |b| {
+        b.iter(|| set.apply_keys(black_box(&cheap), &keys, 640, 255.0, &mut out))
+    });
     g.finish();
     let small = seeded(64, 36, 7);
     c.bench_function("reference_lanczos_64x36_x2", |b| {

@@ -9,7 +9,10 @@
 use crate::error::{ConfigError, Error, Result};
 use crate::frame::{Frame, Limits, PixelFormat};
 use crate::interp::{self, Method};
+use std::sync::Arc;
+
 use crate::io::StreamInfo;
+use crate::learned::{Filters, Learned, Stage};
 use crate::merge::Realtime;
 use crate::observe::Blur;
 pub use crate::presets::{FlowChoice, Preset, Tuning};
@@ -35,11 +38,14 @@ use crate::window::{Pop, Repeats, Window};
 /// let bad = Config::new(2).with_tuning(Tuning { tv: Some(-1.0), ..Tuning::default() });
 /// assert_eq!(bad.validate().unwrap_err().field(), "tv");
 /// ```
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Config {
     scale: usize,
     preset: Preset,
     interp: Option<Method>,
+    /// The learned filters of `Method::Learned` (`None`: the built-in set
+    /// for the scale and model).
+    filters: Option<Arc<Filters>>,
     blur: Blur,
     tuning: Tuning,
     /// Which repeated frames the window looks past for the next neighbour;
@@ -64,6 +70,7 @@ impl Config {
             scale,
             preset: Preset::Balanced,
             interp: None,
+            filters: None,
             blur: Blur::Bicubic,
             tuning: Tuning::default(),
             repeats: None,
@@ -81,6 +88,13 @@ impl Config {
             interp: method,
             ..self
         }
+    }
+
+    /// The filter set `Method::Learned` uses instead of the built-in one
+    /// (it must be for this scale and model: checked when the engine is
+    /// made).
+    pub fn with_filters(self, filters: Option<Arc<Filters>>) -> Self {
+        Config { filters, ..self }
     }
 
     /// The observation model the input was made with.
@@ -108,6 +122,10 @@ impl Config {
 
     pub fn interp(&self) -> Option<Method> {
         self.interp
+    }
+
+    pub fn filters(&self) -> Option<&Arc<Filters>> {
+        self.filters.as_ref()
     }
 
     pub fn blur(&self) -> Blur {
@@ -238,12 +256,24 @@ impl Config {
     pub fn strategy(&self) -> Result<Box<dyn Reconstruct>> {
         self.validate()?;
         Ok(match self.interp {
+            Some(Method::Learned) => Box::new(Learned::new(self.learned_filters()?)),
             Some(method) => Box::new(SingleFrame::new(self.scale, method, self.blur.grid())),
             None if self.preset == Preset::Realtime => Box::new(Realtime::new(
                 crate::presets::realtime(self.scale, self.blur, &self.tuning),
             )),
             None => Box::new(MultiFrame::new(self.params())),
         })
+    }
+
+    /// The filters of `Method::Learned`: the set given, or the built-in
+    /// one, checked against the scale and model.
+    pub fn learned_filters(&self) -> Result<Arc<Filters>> {
+        let f = match &self.filters {
+            Some(f) => f.clone(),
+            None => crate::learned::shipped::builtin(self.scale, self.blur, Stage::Interp)?,
+        };
+        f.check_for(self.scale, self.blur, Stage::Interp)?;
+        Ok(f)
     }
 
     /// The engine for this configuration: its [`strategy`](Config::strategy)

@@ -16,7 +16,7 @@ use crate::error::{Error, Result};
 use crate::frame::{Frame, Plane, quantize};
 use crate::interp::Method;
 use crate::metrics::{self, FrameScore};
-use crate::observe::{Blur, Observation};
+use crate::observe::{self, Blur};
 use crate::strategy::StageTimes;
 
 /// A degradation protocol.
@@ -75,14 +75,7 @@ pub fn degrade(frame: &Frame, scale: usize, blur: Blur) -> Frame {
         .planes
         .iter()
         .zip(frame.format.plane_sizes(lw, lh))
-        .map(|(p, (pw, ph))| {
-            let obs = Observation::with_lr_size(p.width(), p.height(), pw, ph, scale, blur);
-            let mut lr = obs.degrade(p);
-            lr.data_mut()
-                .iter_mut()
-                .for_each(|v| *v = quantize(*v, max) as f32);
-            lr
-        })
+        .map(|(p, (pw, ph))| observe::degrade_rounded(p, pw, ph, scale, blur, max))
         .collect();
     Frame {
         width: lw,
@@ -133,6 +126,10 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
                 .filter(|&m| matches!(m, Method::Bicubic | Method::Nedi))
                 .map(|m| single_frame(scale, m, Some(blur), " (dec grid)")),
         );
+    }
+    if crate::learned::shipped::builtin(scale, blur, crate::learned::Stage::Interp).is_ok() {
+        // The built-in learned filters, on the model's grid.
+        v.push(single_frame(scale, Method::Learned, Some(blur), ""));
     }
     v.extend(Preset::ALL.map(|p| Entry {
         name: p.name().into(),

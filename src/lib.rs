@@ -26,6 +26,7 @@
 //! | [`ops`] | plane operations shared by the above: kernels, resampling tables, blur, gradients, sampling, warps |
 //! | [`reconstruct`] | multi-frame SR: motion (flows, confidences, cuts, re-registration), assembly of each plane's problem, the checks of the prior and the neighbours against the frame's own samples, fusion, the IRLS-CG solver (data, TV, dynamic prior), Wiener/median post-steps |
 //! | [`merge`] | the real-time tier: one-pass kernel-regression merge of the window (footprints from the local structure, residuals against the interpolated HR base, the dynamic prior), a fixed Wiener restoration de-ringed under the bicubic model |
+//! | [`learned`] | learned hashed filters (RAISR): the structure-tensor hash, least-squares training per key and phase, the versioned filter file, the built-in sets, `--interp learned` |
 //! | [`window`] | the previous/current/next window state machine, repeated frames |
 //! | [`strategy`] | the `Reconstruct` trait (how a window becomes an HR frame) and `SingleFrame` |
 //! | [`presets`] | every preset and tuned constant, with the measurement that chose it |
@@ -36,7 +37,8 @@
 //! | [`metrics`] | PSNR and SSIM per plane, mean over frames |
 //!
 //! Dependencies run one way: `engine` uses `presets`, `strategy`,
-//! `reconstruct` and `merge` (which uses `flow`, `observe` and `ops`); `reconstruct` uses `strategy`, `flow`, `observe`, `warp`
+//! `reconstruct`, `merge` (which uses `flow`, `observe` and `ops`) and
+//! `learned` (which uses `interp`, `observe` and `ops`); `reconstruct` uses `strategy`, `flow`, `observe`, `warp`
 //! and `ops`; `ops` uses only `frame`. The binary (`src/bin/flowsr/`,
 //! feature `cli`) is apart: `args.rs`, one file per command, `progress.rs`.
 //! Features: `cli` (default; clap, indicatif, signal-hook), `ffmpeg`
@@ -68,6 +70,7 @@ pub mod flow;
 pub mod frame;
 pub mod interp;
 pub mod io;
+pub mod learned;
 pub mod merge;
 pub mod metrics;
 pub mod observe;

@@ -111,6 +111,24 @@ impl FromStr for Blur {
     }
 }
 
+/// `p` degraded to `lw x lh` under `blur` at `scale` and rounded to the
+/// codes `0..=max`: how `flowsr eval` and `flowsr train` make LR frames.
+pub fn degrade_rounded(
+    p: &Plane,
+    lw: usize,
+    lh: usize,
+    scale: usize,
+    blur: Blur,
+    max: f32,
+) -> Plane {
+    let obs = Observation::with_lr_size(p.width(), p.height(), lw, lh, scale, blur);
+    let mut lr = obs.degrade(p);
+    lr.data_mut()
+        .iter_mut()
+        .for_each(|v| *v = crate::frame::quantize(*v, max) as f32);
+    lr
+}
+
 /// The table taking `n_hr` HR samples to `n_lr` LR samples along one axis:
 /// [`Blur::weight`] over [`Blur::radius`] around each LR sample's centre
 /// (`(o + 0.5) s - 0.5`; `s o` for `None`, which takes one tap).

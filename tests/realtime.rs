@@ -193,7 +193,7 @@ fn knobs_the_merge_does_not_have_are_errors_naming_them() {
             "deblur",
         ),
     ] {
-        let err = base.with_tuning(t).validate().unwrap_err();
+        let err = base.clone().with_tuning(t).validate().unwrap_err();
         assert_eq!(err.field(), field);
     }
     // The two that apply are accepted.

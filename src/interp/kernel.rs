@@ -21,6 +21,13 @@ pub enum Method {
     /// bicubic; [`super::resize_plane`] and [`super::upscale_frame`] run NEDI
     /// itself.
     Nedi,
+    /// Learned hashed filters over a cheap upscale ([`crate::learned`]):
+    /// not a kernel either. The filters are data, so the engine runs them
+    /// ([`crate::learned::Learned`], with the built-in set or the one
+    /// given to [`crate::engine::Config::with_filters`]); as a kernel, and
+    /// in [`super::resize_plane`] and [`super::upscale_frame`], it stands
+    /// for its cheap upscale, Keys bicubic.
+    Learned,
 }
 
 impl Method {
@@ -37,7 +44,7 @@ impl Method {
         match self {
             Method::Nearest => 0.5,
             Method::Bilinear => 1.0,
-            Method::Bicubic | Method::Nedi => 2.0,
+            Method::Bicubic | Method::Nedi | Method::Learned => 2.0,
             Method::Lanczos3 => 3.0,
         }
     }
@@ -48,7 +55,7 @@ impl Method {
             // Half-open so that exactly one input sample is chosen.
             Method::Nearest => nearest(x),
             Method::Bilinear => triangle(x),
-            Method::Bicubic | Method::Nedi => keys(x, -0.5),
+            Method::Bicubic | Method::Nedi | Method::Learned => keys(x, -0.5),
             Method::Lanczos3 => lanczos(x, 3.0),
         }
     }
@@ -61,6 +68,7 @@ impl Method {
             Method::Bicubic => "bicubic",
             Method::Lanczos3 => "lanczos",
             Method::Nedi => "nedi",
+            Method::Learned => "learned",
         }
     }
 }

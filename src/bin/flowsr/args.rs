@@ -50,6 +50,94 @@ pub enum Command {
     /// Join shard outputs into one OUTPUT without re-encoding, copying the
     /// input's audio, subtitles and chapters once (video files).
     Join(JoinArgs),
+    /// Train a learned filter set (for --interp learned) on real footage:
+    /// each picture degraded as `flowsr eval` does, upscaled cheaply, and
+    /// per hash bucket the least-squares filter back to the truth.
+    Train(TrainArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Training pictures and videos (files, or directories of them). Never
+    /// the clips you evaluate on.
+    #[arg(required = true, value_name = "INPUT")]
+    pub inputs: Vec<String>,
+    /// The filter file to write.
+    #[arg(short, long, value_name = "FILE")]
+    pub output: String,
+    /// Upscaling factor.
+    #[arg(short, long, default_value_t = 2)]
+    pub scale: usize,
+    /// The degradation the filters undo: bi (bicubic), bd (Gaussian, sigma
+    /// 0.4*scale), dec (decimation), as `flowsr eval`.
+    #[arg(long, value_enum, default_value_t = DegradeArg::Bi)]
+    pub degrade: DegradeArg,
+    /// Reduce every picture by this factor first (bicubic, antialiased):
+    /// sharper, video-like truth from large photographs.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = parse_frames_usize)]
+    pub shrink: usize,
+    /// Take every K-th frame of a video.
+    #[arg(long, value_name = "K", default_value_t = 10, value_parser = parse_frames)]
+    pub every: u64,
+    /// At most N frames (after --every) from each input.
+    #[arg(long, value_name = "N", value_parser = parse_frames)]
+    pub frames: Option<u64>,
+    /// The cheap upscale the filters apply to.
+    #[arg(long, value_enum, default_value_t = BaseArg::Bicubic)]
+    pub base: BaseArg,
+    /// Side of each filter's square patch (odd).
+    #[arg(long, value_name = "N", default_value_t = 7)]
+    pub patch: usize,
+    /// Angle bins of the hash.
+    #[arg(long, value_name = "N", default_value_t = 16)]
+    pub angles: usize,
+    /// Strength bins (at the training data's quantiles).
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    pub strengths: usize,
+    /// Coherence bins (at the training data's quantiles).
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    pub coherences: usize,
+    /// The structure tensor's Gaussian window, in pixels of the LR frame
+    /// the keys are hashed on.
+    #[arg(long, value_name = "SIGMA", default_value_t = 1.0)]
+    pub sigma: f32,
+    /// The pull of a rarely seen filter towards its phase's filter, in
+    /// samples.
+    #[arg(long, value_name = "N", default_value_t = 100.0, value_parser = parse_weight_f64)]
+    pub prior: f64,
+    /// Worker threads (0: one per core; at most 256). The weights do not
+    /// depend on it.
+    #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
+    pub threads: usize,
+    /// No progress or summary on stderr.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+/// The cheap upscale under learned filters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BaseArg {
+    Bilinear,
+    Bicubic,
+    Lanczos,
+}
+
+impl From<BaseArg> for Method {
+    fn from(b: BaseArg) -> Self {
+        match b {
+            BaseArg::Bilinear => Method::Bilinear,
+            BaseArg::Bicubic => Method::Bicubic,
+            BaseArg::Lanczos => Method::Lanczos3,
+        }
+    }
+}
+
+fn parse_frames_usize(s: &str) -> std::result::Result<usize, String> {
+    parse_frames(s).map(|n| n as usize)
+}
+
+fn parse_weight_f64(s: &str) -> std::result::Result<f64, String> {
+    parse_weight(s).map(f64::from)
 }
 
 #[derive(Args, Debug)]
@@ -214,6 +302,10 @@ pub struct EvalArgs {
     /// The multi-frame preset of --sweep.
     #[arg(long, value_enum, default_value_t = PresetArg::Fast)]
     pub preset: PresetArg,
+    /// The filter file of the `learned` method (from `flowsr train`)
+    /// instead of the built-in set.
+    #[arg(long, value_name = "FILE")]
+    pub filters: Option<String>,
     /// Overrides for the presets, as upscaling flags in one argument, e.g.
     /// --tune "--flow dis --dynamic 0" (the model follows --degrade).
     #[arg(long, value_name = "FLAGS", allow_hyphen_values = true)]
@@ -248,6 +340,10 @@ pub struct UpscaleArgs {
     /// Force single-frame interpolation with this method.
     #[arg(long, value_enum)]
     pub interp: Option<InterpArg>,
+    /// The filter file of --interp learned (from `flowsr train`) instead
+    /// of the built-in set.
+    #[arg(long, value_name = "FILE")]
+    pub filters: Option<String>,
     /// Worker threads for the processing stage (0: one per core; at most 256).
     #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
@@ -521,6 +617,9 @@ pub enum InterpArg {
     Lanczos,
     /// Edge-directed (NEDI; scales 2, 4, 8).
     Nedi,
+    /// Learned hashed filters over a bicubic upscale (built in for some
+    /// scales and models, or --filters FILE from `flowsr train`).
+    Learned,
 }
 
 impl From<PresetArg> for Preset {
@@ -542,8 +641,15 @@ impl From<InterpArg> for Method {
             InterpArg::Bicubic => Method::Bicubic,
             InterpArg::Lanczos => Method::Lanczos3,
             InterpArg::Nedi => Method::Nedi,
+            InterpArg::Learned => Method::Learned,
         }
     }
+}
+
+/// The filter set in `path` (`--filters`), if one is given.
+pub fn filter_file(path: Option<&str>) -> Result<Option<std::sync::Arc<flowsr::learned::Filters>>> {
+    path.map(|p| flowsr::learned::format::read(std::path::Path::new(p)).map(std::sync::Arc::new))
+        .transpose()
 }
 
 /// Parses a deblur option: `wiener` (K = [`DEFAULT_K`]) or `wiener:K` with

@@ -8,6 +8,7 @@ use clap::Parser;
 
 use flowsr::engine::{Preset, Tuning};
 use flowsr::eval::{self, Protocol};
+use flowsr::interp::Method;
 use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result, interp, io, metrics};
 
@@ -49,6 +50,19 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     } else {
         eval::default_entries(args.scale, protocol)
     };
+    let filters = crate::args::filter_file(args.filters.as_deref())?;
+    let mut entries = entries;
+    if let Some(f) = &filters {
+        // The given set replaces the built-in one (or is the only one).
+        entries.retain(|e| e.config.interp() != Some(Method::Learned));
+        entries.push(eval::Entry {
+            name: "learned".into(),
+            config: flowsr::engine::Config::new(args.scale)
+                .with_interp(Some(Method::Learned))
+                .with_blur(protocol.blur(args.scale))
+                .with_filters(Some(f.clone())),
+        });
+    }
     let names: Vec<&str> = entries.iter().map(|e| e.name.as_str()).collect();
     if let Some(bad) = args.only.iter().find(|n| !names.contains(&n.as_str())) {
         return Err(Error::InvalidArgument(format!(

@@ -1,6 +1,6 @@
 //! The `flowsr` command (feature `cli`, on by default): arguments in
 //! [`args`], one module per command ([`upscale`], [`eval`], [`metrics`], [`bench`],
-//! [`shard`] for plan and join),
+//! [`shard`] for plan and join, [`train`]),
 //! progress in [`progress`]. This file dispatches, prints errors as one line
 //! with their causes and sets the exit code.
 
@@ -10,6 +10,7 @@ mod eval;
 mod metrics;
 mod progress;
 mod shard;
+mod train;
 mod upscale;
 
 use std::process::ExitCode;
@@ -82,6 +83,7 @@ fn run(cli: Cli) -> Result<()> {
         Some(Command::Bench(b)) => bench::run(&b),
         Some(Command::Plan(p)) => shard::plan(&p),
         Some(Command::Join(j)) => shard::join(&j),
+        Some(Command::Train(t)) => train::run(&t),
         None => upscale::run(&cli.upscale),
     }
 }

@@ -13,7 +13,7 @@ use flowsr::shard::Keep;
 use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result};
 
-use crate::args::{FramesArg, UpscaleArgs};
+use crate::args::{FramesArg, InterpArg, UpscaleArgs};
 use crate::one_line;
 use crate::progress::make_progress;
 
@@ -48,9 +48,16 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
     };
     interp::check_scale(args.scale)?;
     let limits = Limits::default();
+    let filters = crate::args::filter_file(args.filters.as_deref())?;
+    if filters.is_some() && args.interp != Some(InterpArg::Learned) {
+        return Err(Error::InvalidArgument(
+            "--filters is the filter set of --interp learned; add --interp learned".into(),
+        ));
+    }
     let config = Config::new(args.scale)
         .with_preset(args.preset.into())
         .with_interp(args.interp.map(Method::from))
+        .with_filters(filters)
         .with_blur(args.sr.blur)
         .with_tuning(args.sr.tuning())
         .with_repeats(args.repeats.map(Repeats::from));

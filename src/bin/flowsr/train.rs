@@ -1,0 +1,176 @@
+//! `flowsr train`: a learned filter set from real footage (see
+//! `flowsr::learned::train`), written as a filter file.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use flowsr::eval::Protocol;
+use flowsr::learned::{format, train};
+use flowsr::{Error, Limits, Result, interp, io};
+
+use crate::args::{DegradeArg, TrainArgs};
+
+pub fn run(args: &TrainArgs) -> Result<()> {
+    interp::check_scale(args.scale)?;
+    let protocol = match args.degrade {
+        DegradeArg::Bi => Protocol::Bi,
+        DegradeArg::Bd => Protocol::Bd,
+        DegradeArg::Dec => Protocol::Dec,
+    };
+    let params = train::Params {
+        scale: args.scale,
+        blur: protocol.blur(args.scale),
+        base: args.base.into(),
+        patch: args.patch,
+        angles: args.angles,
+        strengths: args.strengths,
+        coherences: args.coherences,
+        sigma: args.sigma,
+        prior: args.prior,
+    };
+    if args.patch % 2 == 0 || args.patch > flowsr::learned::MAX_PATCH {
+        return Err(Error::InvalidArgument(format!(
+            "--patch {}: give an odd side up to {}",
+            args.patch,
+            flowsr::learned::MAX_PATCH
+        )));
+    }
+    let keys = args.angles * args.strengths * args.coherences;
+    if args.angles == 0 || args.strengths == 0 || args.coherences == 0 || keys > 4096 {
+        return Err(Error::InvalidArgument(format!(
+            "--angles {} --strengths {} --coherences {}: each at least 1, at most 4096 keys in all",
+            args.angles, args.strengths, args.coherences
+        )));
+    }
+    if !(args.sigma.is_finite() && args.sigma > 0.0 && args.sigma <= 16.0) {
+        return Err(Error::InvalidArgument(format!(
+            "--sigma {}: give a window of (0, 16] pixels",
+            args.sigma
+        )));
+    }
+    let files = input_files(&args.inputs)?;
+    let out = Path::new(&args.output);
+    for f in &files {
+        if same_file(f, out) {
+            return Err(Error::InvalidArgument(format!(
+                "{} is an input; refusing to overwrite it (choose another output name)",
+                out.display()
+            )));
+        }
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .map_err(|e| Error::InvalidArgument(format!("cannot start threads: {e}")))?;
+    let start = Instant::now();
+    let bar = progress(args.quiet, files.len() as u64, "reading");
+    let mut pairs = Vec::new();
+    for f in &files {
+        let name = f.to_string_lossy();
+        let mut src = io::open_source(&name, Limits::default())?;
+        let max = src.info().format.max_value();
+        let mut taken = 0u64;
+        let mut index = 0u64;
+        while args.frames.is_none_or(|k| taken < k) {
+            let Some(frame) = src.read_frame()? else {
+                break;
+            };
+            if index % args.every == 0 {
+                let pair = pool.install(|| train::prepare(frame.luma(), max, &params, args.shrink));
+                pairs.extend(pair);
+                taken += 1;
+            }
+            index += 1;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let pixels: usize = pairs.iter().map(|p| p.truth.data().len()).sum();
+    let bar = progress(args.quiet, pairs.len() as u64, "training");
+    let filters = pool.install(|| train::train(&pairs, &params, |_| bar.inc(1)))?;
+    bar.finish_and_clear();
+    let bytes = format::encode(&filters);
+    std::fs::write(out, &bytes)
+        .map_err(|e| Error::io(format!("cannot write {}", out.display()), e))?;
+    if !args.quiet {
+        eprintln!(
+            "flowsr: {} filters ({}x{} taps, {} keys x {} phases) from {} pictures ({:.1} Mpx) of {} inputs, {} bytes to {} in {:.1} s",
+            filters.len(),
+            args.patch,
+            args.patch,
+            filters.layout.keys(),
+            args.scale * args.scale,
+            pairs.len(),
+            pixels as f64 / 1e6,
+            files.len(),
+            bytes.len(),
+            out.display(),
+            start.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
+/// The inputs, with each directory replaced by the files in it that
+/// flowsr reads (sorted by name, not recursive).
+fn input_files(inputs: &[String]) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for i in inputs {
+        let p = Path::new(i);
+        if p.is_dir() {
+            let mut inside: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| Error::io(format!("cannot list {i}"), e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.is_file() && readable(f))
+                .collect();
+            inside.sort();
+            if inside.is_empty() {
+                return Err(Error::InvalidArgument(format!(
+                    "{i}: no pictures or videos flowsr reads in this directory"
+                )));
+            }
+            files.extend(inside);
+        } else if p.is_file() {
+            files.push(p.to_path_buf());
+        } else {
+            return Err(Error::InvalidArgument(format!(
+                "{i}: no such file or directory"
+            )));
+        }
+    }
+    Ok(files)
+}
+
+/// True if a directory's file is one flowsr reads: images and Y4M, and
+/// with the `ffmpeg` feature the usual video containers.
+fn readable(f: &Path) -> bool {
+    let ext = f
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("png" | "jpg" | "jpeg" | "y4m") => true,
+        Some("mp4" | "mkv" | "mov" | "avi" | "webm") => cfg!(feature = "ffmpeg"),
+        _ => false,
+    }
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (std::fs::canonicalize(a), std::fs::canonicalize(b)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
+}
+
+fn progress(quiet: bool, n: u64, what: &'static str) -> ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    ProgressBar::with_draw_target(Some(n), ProgressDrawTarget::stderr()).with_style(
+        ProgressStyle::with_template(&format!("{what} {{bar:30}} {{pos}}/{{len}}  ETA {{eta}}"))
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    )
+}

@@ -1,0 +1,498 @@
+//! Training a filter set: ordinary least squares per hash key and phase.
+//!
+//! Each training pair is a picture on the HR grid (the cheap upscale of a
+//! degraded frame) and the true HR frame. For every pixel the filter of
+//! its key and phase should map the picture's patch `p` around it to the
+//! true value `t`; each filter's normal equations `sum p p^T`, `sum p t`
+//! are accumulated over every pixel of its (key, phase) and solved with a
+//! pull towards a fallback,
+//!
+//! `(sum p p^T + mu I) w = sum p t + mu w_0`,
+//!
+//! where `mu` is [`Params::prior`] samples' worth of the filter's mean
+//! patch energy: a filter seen in many pixels is their least-squares fit,
+//! one seen in few stays near `w_0`. The fallback of a key's filter is its
+//! phase's filter over every key (fitted the same way, pulled towards the
+//! identity, which leaves the cheap upscale as it is). Solves are Cholesky
+//! factorisations by nalgebra.
+//!
+//! Deterministic: each filter's sums run over its pixels in the order the
+//! pairs were added (pixels are grouped by filter first), so the weights do
+//! not depend on the thread count. The strength and coherence thresholds
+//! are the training data's own quantiles ([`thresholds`]).
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+use super::hash::{Features, Layout, features, quantiles};
+use super::{Filters, Stage, pad};
+use crate::error::{Error, Result};
+use crate::frame::Plane;
+use crate::interp::Method;
+use crate::observe::{Blur, degrade_rounded};
+
+/// What to train.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Params {
+    pub scale: usize,
+    pub blur: Blur,
+    pub base: Method,
+    /// Side of the square patch (odd).
+    pub patch: usize,
+    pub angles: usize,
+    /// Bins of strength and coherence (their thresholds are quantiles).
+    pub strengths: usize,
+    pub coherences: usize,
+    /// The tensor window's sigma, in pixels of the guide.
+    pub sigma: f32,
+    /// The pull towards the fallback, in samples ([`super::train`]).
+    pub prior: f64,
+}
+
+/// One accumulated filter.
+#[derive(Clone)]
+struct Sums {
+    /// `sum p p^T`, row-major, `taps x taps`.
+    ata: Vec<f64>,
+    atb: Vec<f64>,
+    n: u64,
+}
+
+impl Sums {
+    fn new(taps: usize) -> Self {
+        Sums {
+            ata: vec![0.0; taps * taps],
+            atb: vec![0.0; taps],
+            n: 0,
+        }
+    }
+
+    fn add(&mut self, other: &Sums) {
+        self.ata
+            .iter_mut()
+            .zip(&other.ata)
+            .for_each(|(a, b)| *a += b);
+        self.atb
+            .iter_mut()
+            .zip(&other.atb)
+            .for_each(|(a, b)| *a += b);
+        self.n += other.n;
+    }
+}
+
+/// The strength and coherence thresholds of `p` (their quantiles over
+/// every `stride`-th pixel of every features list given).
+pub fn thresholds<'a>(
+    feats: impl Iterator<Item = &'a [Features]>,
+    stride: usize,
+    strengths: usize,
+    coherences: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    let (mut s, mut c) = (Vec::new(), Vec::new());
+    for f in feats {
+        for v in f.iter().step_by(stride.max(1)) {
+            s.push(v.strength);
+            c.push(v.coherence);
+        }
+    }
+    (quantiles(&mut s, strengths), quantiles(&mut c, coherences))
+}
+
+/// Accumulates training pairs and solves them into a [`Filters`].
+pub struct Trainer {
+    p: Params,
+    layout: Layout,
+    sums: Vec<Sums>,
+}
+
+impl Trainer {
+    /// A trainer with the hash `layout` (its thresholds already chosen).
+    pub fn new(p: Params, layout: Layout) -> Result<Self> {
+        crate::interp::check_scale(p.scale)?;
+        if p.patch % 2 == 0 || p.patch > super::MAX_PATCH {
+            return Err(Error::InvalidArgument(format!(
+                "patch side {} is not odd and at most {}",
+                p.patch,
+                super::MAX_PATCH
+            )));
+        }
+        let n = layout.keys() * p.scale * p.scale;
+        let taps = p.patch * p.patch;
+        Ok(Trainer {
+            sums: vec![Sums::new(taps); n],
+            p,
+            layout,
+        })
+    }
+
+    pub fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    /// Samples accumulated so far.
+    pub fn samples(&self) -> u64 {
+        self.sums.iter().map(|s| s.n).sum()
+    }
+
+    /// Adds the pair (`cheap`, `truth`), same size, with the
+    /// [`features`] of its guide (`feats`, row-major, `guide_width` wide:
+    /// see [`Filters::apply`]). Pixels within `border` of the edge are
+    /// left out (they see the clamp of the upscale).
+    pub fn add(
+        &mut self,
+        cheap: &Plane,
+        truth: &Plane,
+        feats: &[Features],
+        guide_width: usize,
+        border: usize,
+    ) {
+        let (w, h) = (cheap.width(), cheap.height());
+        debug_assert_eq!((w, h), (truth.width(), truth.height()));
+        let c = super::cell(w, guide_width);
+        if w <= 2 * border || h <= 2 * border {
+            return;
+        }
+        let s = self.p.scale;
+        let n = self.sums.len();
+        // Every pixel's filter, then the pixels grouped by filter (in
+        // raster order within a group).
+        let mut index = Vec::with_capacity((w - 2 * border) * (h - 2 * border));
+        for y in border..h - border {
+            for x in border..w - border {
+                let key = self.layout.key_of(&feats[(y / c) * guide_width + x / c]);
+                index.push(((key * s + y % s) * s + x % s) as u32);
+            }
+        }
+        let mut starts = vec![0usize; n + 1];
+        for &i in &index {
+            starts[i as usize + 1] += 1;
+        }
+        for k in 0..n {
+            starts[k + 1] += starts[k];
+        }
+        let mut fill = starts.clone();
+        let mut order = vec![0u32; index.len()];
+        let iw = w - 2 * border;
+        for (j, &i) in index.iter().enumerate() {
+            let (x, y) = (j % iw + border, j / iw + border);
+            order[fill[i as usize]] = (y * w + x) as u32;
+            fill[i as usize] += 1;
+        }
+        let r = self.p.patch / 2;
+        let padded = pad(cheap, r);
+        let pw = w + 2 * r;
+        let k = self.p.patch;
+        self.sums.par_iter_mut().enumerate().for_each(|(f, sums)| {
+            let pixels = &order[starts[f]..starts[f + 1]];
+            if pixels.is_empty() {
+                return;
+            }
+            let mut patch = vec![0f64; k * k];
+            let taps = k * k;
+            for &px in pixels {
+                let (x, y) = (px as usize % w, px as usize / w);
+                for row in 0..k {
+                    let src = &padded[(y + row) * pw + x..][..k];
+                    for (d, &v) in patch[row * k..][..k].iter_mut().zip(src) {
+                        *d = v as f64;
+                    }
+                }
+                let t = truth.get(x, y) as f64;
+                for (i, &pi) in patch.iter().enumerate() {
+                    let row = &mut sums.ata[i * taps..][..taps];
+                    for (a, &pj) in row.iter_mut().zip(&patch) {
+                        *a += pi * pj;
+                    }
+                    sums.atb[i] += pi * t;
+                }
+                sums.n += 1;
+            }
+        });
+    }
+
+    /// The filter set: each filter solved towards its phase's filter,
+    /// which is solved towards the identity ([`super::train`]).
+    pub fn solve(&self) -> Result<Filters> {
+        let s = self.p.scale;
+        let phases = s * s;
+        let taps = self.p.patch * self.p.patch;
+        let mut identity = vec![0f64; taps];
+        identity[taps / 2] = 1.0;
+        let keys = self.layout.keys();
+        // Each phase's sums over every key, in key order.
+        let phase_filters: Vec<Vec<f64>> = (0..phases)
+            .into_par_iter()
+            .map(|ph| {
+                let mut all = Sums::new(taps);
+                for key in 0..keys {
+                    all.add(&self.sums[key * phases + ph]);
+                }
+                solve_towards(&all, &identity, self.p.prior)
+            })
+            .collect();
+        let weights: Vec<f32> = self
+            .sums
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(i, sums)| {
+                let w = solve_towards(sums, &phase_filters[i % phases], self.p.prior);
+                w.into_iter().map(|v| v as f32)
+            })
+            .collect();
+        Filters::new(
+            s,
+            self.p.blur,
+            Stage::Interp,
+            self.p.base,
+            self.layout.clone(),
+            self.p.patch,
+            weights,
+        )
+    }
+}
+
+/// `(A + mu I) w = b + mu w0` with `mu` = `prior` samples' worth of the
+/// mean patch variance; `w0` when there are no
+/// samples or the system cannot be factored.
+fn solve_towards(s: &Sums, w0: &[f64], prior: f64) -> Vec<f64> {
+    let taps = w0.len();
+    if s.n == 0 {
+        return w0.to_vec();
+    }
+    // The mean variance of a patch about its own mean: `trace A` is the
+    // patches' summed energy, `1^T A 1 / taps` that of their means.
+    let trace: f64 = (0..taps).map(|i| s.ata[i * taps + i]).sum();
+    let means: f64 = s.ata.iter().sum::<f64>() / taps as f64;
+    let variance = (trace - means).max(0.0) / (s.n as f64 * taps as f64);
+    let mu = prior * variance.max(1e-12) + 1e-9;
+    let mut a = DMatrix::from_row_slice(taps, taps, &s.ata);
+    for i in 0..taps {
+        a[(i, i)] += mu;
+    }
+    let b = DVector::from_iterator(taps, s.atb.iter().zip(w0).map(|(b, w)| b + mu * w));
+    match a.cholesky() {
+        Some(c) => c.solve(&b).iter().copied().collect(),
+        None => w0.to_vec(),
+    }
+}
+
+/// One pair added with the features of its `guide` (border: the patch
+/// radius plus two).
+pub fn add_pair(t: &mut Trainer, cheap: &Plane, truth: &Plane, guide: &Plane, unit: f32) {
+    let f = features(guide, unit, t.layout.sigma);
+    let border = t.p.patch / 2 + 2;
+    t.add(cheap, truth, &f, guide.width(), border);
+}
+
+/// One training pair: the picture the filters will see and the truth.
+pub struct Pair {
+    /// The LR frame, which the keys are hashed on.
+    pub lr: Plane,
+    pub cheap: Plane,
+    pub truth: Plane,
+    /// 1 / the format's maximum (the hash works in unit range).
+    pub unit: f32,
+}
+
+/// The pair of one true HR luma plane (codes `0..=max`): first reduced
+/// by `shrink` (bicubic antialiased, rounded: sharper, video-like
+/// ground truth from a large photograph; 1 keeps it), cropped to a
+/// multiple of the scale, degraded under the model and rounded like
+/// `flowsr eval`'s LR frames, then upscaled by the cheap interpolant on
+/// the model's grid. `None` when the plane is too small to give samples.
+pub fn prepare(hr: &Plane, max: f32, p: &Params, shrink: usize) -> Option<Pair> {
+    let hr = if shrink > 1 {
+        let (w, h) = (hr.width() / shrink, hr.height() / shrink);
+        if w == 0 || h == 0 {
+            return None;
+        }
+        let cropped = crop(hr, w * shrink, h * shrink);
+        degrade_rounded(&cropped, w, h, shrink, Blur::Bicubic, max)
+    } else {
+        hr.clone()
+    };
+    let s = p.scale;
+    let (w, h) = (hr.width() / s * s, hr.height() / s * s);
+    let min = 2 * (p.patch / 2 + 2) + s;
+    if w < min || h < min {
+        return None;
+    }
+    let truth = crop(&hr, w, h);
+    let lr = degrade_rounded(&truth, w / s, h / s, s, p.blur, max);
+    let cheap = super::cheap_upscale(&lr, s, p.base, p.blur);
+    Some(Pair {
+        lr,
+        cheap,
+        truth,
+        unit: 1.0 / max,
+    })
+}
+
+fn crop(p: &Plane, w: usize, h: usize) -> Plane {
+    if (w, h) == (p.width(), p.height()) {
+        return p.clone();
+    }
+    Plane::from_fn(w, h, |x, y| p.get(x, y))
+}
+
+/// Trains a set on `pairs`: the thresholds from their features (every
+/// 7th pixel), then every pixel of every pair, in order. `done(k)` is
+/// called after pair `k` (for progress).
+pub fn train(pairs: &[Pair], p: &Params, done: impl Fn(usize)) -> Result<Filters> {
+    if pairs.is_empty() {
+        return Err(Error::InvalidArgument(
+            "no training pictures large enough for the patch".into(),
+        ));
+    }
+    let feats: Vec<Vec<Features>> = pairs
+        .iter()
+        .map(|pair| features(&pair.lr, pair.unit, p.sigma))
+        .collect();
+    let (strength, coherence) = thresholds(
+        feats.iter().map(|f| f.as_slice()),
+        7,
+        p.strengths,
+        p.coherences,
+    );
+    drop(feats);
+    let layout = Layout {
+        angles: p.angles,
+        strength: dedup(strength),
+        coherence: dedup(coherence),
+        sigma: p.sigma,
+    };
+    let mut t = Trainer::new(p.clone(), layout)?;
+    for (k, pair) in pairs.iter().enumerate() {
+        add_pair(&mut t, &pair.cheap, &pair.truth, &pair.lr, pair.unit);
+        done(k);
+    }
+    t.solve()
+}
+
+/// Thresholds made strictly increasing (equal quantiles of a plane with
+/// many equal values merge their bins).
+fn dedup(mut v: Vec<f32>) -> Vec<f32> {
+    v.dedup();
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params() -> Params {
+        Params {
+            scale: 2,
+            blur: Blur::Bicubic,
+            base: Method::Bicubic,
+            patch: 3,
+            angles: 4,
+            strengths: 2,
+            coherences: 2,
+            sigma: 1.0,
+            prior: 1e-3,
+        }
+    }
+
+    fn texture(w: usize, h: usize, seed: f32) -> Plane {
+        Plane::from_fn(w, h, |x, y| {
+            let (x, y) = (x as f32, y as f32);
+            128.0
+                + 50.0 * (0.31 * x + 0.17 * y + seed).sin()
+                + 30.0 * (0.07 * x * y - seed).cos()
+                + 20.0 * ((x * 12.9898 + y * 78.233 + seed).sin() * 43758.547).fract()
+        })
+    }
+
+    #[test]
+    fn a_known_linear_map_is_recovered() {
+        // The truth is one fixed 3 x 3 filter of the picture: training
+        // must find it for every key and phase that has samples.
+        let taps = [0.05f32, -0.1, 0.02, 0.2, 0.9, -0.15, 0.0, 0.03, 0.05];
+        let mut t = Trainer::new(
+            params(),
+            Layout {
+                angles: 4,
+                strength: vec![0.02],
+                coherence: vec![0.5],
+                sigma: 1.0,
+            },
+        )
+        .unwrap();
+        for seed in 0..3 {
+            let cheap = texture(64, 48, seed as f32);
+            let truth = Plane::from_fn(64, 48, |x, y| {
+                let mut v = 0.0;
+                for dy in 0..3 {
+                    for dx in 0..3 {
+                        v += taps[dy * 3 + dx]
+                            * cheap.get_clamped(
+                                x as isize + dx as isize - 1,
+                                y as isize + dy as isize - 1,
+                            );
+                    }
+                }
+                v
+            });
+            add_pair(&mut t, &cheap, &truth, &cheap, 1.0 / 255.0);
+        }
+        let f = t.solve().unwrap();
+        let mut seen = 0;
+        for i in 0..f.len() {
+            if t.sums[i].n >= 50 {
+                seen += 1;
+                let got = &f.weights()[i * 9..(i + 1) * 9];
+                for (g, w) in got.iter().zip(&taps) {
+                    assert!((g - w).abs() < 1e-3, "filter {i}: {got:?}");
+                }
+            }
+        }
+        assert!(seen >= 8, "{seen} filters with samples");
+    }
+
+    #[test]
+    fn unseen_filters_fall_back_and_training_is_deterministic() {
+        let layout = Layout {
+            angles: 4,
+            strength: vec![0.02],
+            coherence: vec![0.5],
+            sigma: 1.0,
+        };
+        let cheap = texture(40, 30, 1.0);
+        let truth = texture(40, 30, 1.1);
+        let train = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut t = Trainer::new(params(), layout.clone()).unwrap();
+                add_pair(&mut t, &cheap, &truth, &cheap, 1.0 / 255.0);
+                (
+                    t.solve().unwrap(),
+                    t.sums.iter().map(|s| s.n).collect::<Vec<_>>(),
+                )
+            })
+        };
+        let (a, counts) = train(1);
+        let (b, _) = train(3);
+        assert_eq!(a.weights(), b.weights());
+        // A filter with no sample is its phase's filter.
+        let empty = counts
+            .iter()
+            .position(|&n| n == 0)
+            .expect("an empty filter");
+        let phase = empty % 4;
+        let full = (0..counts.len())
+            .filter(|&i| i % 4 == phase)
+            .map(|i| &a.weights()[i * 9..(i + 1) * 9])
+            .collect::<Vec<_>>();
+        let mine = &a.weights()[empty * 9..(empty + 1) * 9];
+        // Every empty filter of the phase is the same (the phase's filter).
+        for (i, w) in full.iter().enumerate() {
+            if counts[i * 4 + phase] == 0 {
+                assert_eq!(*w, mine);
+            }
+        }
+    }
+}

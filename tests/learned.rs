@@ -1,0 +1,175 @@
+//! Learned filters end to end: `flowsr train` on frames of the committed
+//! sample (so it runs without ../shared), the file format through the
+//! CLI, `--interp learned` with the built-in and a trained set, and the
+//! errors a user can hit.
+
+mod common;
+
+use std::sync::Arc;
+
+use flowsr::engine::Config;
+use flowsr::eval::{degrade, score};
+use flowsr::interp::{Grid, Method, upscale_frame};
+use flowsr::learned::{Learned, Stage, format, shipped};
+use flowsr::observe::Blur;
+
+use common::{assert_clean_failure, bin, sample, sample_frame, temp_dir};
+
+/// The first `n` sample frames as a Y4M file in `dir`.
+fn frames_file(dir: &std::path::Path, n: usize) -> std::path::PathBuf {
+    let path = dir.join("train.y4m");
+    std::fs::write(&path, sample(n).to_bytes()).unwrap();
+    path
+}
+
+fn train(dir: &std::path::Path, input: &std::path::Path, out: &str, extra: &[&str]) -> Vec<u8> {
+    let out = dir.join(out);
+    let o = bin()
+        .arg("train")
+        .arg(input)
+        .arg("-o")
+        .arg(&out)
+        .args(["-s", "2", "--every", "2", "--angles", "8", "-q"])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    std::fs::read(out).unwrap()
+}
+
+#[test]
+fn a_set_trained_on_the_sample_beats_its_cheap_upscale_on_a_held_out_frame() {
+    let dir = temp_dir("learned-train");
+    let input = frames_file(&dir, 20);
+    let bytes = train(&dir, &input, "a.lf", &[]);
+    // Deterministic: the same file with one thread.
+    assert_eq!(train(&dir, &input, "b.lf", &["-t", "1"]), bytes);
+    // The file round-trips through the format.
+    let set = format::decode(&bytes).unwrap();
+    assert_eq!(format::encode(&set), bytes);
+    assert_eq!(
+        (set.scale, set.blur, set.base),
+        (2, Blur::Bicubic, Method::Bicubic)
+    );
+    // Held out: frame 29, never trained on.
+    let truth = sample_frame(29, 29, |_, x| x);
+    let lr = degrade(&truth, 2, Blur::Bicubic);
+    let learned = Learned::new(Arc::new(set)).upscale(&lr);
+    let cheap = upscale_frame(&lr, 2, Method::Bicubic, Grid::Centred);
+    let lanczos = upscale_frame(&lr, 2, Method::Lanczos3, Grid::Centred);
+    let (p_learned, _) = score(std::slice::from_ref(&truth), &[learned]).unwrap();
+    let (p_cheap, _) = score(std::slice::from_ref(&truth), &[cheap]).unwrap();
+    let (p_lanczos, _) = score(std::slice::from_ref(&truth), &[lanczos]).unwrap();
+    eprintln!("held out: learned {p_learned:.3}, Lanczos {p_lanczos:.3}, bicubic {p_cheap:.3}");
+    assert!(
+        p_learned > p_lanczos + 0.3 && p_lanczos > p_cheap,
+        "learned {p_learned:.3}, Lanczos {p_lanczos:.3}, bicubic {p_cheap:.3}"
+    );
+}
+
+#[test]
+fn the_cli_upscales_with_a_trained_set_and_refuses_bad_ones() {
+    let dir = temp_dir("learned-cli");
+    let input = frames_file(&dir, 6);
+    let bytes = train(&dir, &input, "x2.lf", &[]);
+    let set = dir.join("x2.lf");
+    let out = dir.join("out.y4m");
+    let run = |extra: &[&str]| {
+        bin()
+            .arg(&input)
+            .arg(&out)
+            .args(["-q", "--interp", "learned"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["--filters", set.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let (info, n) = common::check_y4m(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!((info.width, info.height, n), (352, 288, 6));
+    // The wrong scale or model for the set.
+    assert_clean_failure(&run(&["--filters", set.to_str().unwrap(), "-s", "3"]), "x2");
+    assert_clean_failure(
+        &run(&["--filters", set.to_str().unwrap(), "--blur", "none"]),
+        "--blur none",
+    );
+    // A damaged file, a file that is not one, a missing one.
+    let mut damaged = bytes.clone();
+    damaged[200] ^= 0x40;
+    let bad = dir.join("damaged.lf");
+    std::fs::write(&bad, &damaged).unwrap();
+    assert_clean_failure(&run(&["--filters", bad.to_str().unwrap()]), "checksum");
+    assert_clean_failure(&run(&["--filters", input.to_str().unwrap()]), "FLOWSRLF");
+    assert_clean_failure(&run(&["--filters", "/nonexistent/x.lf"]), "x.lf");
+    // --filters without --interp learned.
+    let o = bin()
+        .arg(&input)
+        .arg(&out)
+        .args(["-q", "--filters", set.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, "--interp learned");
+}
+
+#[test]
+fn train_refuses_bad_inputs_and_never_overwrites_one() {
+    let dir = temp_dir("learned-train-bad");
+    let input = frames_file(&dir, 2);
+    let before = std::fs::read(&input).unwrap();
+    let train = |args: &[&str]| bin().arg("train").args(args).output().unwrap();
+    let i = input.to_str().unwrap();
+    assert_clean_failure(&train(&[i, "-o", i]), "refusing to overwrite");
+    assert_eq!(std::fs::read(&input).unwrap(), before);
+    assert_clean_failure(&train(&["/nonexistent/dir", "-o", "x.lf"]), "no such file");
+    assert_clean_failure(&train(&[i, "-o", "x.lf", "--patch", "6"]), "--patch 6");
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    assert_clean_failure(
+        &train(&[empty.to_str().unwrap(), "-o", "x.lf"]),
+        "no pictures",
+    );
+}
+
+#[test]
+fn the_built_in_sets_load_and_say_what_they_are_for() {
+    let listed = shipped::available();
+    for (scale, blur) in shipped::list() {
+        let set = shipped::builtin(scale, blur, Stage::Interp).unwrap();
+        assert_eq!((set.scale, set.blur), (scale, blur), "{listed}");
+        assert!(
+            Config::new(scale)
+                .with_interp(Some(Method::Learned))
+                .with_blur(blur)
+                .engine()
+                .is_ok()
+        );
+    }
+    // A scale with no set: a clear error naming the ones there are.
+    let err = Config::new(7)
+        .with_interp(Some(Method::Learned))
+        .engine()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("x7") && err.contains("flowsr train"), "{err}");
+}
+
+#[test]
+fn the_built_in_x2_set_beats_lanczos_on_the_sample() {
+    // Sample frames 0, 10, 20 (carphone; no shipped set was trained on it).
+    let (mut learned, mut lanczos) = (0.0, 0.0);
+    for k in [0, 10, 20] {
+        let truth = sample_frame(k, k as u64, |_, x| x);
+        let lr = degrade(&truth, 2, Blur::Bicubic);
+        let set = shipped::builtin(2, Blur::Bicubic, Stage::Interp).unwrap();
+        let up = Learned::new(set).upscale(&lr);
+        learned += score(std::slice::from_ref(&truth), &[up]).unwrap().0 / 3.0;
+        let l = upscale_frame(&lr, 2, Method::Lanczos3, Grid::Centred);
+        lanczos += score(std::slice::from_ref(&truth), &[l]).unwrap().0 / 3.0;
+    }
+    eprintln!("built-in x2: learned {learned:.3}, Lanczos {lanczos:.3}");
+    assert!(
+        learned > lanczos + 0.5,
+        "learned {learned:.3}, Lanczos {lanczos:.3}"
+    );
+}
