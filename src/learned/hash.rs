@@ -59,44 +59,42 @@ pub struct Features {
     pub coherence: f32,
 }
 
-/// Each pixel's features from its structure tensor (see the module docs);
-/// `unit` scales the plane's values to unit range (1 / the format's
-/// maximum).
-pub fn features(p: &Plane, unit: f32, sigma: f32) -> Vec<Features> {
+/// The structure tensor of `p` at every pixel: the planes of `gx^2`,
+/// `gx gy` and `gy^2` (gradients in unit range; `unit` is 1 / the
+/// format's maximum) averaged by a Gaussian of `sigma` pixels.
+pub fn tensor(p: &Plane, unit: f32, sigma: f32) -> [Plane; 3] {
     let (gx, gy) = gradient(p);
-    let w = p.width().max(1);
-    let product = |f: &(dyn Fn(f32, f32) -> f32 + Sync)| {
-        let mut out = Plane::new(p.width(), p.height());
-        out.data_mut()
-            .par_chunks_mut(w)
-            .zip(gx.data().par_chunks(w).zip(gy.data().par_chunks(w)))
-            .for_each(|(o, (a, b))| {
-                for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
-                    *o = f(a * unit, b * unit);
-                }
-            });
-        gaussian_blur(&out, sigma)
-    };
-    let (xx, xy, yy) = (
-        product(&|a, _| a * a),
-        product(&|a, b| a * b),
-        product(&|_, b| b * b),
-    );
-    let mut out = vec![
-        Features {
-            angle: 0.0,
-            strength: 0.0,
-            coherence: 0.0,
-        };
-        p.width() * p.height()
-    ];
-    out.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let (a, b, c) = (xx.row(y), xy.row(y), yy.row(y));
-        for (x, f) in row.iter_mut().enumerate() {
-            *f = tensor_features(a[x], b[x], c[x]);
-        }
-    });
-    out
+    let (w, h) = (p.width(), p.height());
+    let mut prods = [Plane::new(w, h), Plane::new(w, h), Plane::new(w, h)];
+    let [xx, xy, yy] = &mut prods;
+    let w1 = w.max(1);
+    xx.data_mut()
+        .par_chunks_mut(w1)
+        .zip(xy.data_mut().par_chunks_mut(w1))
+        .zip(yy.data_mut().par_chunks_mut(w1))
+        .enumerate()
+        .for_each(|(y, ((oxx, oxy), oyy))| {
+            let (a, b) = (gx.row(y), gy.row(y));
+            for x in 0..w {
+                let (a, b) = (a[x] * unit, b[x] * unit);
+                oxx[x] = a * a;
+                oxy[x] = a * b;
+                oyy[x] = b * b;
+            }
+        });
+    prods.map(|q| gaussian_blur(&q, sigma))
+}
+
+/// Each pixel's features from its structure tensor (see the module docs),
+/// for choosing thresholds ([`super::train::thresholds`]) and for tests;
+/// the keys themselves come from [`Layout::keys_of`].
+pub fn features(p: &Plane, unit: f32, sigma: f32) -> Vec<Features> {
+    let [xx, xy, yy] = tensor(p, unit, sigma);
+    xx.data()
+        .par_iter()
+        .zip(xy.data().par_iter().zip(yy.data()))
+        .map(|(&a, (&b, &c))| tensor_features(a, b, c))
+        .collect()
 }
 
 /// The features of the tensor `[[a, b], [b, c]]`.
@@ -172,12 +170,43 @@ impl Layout {
         )
     }
 
+    /// The key of the tensor `[[a, b], [b, c]]`: [`Layout::key_of`] of its
+    /// features, with the strength and coherence compared squared (`l1 >=
+    /// t^2`; `l1 (1 - t)^2 >= l2 (1 + t)^2`), so no square root of an
+    /// eigenvalue and no division is taken.
+    #[inline]
+    pub fn key_of_tensor(&self, a: f32, b: f32, c: f32) -> usize {
+        let half = 0.5 * (a - c);
+        let root = (half * half + b * b).sqrt();
+        let mean = 0.5 * (a + c);
+        let l1 = (mean + root).max(0.0);
+        let l2 = (mean - root).max(0.0);
+        let mut angle = 0.5 * atan2(2.0 * b, a - c);
+        if angle < 0.0 {
+            angle += std::f32::consts::PI;
+        }
+        let ab =
+            ((angle / std::f32::consts::PI * self.angles as f32) as usize).min(self.angles - 1);
+        let sb = self.strength.iter().take_while(|&&t| l1 >= t * t).count();
+        let cb = if l1 > 0.0 {
+            self.coherence
+                .iter()
+                .take_while(|&&t| l1 * (1.0 - t) * (1.0 - t) >= l2 * (1.0 + t) * (1.0 + t))
+                .count()
+        } else {
+            0
+        };
+        self.key(ab, sb, cb)
+    }
+
     /// Every pixel's key (row-major), as `u16` (a layout has at most
     /// [`MAX_KEYS`] keys).
     pub fn keys_of(&self, p: &Plane, unit: f32) -> Vec<u16> {
-        features(p, unit, self.sigma)
+        let [xx, xy, yy] = tensor(p, unit, self.sigma);
+        xx.data()
             .par_iter()
-            .map(|f| self.key_of(f) as u16)
+            .zip(xy.data().par_iter().zip(yy.data()))
+            .map(|(&a, (&b, &c))| self.key_of_tensor(a, b, c) as u16)
             .collect()
     }
 }
@@ -263,6 +292,30 @@ mod tests {
         assert!(worst < 2e-5, "{worst}");
         assert_eq!(atan2(0.0, 0.0), 0.0);
         assert_eq!(atan2(0.0, -1.0), std::f32::consts::PI);
+    }
+
+    #[test]
+    fn keys_from_the_tensor_are_the_keys_of_its_features() {
+        let l = Layout {
+            angles: 16,
+            strength: vec![0.003, 0.02],
+            coherence: vec![0.2, 0.45],
+            sigma: 1.0,
+        };
+        let p = Plane::from_fn(61, 47, |x, y| {
+            let (x, y) = (x as f32, y as f32);
+            128.0 + 80.0 * (0.21 * x * x.sqrt() + 0.13 * y).sin() * (0.05 * x * y).cos()
+        });
+        let f = features(&p, 1.0 / 255.0, 1.0);
+        let keys = l.keys_of(&p, 1.0 / 255.0);
+        let same = f
+            .iter()
+            .zip(&keys)
+            .filter(|(f, k)| l.key_of(f) == **k as usize)
+            .count();
+        // Only a pixel within rounding of a threshold may differ.
+        assert!(same + 3 >= keys.len(), "{same} of {}", keys.len());
+        assert!(keys.iter().collect::<std::collections::HashSet<_>>().len() > 40);
     }
 
     #[test]

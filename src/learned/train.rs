@@ -134,15 +134,15 @@ impl Trainer {
         self.sums.iter().map(|s| s.n).sum()
     }
 
-    /// Adds the pair (`cheap`, `truth`), same size, with the
-    /// [`features`] of its guide (`feats`, row-major, `guide_width` wide:
-    /// see [`Filters::apply`]). Pixels within `border` of the edge are
-    /// left out (they see the clamp of the upscale).
+    /// Adds the pair (`cheap`, `truth`), same size, with the keys of its
+    /// guide (row-major, `guide_width` wide: see [`Filters::apply`]).
+    /// Pixels within `border` of the edge are left out (they see the clamp
+    /// of the upscale).
     pub fn add(
         &mut self,
         cheap: &Plane,
         truth: &Plane,
-        feats: &[Features],
+        keys: &[u16],
         guide_width: usize,
         border: usize,
     ) {
@@ -159,7 +159,7 @@ impl Trainer {
         let mut index = Vec::with_capacity((w - 2 * border) * (h - 2 * border));
         for y in border..h - border {
             for x in border..w - border {
-                let key = self.layout.key_of(&feats[(y / c) * guide_width + x / c]);
+                let key = keys[(y / c) * guide_width + x / c] as usize;
                 index.push(((key * s + y % s) * s + x % s) as u32);
             }
         }
@@ -279,9 +279,9 @@ fn solve_towards(s: &Sums, w0: &[f64], prior: f64) -> Vec<f64> {
 /// One pair added with the features of its `guide` (border: the patch
 /// radius plus two).
 pub fn add_pair(t: &mut Trainer, cheap: &Plane, truth: &Plane, guide: &Plane, unit: f32) {
-    let f = features(guide, unit, t.layout.sigma);
+    let keys = t.layout.keys_of(guide, unit);
     let border = t.p.patch / 2 + 2;
-    t.add(cheap, truth, &f, guide.width(), border);
+    t.add(cheap, truth, &keys, guide.width(), border);
 }
 
 /// One training pair: the picture the filters will see and the truth.
