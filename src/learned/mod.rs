@@ -173,6 +173,11 @@ impl Filters {
             return;
         }
         let c = cell(w, key_width);
+        assert!(
+            key_width * c >= w && keys.len() >= key_width * h.div_ceil(c),
+            "{} keys on a grid {key_width} wide for a {w}x{h} picture",
+            keys.len()
+        );
         let r = self.patch / 2;
         let padded = pad(p, r);
         let pw = w + 2 * r;
