@@ -44,6 +44,10 @@ fn a_set_trained_on_the_sample_beats_its_cheap_upscale_on_a_held_out_frame() {
     let bytes = train(&dir, &input, "a.lf", &[]);
     // Deterministic: the same file with one thread.
     assert_eq!(train(&dir, &input, "b.lf", &["-t", "1"]), bytes);
+    // Mirrored and transposed views add samples: another set.
+    let augmented = train(&dir, &input, "c.lf", &["--augment"]);
+    assert_ne!(augmented, bytes);
+    assert!(format::decode(&augmented).is_ok());
     // The file round-trips through the format.
     let set = format::decode(&bytes).unwrap();
     assert_eq!(format::encode(&set), bytes);

@@ -82,6 +82,10 @@ pub struct TrainArgs {
     /// At most N frames (after --every) from each input.
     #[arg(long, value_name = "N", value_parser = parse_frames)]
     pub frames: Option<u64>,
+    /// Also train on each picture mirrored left to right and transposed
+    /// (three times the samples; more for each filter at large scales).
+    #[arg(long)]
+    pub augment: bool,
     /// The cheap upscale the filters apply to.
     #[arg(long, value_enum, default_value_t = BaseArg::Bicubic)]
     pub base: BaseArg,
@@ -317,6 +321,16 @@ pub enum DegradeArg {
     Bi,
     Bd,
     Dec,
+}
+
+impl From<DegradeArg> for flowsr::eval::Protocol {
+    fn from(d: DegradeArg) -> Self {
+        match d {
+            DegradeArg::Bi => Self::Bi,
+            DegradeArg::Bd => Self::Bd,
+            DegradeArg::Dec => Self::Dec,
+        }
+    }
 }
 
 #[derive(Args, Debug)]

@@ -12,15 +12,11 @@ use flowsr::interp::Method;
 use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result, interp, io, metrics};
 
-use crate::args::{DegradeArg, EvalArgs, SrArgs};
+use crate::args::{EvalArgs, SrArgs};
 
 pub fn run(args: &EvalArgs) -> Result<()> {
     interp::check_scale(args.scale)?;
-    let protocol = match args.degrade {
-        DegradeArg::Bi => Protocol::Bi,
-        DegradeArg::Bd => Protocol::Bd,
-        DegradeArg::Dec => Protocol::Dec,
-    };
+    let protocol = Protocol::from(args.degrade);
     if args.png.is_some() && args.hr.len() > 1 {
         return Err(Error::InvalidArgument(
             "--png takes one clip (each clip would overwrite the panels)".into(),

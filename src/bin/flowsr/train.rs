@@ -9,17 +9,13 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use flowsr::eval::Protocol;
 use flowsr::learned::{format, train};
-use flowsr::{Error, Limits, Result, interp, io};
+use flowsr::{Error, Limits, Plane, Result, interp, io};
 
-use crate::args::{DegradeArg, TrainArgs};
+use crate::args::TrainArgs;
 
 pub fn run(args: &TrainArgs) -> Result<()> {
     interp::check_scale(args.scale)?;
-    let protocol = match args.degrade {
-        DegradeArg::Bi => Protocol::Bi,
-        DegradeArg::Bd => Protocol::Bd,
-        DegradeArg::Dec => Protocol::Dec,
-    };
+    let protocol = Protocol::from(args.degrade);
     let params = train::Params {
         scale: args.scale,
         blur: protocol.blur(args.scale),
@@ -79,8 +75,16 @@ pub fn run(args: &TrainArgs) -> Result<()> {
                 break;
             };
             if index % args.every == 0 {
-                let pair = pool.install(|| train::prepare(frame.luma(), max, &params, args.shrink));
-                pairs.extend(pair);
+                let y = frame.luma();
+                let (w, h) = (y.width(), y.height());
+                let mut views = vec![y.clone()];
+                if args.augment {
+                    views.push(Plane::from_fn(w, h, |x, yy| y.get(w - 1 - x, yy)));
+                    views.push(Plane::from_fn(h, w, |x, yy| y.get(yy, x)));
+                }
+                for v in &views {
+                    pairs.extend(pool.install(|| train::prepare(v, max, &params, args.shrink)));
+                }
                 taken += 1;
             }
             index += 1;
