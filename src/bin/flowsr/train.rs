@@ -155,11 +155,9 @@ fn readable(f: &Path) -> bool {
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    match ext.as_deref() {
-        Some("png" | "jpg" | "jpeg" | "y4m") => true,
-        Some("mp4" | "mkv" | "mov" | "avi" | "webm") => cfg!(feature = "ffmpeg"),
-        _ => false,
-    }
+    let ext = ext.as_deref();
+    matches!(ext, Some("png" | "jpg" | "jpeg" | "y4m"))
+        || (cfg!(feature = "ffmpeg") && matches!(ext, Some("mp4" | "mkv" | "mov" | "avi" | "webm")))
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
