@@ -6,11 +6,11 @@
 //! [`Triple`](crate::window::Triple) is handed to a [`Reconstruct`] strategy, which may keep state
 //! between frames (the previous HR output, for dynamic SR).
 
+use std::sync::Arc;
+
 use crate::error::{ConfigError, Error, Result};
 use crate::frame::{Frame, Limits, PixelFormat};
 use crate::interp::{self, Method};
-use std::sync::Arc;
-
 use crate::io::StreamInfo;
 use crate::learned::{Filters, Learned, Stage};
 use crate::merge::Realtime;

@@ -127,7 +127,7 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
                 .map(|m| single_frame(scale, m, Some(blur), " (dec grid)")),
         );
     }
-    if crate::learned::shipped::builtin(scale, blur, crate::learned::Stage::Interp).is_ok() {
+    if crate::learned::shipped::list().any(|(s, b)| s == scale && b == blur) {
         // The built-in learned filters, on the model's grid.
         v.push(single_frame(scale, Method::Learned, Some(blur), ""));
     }
