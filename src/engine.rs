@@ -12,7 +12,7 @@ use crate::error::{ConfigError, Error, Result};
 use crate::frame::{Frame, Limits, PixelFormat};
 use crate::interp::{self, Method};
 use crate::io::StreamInfo;
-use crate::learned::{Filters, Learned, Stage};
+use crate::learned::{Filters, Learned, Refined, Stage};
 use crate::merge::Realtime;
 use crate::observe::Blur;
 pub use crate::presets::{FlowChoice, Preset, Tuning};
@@ -43,9 +43,11 @@ pub struct Config {
     scale: usize,
     preset: Preset,
     interp: Option<Method>,
-    /// The learned filters of `Method::Learned` (`None`: the built-in set
-    /// for the scale and model).
+    /// The learned filters of `Method::Learned` or of the refinement
+    /// (`None`: the built-in set for the scale, model and stage).
     filters: Option<Arc<Filters>>,
+    /// Learned refinement of the multi-frame output ([`Refined`]).
+    refine: bool,
     blur: Blur,
     tuning: Tuning,
     /// Which repeated frames the window looks past for the next neighbour;
@@ -71,6 +73,7 @@ impl Config {
             preset: Preset::Balanced,
             interp: None,
             filters: None,
+            refine: false,
             blur: Blur::Bicubic,
             tuning: Tuning::default(),
             repeats: None,
@@ -90,11 +93,17 @@ impl Config {
         }
     }
 
-    /// The filter set `Method::Learned` uses instead of the built-in one
-    /// (it must be for this scale and model: checked when the engine is
-    /// made).
+    /// The filter set `Method::Learned`, or the refinement, uses instead
+    /// of the built-in one (it must be for this scale, model and stage:
+    /// checked when the engine is made).
     pub fn with_filters(self, filters: Option<Arc<Filters>>) -> Self {
         Config { filters, ..self }
+    }
+
+    /// Learned refinement of the multi-frame output (`--refine learned`:
+    /// [`Refined`]); not with a forced single-frame method.
+    pub fn with_refine(self, refine: bool) -> Self {
+        Config { refine, ..self }
     }
 
     /// The observation model the input was made with.
@@ -128,6 +137,10 @@ impl Config {
         self.filters.as_ref()
     }
 
+    pub fn refine(&self) -> bool {
+        self.refine
+    }
+
     pub fn blur(&self) -> Blur {
         self.blur
     }
@@ -147,6 +160,13 @@ impl Config {
                     interp::SCALES.start(),
                     interp::SCALES.end()
                 ),
+            ));
+        }
+        if self.refine && self.interp.is_some() {
+            return Err(ConfigError::new(
+                "refine",
+                "the learned refinement follows a multi-frame preset, not a forced single-frame method"
+                    .to_string(),
             ));
         }
         if self.interp == Some(Method::Nedi) && !interp::nedi::supports(self.scale) {
@@ -255,24 +275,30 @@ impl Config {
     /// interpolation when a method is forced, else multi-frame SR.
     pub fn strategy(&self) -> Result<Box<dyn Reconstruct>> {
         self.validate()?;
-        Ok(match self.interp {
-            Some(Method::Learned) => Box::new(Learned::new(self.learned_filters()?)),
+        let strategy: Box<dyn Reconstruct> = match self.interp {
+            Some(Method::Learned) => Box::new(Learned::new(self.learned_filters(Stage::Interp)?)),
             Some(method) => Box::new(SingleFrame::new(self.scale, method, self.blur.grid())),
             None if self.preset == Preset::Realtime => Box::new(Realtime::new(
                 crate::presets::realtime(self.scale, self.blur, &self.tuning),
             )),
             None => Box::new(MultiFrame::new(self.params())),
+        };
+        Ok(if self.refine {
+            let set = self.learned_filters(Stage::Refine(Some(self.preset)))?;
+            Box::new(Refined::new(strategy, set))
+        } else {
+            strategy
         })
     }
 
-    /// The filters of `Method::Learned`: the set given, or the built-in
-    /// one, checked against the scale and model.
-    pub fn learned_filters(&self) -> Result<Arc<Filters>> {
+    /// The filters of the learned `stage`: the set given, or the built-in
+    /// one, checked against the scale, model and stage.
+    pub fn learned_filters(&self, stage: Stage) -> Result<Arc<Filters>> {
         let f = match &self.filters {
             Some(f) => f.clone(),
-            None => crate::learned::shipped::builtin(self.scale, self.blur, Stage::Interp)?,
+            None => crate::learned::shipped::builtin(self.scale, self.blur, stage)?,
         };
-        f.check_for(self.scale, self.blur, Stage::Interp)?;
+        f.check_for(self.scale, self.blur, stage)?;
         Ok(f)
     }
 

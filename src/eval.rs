@@ -15,6 +15,7 @@ use crate::engine::{Config, FlowChoice, Preset, Tuning};
 use crate::error::{Error, Result};
 use crate::frame::{Frame, Plane, quantize};
 use crate::interp::Method;
+use crate::learned::Stage;
 use crate::metrics::{self, FrameScore};
 use crate::observe::{self, Blur};
 use crate::strategy::StageTimes;
@@ -127,7 +128,7 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
                 .map(|m| single_frame(scale, m, Some(blur), " (dec grid)")),
         );
     }
-    if crate::learned::shipped::list().any(|(s, b)| s == scale && b == blur) {
+    if crate::learned::shipped::has(scale, blur, Stage::Interp) {
         // The built-in learned filters, on the model's grid.
         v.push(single_frame(scale, Method::Learned, Some(blur), ""));
     }
@@ -135,7 +136,24 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
         name: p.name().into(),
         config: Config::new(scale).with_preset(p).with_blur(blur),
     }));
+    v.extend(
+        Preset::ALL
+            .into_iter()
+            .filter(|&p| crate::learned::shipped::has(scale, blur, Stage::Refine(Some(p))))
+            .map(|p| Entry {
+                name: refined_name(p),
+                config: Config::new(scale)
+                    .with_preset(p)
+                    .with_blur(blur)
+                    .with_refine(true),
+            }),
+    );
     v
+}
+
+/// The name of `preset` with the learned refinement in eval's tables.
+pub fn refined_name(preset: Preset) -> String {
+    format!("{}+refine", preset.name())
 }
 
 /// The methods of `flowsr eval --sweep`, the seed report's Table 1

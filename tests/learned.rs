@@ -7,8 +7,8 @@ mod common;
 
 use std::sync::Arc;
 
-use flowsr::engine::Config;
-use flowsr::eval::{degrade, score};
+use flowsr::engine::{Config, Preset};
+use flowsr::eval::{degrade, score, upscale_all};
 use flowsr::interp::{Grid, Method, upscale_frame};
 use flowsr::learned::{Learned, Stage, format, shipped};
 use flowsr::observe::Blur;
@@ -69,6 +69,98 @@ fn a_set_trained_on_the_sample_beats_its_cheap_upscale_on_a_held_out_frame() {
         p_learned > p_lanczos + 0.3 && p_lanczos > p_cheap,
         "learned {p_learned:.3}, Lanczos {p_lanczos:.3}, bicubic {p_cheap:.3}"
     );
+}
+
+#[test]
+fn a_refinement_trained_on_fast_output_improves_fast_on_held_out_frames() {
+    let dir = temp_dir("learned-refine");
+    let input = frames_file(&dir, 20);
+    let bytes = train(&dir, &input, "r.lf", &["--refine", "fast"]);
+    // Deterministic: the same file with one thread.
+    assert_eq!(
+        train(&dir, &input, "r1.lf", &["--refine", "fast", "-t", "1"]),
+        bytes
+    );
+    let set = Arc::new(format::decode(&bytes).unwrap());
+    assert_eq!(set.stage, Stage::Refine(Some(Preset::Fast)));
+    assert_eq!(format::encode(&set), bytes);
+    // Held out: frames 20 to 29, never trained on, in order.
+    let truth: Vec<_> = (20..30)
+        .map(|k| sample_frame(k, k as u64, |_, x| x))
+        .collect();
+    let lr: Vec<_> = truth.iter().map(|t| degrade(t, 2, Blur::Bicubic)).collect();
+    let fast = Config::new(2).with_preset(Preset::Fast);
+    let plain = upscale_all(&fast, &lr).unwrap();
+    let refined = fast
+        .clone()
+        .with_refine(true)
+        .with_filters(Some(set.clone()));
+    let refined = upscale_all(&refined, &lr).unwrap();
+    let (p_plain, _) = score(&truth, &plain).unwrap();
+    let (p_refined, _) = score(&truth, &refined).unwrap();
+    eprintln!("held out: fast {p_plain:.3}, fast refined {p_refined:.3}");
+    assert!(
+        p_refined > p_plain + 0.5,
+        "fast {p_plain:.3}, refined {p_refined:.3}"
+    );
+    // Only the luma is refined.
+    for (a, b) in refined.iter().zip(&plain) {
+        assert_eq!(a.planes[1..], b.planes[1..]);
+    }
+    // Through the CLI; a refinement is not a single-frame set, and
+    // --refine does not follow --interp.
+    let out = dir.join("out.y4m");
+    let set_path = dir.join("r.lf");
+    let run = |extra: &[&str]| {
+        bin()
+            .arg(&input)
+            .arg(&out)
+            .args(["-q", "--frames", "3", "--preset", "fast"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = run(&[
+        "--refine",
+        "learned",
+        "--filters",
+        set_path.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", common::stderr(&o));
+    let (_, n) = common::check_y4m(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(n, 3);
+    assert_clean_failure(
+        &run(&[
+            "--interp",
+            "learned",
+            "--filters",
+            set_path.to_str().unwrap(),
+        ]),
+        "refine",
+    );
+    assert_clean_failure(
+        &run(&["--interp", "lanczos", "--refine", "learned"]),
+        "--interp",
+    );
+    let interp_set = dir.join("i.lf");
+    train(&dir, &input, "i.lf", &[]);
+    assert_clean_failure(
+        &run(&[
+            "--refine",
+            "learned",
+            "--filters",
+            interp_set.to_str().unwrap(),
+        ]),
+        "interp",
+    );
+    // --augment is for pictures.
+    let o = bin()
+        .arg("train")
+        .arg(&input)
+        .args(["-o", "x.lf", "--refine", "fast", "--augment"])
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, "--augment");
 }
 
 #[test]
@@ -137,16 +229,19 @@ fn train_refuses_bad_inputs_and_never_overwrites_one() {
 #[test]
 fn the_built_in_sets_load_and_say_what_they_are_for() {
     let listed = shipped::available();
-    for (scale, blur) in shipped::list() {
-        let set = shipped::builtin(scale, blur, Stage::Interp).unwrap();
-        assert_eq!((set.scale, set.blur), (scale, blur), "{listed}");
-        assert!(
-            Config::new(scale)
-                .with_interp(Some(Method::Learned))
-                .with_blur(blur)
-                .engine()
-                .is_ok()
+    for (scale, blur, stage) in shipped::list() {
+        let set = shipped::builtin(scale, blur, stage).unwrap();
+        assert_eq!(
+            (set.scale, set.blur, set.stage),
+            (scale, blur, stage),
+            "{listed}"
         );
+        let config = match stage {
+            Stage::Refine(Some(p)) => Config::new(scale).with_preset(p).with_refine(true),
+            Stage::Refine(None) => Config::new(scale).with_refine(true),
+            _ => Config::new(scale).with_interp(Some(Method::Learned)),
+        };
+        assert!(config.with_blur(blur).engine().is_ok());
     }
     // A scale with no set: a clear error naming the ones there are.
     let err = Config::new(7)

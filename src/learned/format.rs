@@ -7,7 +7,7 @@
 //! | 1 | scale |
 //! | 1 | model: 0 bicubic, 1 Gaussian, 2 box, 3 none (decimation) |
 //! | 4 | the Gaussian's sigma (f32; 0 for the others) |
-//! | 1 | stage: 0 a single frame's cheap upscale |
+//! | 1 | stage: 0 a single frame's cheap upscale; 1 a multi-frame preset's output, trained on several presets; 2, 3, 4, 5 trained on realtime, fast, balanced, quality |
 //! | 1 | cheap upscale: 0 bilinear, 1 bicubic, 2 Lanczos-3 |
 //! | 1 | patch side (odd) |
 //! | 1 | angle bins |
@@ -26,9 +26,18 @@ use super::{Filters, Layout, Stage};
 use crate::error::{Error, Result};
 use crate::interp::Method;
 use crate::observe::Blur;
+use crate::presets::Preset;
 
 const MAGIC: &[u8; 8] = b"FLOWSRLF";
 const VERSION: u16 = 1;
+/// The presets a refinement may be trained on, in the order of their
+/// stage codes (fixed: a code's meaning never changes).
+const PRESETS: [Preset; 4] = [
+    Preset::Realtime,
+    Preset::Fast,
+    Preset::Balanced,
+    Preset::Quality,
+];
 
 /// The file's bytes of `f`.
 pub fn encode(f: &Filters) -> Vec<u8> {
@@ -46,6 +55,8 @@ pub fn encode(f: &Filters) -> Vec<u8> {
     b.extend_from_slice(&sigma.to_le_bytes());
     b.push(match f.stage {
         Stage::Interp => 0,
+        Stage::Refine(None) => 1,
+        Stage::Refine(Some(p)) => 2 + PRESETS.iter().position(|&q| q == p).unwrap_or(0) as u8,
     });
     b.push(match f.base {
         Method::Bilinear => 0,
@@ -139,7 +150,11 @@ pub fn decode(bytes: &[u8]) -> Result<Filters> {
     };
     let stage = match r.u8("stage")? {
         0 => Stage::Interp,
-        s => return Err(bad(&format!("unknown stage {s}"))),
+        1 => Stage::Refine(None),
+        s => match PRESETS.get((s as usize).wrapping_sub(2)) {
+            Some(&p) => Stage::Refine(Some(p)),
+            None => return Err(bad(&format!("unknown stage {s}"))),
+        },
     };
     let base = match r.u8("cheap upscale")? {
         0 => Method::Bilinear,
@@ -238,6 +253,23 @@ mod tests {
             (3, 5, Method::Lanczos3)
         );
         assert_eq!(encode(&back), bytes);
+    }
+
+    #[test]
+    fn every_stage_round_trips_and_an_unknown_one_is_refused() {
+        let stages = PRESETS.map(|p| Stage::Refine(Some(p)));
+        for stage in [Stage::Interp, Stage::Refine(None)].into_iter().chain(stages) {
+            let f = Filters { stage, ..set() };
+            assert_eq!(decode(&encode(&f)).unwrap().stage, stage);
+        }
+        // Stage byte 6, with a valid checksum.
+        let mut bytes = encode(&set());
+        bytes.truncate(bytes.len() - 4);
+        bytes[16] = 6;
+        let crc = crc32fast::hash(&bytes);
+        bytes.extend_from_slice(&crc.to_le_bytes());
+        let err = decode(&bytes).unwrap_err().to_string();
+        assert!(err.contains("unknown stage 6"), "{err}");
     }
 
     #[test]

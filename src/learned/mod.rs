@@ -12,7 +12,9 @@
 //! - [`format`]: the versioned binary file a filter set is kept in;
 //! - [`shipped`]: the sets built into the binary;
 //! - [`Learned`] (here): `--interp learned`, the filters applied to a
-//!   cheap upscale on the model's grid.
+//!   cheap upscale on the model's grid;
+//! - [`refine`]: `--refine learned`, the filters applied to a multi-frame
+//!   preset's output.
 //!
 //! A filter set is tied to what it was trained for: the scale, the
 //! observation model (its grid and blur), the cheap upscale it filters and
@@ -22,6 +24,7 @@
 
 pub mod format;
 pub mod hash;
+pub mod refine;
 pub mod shipped;
 pub mod train;
 
@@ -34,9 +37,11 @@ use crate::error::{Error, Result};
 use crate::frame::{Frame, Plane};
 use crate::interp::{self, Grid, Method};
 use crate::observe::Blur;
+use crate::presets::Preset;
 use crate::strategy::{Reconstruct, StageTimes};
 use crate::window::Triple;
 pub use hash::Layout;
+pub use refine::Refined;
 
 /// What a filter set filters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,6 +49,29 @@ pub use hash::Layout;
 pub enum Stage {
     /// A single frame's cheap upscale (`--interp learned`).
     Interp,
+    /// A multi-frame preset's output (`--refine learned`, [`Refined`]),
+    /// trained on that preset's output (`None`: on several presets').
+    Refine(Option<Preset>),
+}
+
+impl Stage {
+    /// True if a set of this stage applies where `other` is asked for: the
+    /// same kind (a refinement trained on one preset may refine another).
+    pub fn serves(self, other: Stage) -> bool {
+        matches!(
+            (self, other),
+            (Stage::Interp, Stage::Interp) | (Stage::Refine(_), Stage::Refine(_))
+        )
+    }
+
+    /// As the CLI names it: `interp`, `refine (balanced)`, `refine`.
+    pub fn name(self) -> String {
+        match self {
+            Stage::Interp => "interp".into(),
+            Stage::Refine(Some(p)) => format!("refine ({})", p.name()),
+            Stage::Refine(None) => "refine".into(),
+        }
+    }
 }
 
 /// A trained filter set: one `patch x patch` filter per hash key and
@@ -139,12 +167,16 @@ impl Filters {
         &self.weights[i * taps..(i + 1) * taps]
     }
 
-    /// Checks that this set is for `scale` under `blur` at `stage`.
+    /// Checks that this set is for `scale` under `blur` at a stage that
+    /// serves `stage` ([`Stage::serves`]).
     pub fn check_for(&self, scale: usize, blur: Blur, stage: Stage) -> Result<()> {
-        if self.scale != scale || self.blur != blur || self.stage != stage {
+        if self.scale != scale || self.blur != blur || !self.stage.serves(stage) {
             return Err(Error::InvalidArgument(format!(
-                "the filter set is for x{} under --blur {} ({:?}), not x{scale} under --blur {blur} ({stage:?})",
-                self.scale, self.blur, self.stage
+                "the filter set is for x{} under --blur {} ({}), not x{scale} under --blur {blur} ({})",
+                self.scale,
+                self.blur,
+                self.stage.name(),
+                stage.name()
             )));
         }
         Ok(())

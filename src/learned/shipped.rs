@@ -8,35 +8,76 @@ use super::{Filters, Stage, format};
 use crate::error::{Error, Result};
 use crate::observe::Blur;
 
-/// (scale, model, the file's bytes).
-const SETS: &[(usize, Blur, &[u8])] = &[
-    (2, Blur::Bicubic, include_bytes!("sets/x2_bi.lf")),
-    (3, Blur::Bicubic, include_bytes!("sets/x3_bi.lf")),
-    (4, Blur::Bicubic, include_bytes!("sets/x4_bi.lf")),
-    (2, Blur::None, include_bytes!("sets/x2_dec.lf")),
+/// (scale, model, stage, the file's bytes).
+const SETS: &[(usize, Blur, Stage, &[u8])] = &[
+    (
+        2,
+        Blur::Bicubic,
+        Stage::Interp,
+        include_bytes!("sets/x2_bi.lf"),
+    ),
+    (
+        3,
+        Blur::Bicubic,
+        Stage::Interp,
+        include_bytes!("sets/x3_bi.lf"),
+    ),
+    (
+        4,
+        Blur::Bicubic,
+        Stage::Interp,
+        include_bytes!("sets/x4_bi.lf"),
+    ),
+    (
+        2,
+        Blur::None,
+        Stage::Interp,
+        include_bytes!("sets/x2_dec.lf"),
+    ),
 ];
 
-/// The (scale, model) of every built-in set.
-pub fn list() -> impl Iterator<Item = (usize, Blur)> {
-    SETS.iter().map(|(s, b, _)| (*s, *b))
+/// The (scale, model, stage) of every built-in set.
+pub fn list() -> impl Iterator<Item = (usize, Blur, Stage)> {
+    SETS.iter().map(|(s, b, st, _)| (*s, *b, *st))
 }
 
-/// The built-in set for `scale` under `blur` at `stage`.
+/// The built-in set for `scale` under `blur` at `stage`: for a
+/// refinement, the set trained on that preset if there is one, else one
+/// trained on several.
 pub fn builtin(scale: usize, blur: Blur, stage: Stage) -> Result<Arc<Filters>> {
-    let found = SETS.iter().find(|(s, b, _)| *s == scale && *b == blur);
-    match (found, stage) {
-        (Some((_, _, bytes)), Stage::Interp) => Ok(Arc::new(format::decode(bytes)?)),
-        _ => Err(Error::InvalidArgument(format!(
-            "no built-in learned filters for x{scale} under --blur {blur} (built in: {}); \
-             train a set with `flowsr train` and give it with --filters",
+    match find(scale, blur, stage) {
+        Some(bytes) => Ok(Arc::new(format::decode(bytes)?)),
+        None => Err(Error::InvalidArgument(format!(
+            "no built-in learned filters for x{scale} under --blur {blur} at stage {} \
+             (built in: {}); train a set with `flowsr train` and give it with --filters",
+            stage.name(),
             available()
         ))),
     }
 }
 
-/// The built-in sets, as `x2 bicubic, ...`.
+/// True if [`builtin`] has a set for `scale` under `blur` at `stage`.
+pub fn has(scale: usize, blur: Blur, stage: Stage) -> bool {
+    find(scale, blur, stage).is_some()
+}
+
+fn find(scale: usize, blur: Blur, stage: Stage) -> Option<&'static [u8]> {
+    let of = |want: Stage| {
+        SETS.iter()
+            .find(|(s, b, st, _)| *s == scale && *b == blur && *st == want)
+            .map(|(_, _, _, bytes)| *bytes)
+    };
+    of(stage).or_else(|| match stage {
+        Stage::Refine(Some(_)) => of(Stage::Refine(None)),
+        _ => None,
+    })
+}
+
+/// The built-in sets, as `x2 bicubic interp, ...`.
 pub fn available() -> String {
-    let v: Vec<String> = list().map(|(s, b)| format!("x{s} {b}")).collect();
+    let v: Vec<String> = list()
+        .map(|(s, b, st)| format!("x{s} {b} {}", st.name()))
+        .collect();
     if v.is_empty() {
         "none".into()
     } else {

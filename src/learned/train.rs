@@ -36,6 +36,9 @@ use crate::observe::{Blur, degrade_rounded};
 pub struct Params {
     pub scale: usize,
     pub blur: Blur,
+    /// What the pictures to filter are (the cheap upscale by `base`, or a
+    /// preset's output).
+    pub stage: Stage,
     pub base: Method,
     /// Side of the square patch (odd).
     pub patch: usize,
@@ -242,7 +245,7 @@ impl Trainer {
         Filters::new(
             s,
             self.p.blur,
-            Stage::Interp,
+            self.p.stage,
             self.p.base,
             self.layout.clone(),
             self.p.patch,
@@ -384,6 +387,7 @@ mod tests {
         Params {
             scale: 2,
             blur: Blur::Bicubic,
+            stage: Stage::Interp,
             base: Method::Bicubic,
             patch: 3,
             angles: 4,

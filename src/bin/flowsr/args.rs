@@ -50,9 +50,10 @@ pub enum Command {
     /// Join shard outputs into one OUTPUT without re-encoding, copying the
     /// input's audio, subtitles and chapters once (video files).
     Join(JoinArgs),
-    /// Train a learned filter set (for --interp learned) on real footage:
-    /// each picture degraded as `flowsr eval` does, upscaled cheaply, and
-    /// per hash bucket the least-squares filter back to the truth.
+    /// Train a learned filter set (for --interp learned, or with --refine
+    /// for --refine learned) on real footage: each picture degraded as
+    /// `flowsr eval` does, upscaled (cheaply, or by the preset), and per
+    /// hash bucket the least-squares filter back to the truth.
     Train(TrainArgs),
 }
 
@@ -89,6 +90,13 @@ pub struct TrainArgs {
     /// The cheap upscale the filters apply to.
     #[arg(long, value_enum, default_value_t = BaseArg::Bicubic)]
     pub base: BaseArg,
+    /// Train a refinement (for --refine learned) instead: the filters map
+    /// this multi-frame preset's output to the truth. Give several
+    /// (comma-separated) for one set shared by them. Each input is a video
+    /// run through the preset: --frames consecutive frames of it, every
+    /// --every-th output paired.
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "PRESET")]
+    pub refine: Vec<PresetArg>,
     /// Side of each filter's square patch (odd).
     #[arg(long, value_name = "N", default_value_t = 7)]
     pub patch: usize,
@@ -354,10 +362,15 @@ pub struct UpscaleArgs {
     /// Force single-frame interpolation with this method.
     #[arg(long, value_enum)]
     pub interp: Option<InterpArg>,
-    /// The filter file of --interp learned (from `flowsr train`) instead
-    /// of the built-in set.
+    /// The filter file of --interp learned or --refine learned (from
+    /// `flowsr train`) instead of the built-in set.
     #[arg(long, value_name = "FILE")]
     pub filters: Option<String>,
+    /// The last step of a multi-frame preset: learned (filters trained on
+    /// that preset's own output, built in for some scales and models, or
+    /// --filters FILE from `flowsr train --refine`) or none.
+    #[arg(long, value_enum, default_value_t = RefineArg::None)]
+    pub refine: RefineArg,
     /// Worker threads for the processing stage (0: one per core; at most 256).
     #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
     pub threads: usize,
@@ -621,6 +634,12 @@ pub enum PresetArg {
     Balanced,
     Quality,
     Realtime,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RefineArg {
+    None,
+    Learned,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

@@ -6,9 +6,10 @@ use std::path::Path;
 
 use clap::Parser;
 
-use flowsr::engine::{Preset, Tuning};
+use flowsr::engine::{Config, Preset, Tuning};
 use flowsr::eval::{self, Protocol};
 use flowsr::interp::Method;
+use flowsr::learned::Stage;
 use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result, interp, io, metrics};
 
@@ -48,16 +49,34 @@ pub fn run(args: &EvalArgs) -> Result<()> {
     };
     let filters = crate::args::filter_file(args.filters.as_deref())?;
     let mut entries = entries;
-    if let Some(f) = &filters {
-        // The given set replaces the built-in one (or is the only one).
-        entries.retain(|e| e.config.interp() != Some(Method::Learned));
-        entries.push(eval::Entry {
-            name: "learned".into(),
-            config: flowsr::engine::Config::new(args.scale)
-                .with_interp(Some(Method::Learned))
-                .with_blur(protocol.blur(args.scale))
-                .with_filters(Some(f.clone())),
-        });
+    let blur = protocol.blur(args.scale);
+    match &filters {
+        Some(f) if f.stage == Stage::Interp => {
+            // The given set replaces the built-in one (or is the only one).
+            entries.retain(|e| e.config.interp() != Some(Method::Learned));
+            entries.push(eval::Entry {
+                name: "learned".into(),
+                config: Config::new(args.scale)
+                    .with_interp(Some(Method::Learned))
+                    .with_blur(blur)
+                    .with_filters(Some(f.clone())),
+            });
+        }
+        Some(f) => {
+            // A refinement: each preset refined by it.
+            entries.retain(|e| !e.config.refine());
+            entries.extend(Preset::ALL.map(|p| {
+                eval::Entry {
+                    name: eval::refined_name(p),
+                    config: Config::new(args.scale)
+                        .with_preset(p)
+                        .with_blur(blur)
+                        .with_refine(true)
+                        .with_filters(Some(f.clone())),
+                }
+            }));
+        }
+        None => {}
     }
     let names: Vec<&str> = entries.iter().map(|e| e.name.as_str()).collect();
     if let Some(bad) = args.only.iter().find(|n| !names.contains(&n.as_str())) {

@@ -7,8 +7,13 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use flowsr::eval::Protocol;
-use flowsr::learned::{format, train};
+use std::collections::VecDeque;
+
+use flowsr::engine::{Config, Preset};
+use flowsr::eval::{self, Protocol};
+use flowsr::learned::{Stage, format, train};
+use flowsr::observe::Blur;
+use flowsr::window::Pop;
 use flowsr::{Error, Limits, Plane, Result, interp, io};
 
 use crate::args::TrainArgs;
@@ -16,9 +21,21 @@ use crate::args::TrainArgs;
 pub fn run(args: &TrainArgs) -> Result<()> {
     interp::check_scale(args.scale)?;
     let protocol = Protocol::from(args.degrade);
+    let presets: Vec<Preset> = args.refine.iter().map(|&p| p.into()).collect();
+    let stage = match presets.as_slice() {
+        [] => Stage::Interp,
+        [p] => Stage::Refine(Some(*p)),
+        _ => Stage::Refine(None),
+    };
+    if !presets.is_empty() && args.augment {
+        return Err(Error::InvalidArgument(
+            "--augment is for single pictures; a refinement trains on each video as it is".into(),
+        ));
+    }
     let params = train::Params {
         scale: args.scale,
         blur: protocol.blur(args.scale),
+        stage,
         base: args.base.into(),
         patch: args.patch,
         angles: args.angles,
@@ -67,6 +84,15 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     for f in &files {
         let name = f.to_string_lossy();
         let mut src = io::open_source(&name, Limits::default())?;
+        if !presets.is_empty() {
+            for &preset in &presets {
+                // Each preset reads the video again from its start.
+                let src = io::open_source(&name, Limits::default())?;
+                pairs.extend(pool.install(|| refine_pairs(src, args, &params, preset))?);
+            }
+            bar.inc(1);
+            continue;
+        }
         let max = src.info().format.max_value();
         let mut taken = 0u64;
         let mut index = 0u64;
@@ -116,6 +142,71 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The training pairs of one video for a refinement of `preset`: its
+/// first `--frames` x `--every` frames, each reduced by `--shrink` and
+/// cropped to a multiple of the scale (the truth), degraded as `flowsr
+/// eval` does and run through the preset in order; every `--every`-th
+/// output is paired with its truth. Frames are streamed through the
+/// engine, so memory does not grow with the video.
+fn refine_pairs(
+    mut src: Box<dyn io::Source>,
+    args: &TrainArgs,
+    p: &train::Params,
+    preset: Preset,
+) -> Result<Vec<train::Pair>> {
+    let config = Config::new(p.scale).with_preset(preset).with_blur(p.blur);
+    let mut engine = config.engine()?;
+    let limit = args.frames.map(|n| n.saturating_mul(args.every));
+    // The inputs not yet output: (truth, LR frame) luma, if paired.
+    let mut pending: VecDeque<Option<(Plane, Plane)>> = VecDeque::new();
+    let mut pairs = Vec::new();
+    let mut read = 0u64;
+    let mut unit = 1.0;
+    loop {
+        match engine.pop()? {
+            Pop::Ready(out) => {
+                if let Some(Some((truth, lr))) = pending.pop_front() {
+                    pairs.push(train::Pair {
+                        lr,
+                        cheap: out.luma().clone(),
+                        truth,
+                        unit,
+                    });
+                }
+                continue;
+            }
+            Pop::Done => break,
+            Pop::NotYet => {}
+        }
+        let frame = if limit.is_none_or(|k| read < k) {
+            src.read_frame()?
+        } else {
+            None
+        };
+        let Some(frame) = frame else {
+            engine.flush();
+            continue;
+        };
+        unit = 1.0 / frame.format.max_value();
+        let frame = if args.shrink > 1 {
+            eval::degrade(
+                &eval::crop_to_multiple(&frame, args.shrink),
+                args.shrink,
+                Blur::Bicubic,
+            )
+        } else {
+            frame
+        };
+        let truth = eval::crop_to_multiple(&frame, p.scale);
+        let lr = eval::degrade(&truth, p.scale, p.blur);
+        pending
+            .push_back((read % args.every == 0).then(|| (truth.luma().clone(), lr.luma().clone())));
+        engine.push(lr)?;
+        read += 1;
+    }
+    Ok(pairs)
 }
 
 /// The inputs, with each directory replaced by the files in it that

@@ -13,7 +13,7 @@ use flowsr::shard::Keep;
 use flowsr::window::Repeats;
 use flowsr::{Error, Limits, Result};
 
-use crate::args::{FramesArg, InterpArg, UpscaleArgs};
+use crate::args::{FramesArg, InterpArg, RefineArg, UpscaleArgs};
 use crate::one_line;
 use crate::progress::make_progress;
 
@@ -49,15 +49,22 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
     interp::check_scale(args.scale)?;
     let limits = Limits::default();
     let filters = crate::args::filter_file(args.filters.as_deref())?;
-    if filters.is_some() && args.interp != Some(InterpArg::Learned) {
+    let refine = args.refine == RefineArg::Learned;
+    if filters.is_some() && args.interp != Some(InterpArg::Learned) && !refine {
         return Err(Error::InvalidArgument(
-            "--filters is the filter set of --interp learned; add --interp learned".into(),
+            "--filters is the filter set of --interp learned or --refine learned; add one".into(),
+        ));
+    }
+    if refine && args.interp.is_some() {
+        return Err(Error::InvalidArgument(
+            "--refine learned refines a multi-frame preset; it does not follow --interp".into(),
         ));
     }
     let config = Config::new(args.scale)
         .with_preset(args.preset.into())
         .with_interp(args.interp.map(Method::from))
         .with_filters(filters)
+        .with_refine(refine)
         .with_blur(args.sr.blur)
         .with_tuning(args.sr.tuning())
         .with_repeats(args.repeats.map(Repeats::from));
