@@ -258,7 +258,10 @@ mod tests {
     #[test]
     fn every_stage_round_trips_and_an_unknown_one_is_refused() {
         let stages = PRESETS.map(|p| Stage::Refine(Some(p)));
-        for stage in [Stage::Interp, Stage::Refine(None)].into_iter().chain(stages) {
+        for stage in [Stage::Interp, Stage::Refine(None)]
+            .into_iter()
+            .chain(stages)
+        {
             let f = Filters { stage, ..set() };
             assert_eq!(decode(&encode(&f)).unwrap().stage, stage);
         }
