@@ -8,7 +8,7 @@
 //! | 1 | model: 0 bicubic, 1 Gaussian, 2 box, 3 none (decimation) |
 //! | 4 | the Gaussian's sigma (f32; 0 for the others) |
 //! | 1 | stage: 0 a single frame's cheap upscale; 1 a multi-frame preset's output, trained on several presets; 2, 3, 4, 5 trained on realtime, fast, balanced, quality |
-//! | 1 | cheap upscale: 0 bilinear, 1 bicubic, 2 Lanczos-3 |
+//! | 1 | cheap upscale: 0 bilinear, 1 bicubic, 2 Lanczos-3, 3 nearest |
 //! | 1 | patch side (odd) |
 //! | 1 | angle bins |
 //! | 1 | strength thresholds `ns` |
@@ -61,6 +61,7 @@ pub fn encode(f: &Filters) -> Vec<u8> {
     b.push(match f.base {
         Method::Bilinear => 0,
         Method::Bicubic => 1,
+        Method::Nearest => 3,
         _ => 2,
     });
     b.push(f.patch as u8);
@@ -160,6 +161,7 @@ pub fn decode(bytes: &[u8]) -> Result<Filters> {
         0 => Method::Bilinear,
         1 => Method::Bicubic,
         2 => Method::Lanczos3,
+        3 => Method::Nearest,
         m => return Err(bad(&format!("unknown cheap upscale {m}"))),
     };
     let patch = r.u8("patch side")? as usize;
@@ -256,7 +258,7 @@ mod tests {
     }
 
     #[test]
-    fn every_stage_round_trips_and_an_unknown_one_is_refused() {
+    fn every_stage_and_base_round_trips_and_an_unknown_stage_is_refused() {
         let stages = PRESETS.map(|p| Stage::Refine(Some(p)));
         for stage in [Stage::Interp, Stage::Refine(None)]
             .into_iter()
@@ -264,6 +266,15 @@ mod tests {
         {
             let f = Filters { stage, ..set() };
             assert_eq!(decode(&encode(&f)).unwrap().stage, stage);
+        }
+        for base in [
+            Method::Nearest,
+            Method::Bilinear,
+            Method::Bicubic,
+            Method::Lanczos3,
+        ] {
+            let f = Filters { base, ..set() };
+            assert_eq!(decode(&encode(&f)).unwrap().base, base);
         }
         // Stage byte 6, with a valid checksum.
         let mut bytes = encode(&set());

@@ -86,7 +86,7 @@ pub fn tensor(p: &Plane, unit: f32, sigma: f32) -> [Plane; 3] {
 }
 
 /// Each pixel's features from its structure tensor (see the module docs),
-/// for choosing thresholds ([`super::train::thresholds`]) and for tests;
+/// for choosing thresholds ([`super::train::Sampler`]) and for tests;
 /// the keys themselves come from [`Layout::keys_of`].
 pub fn features(p: &Plane, unit: f32, sigma: f32) -> Vec<Features> {
     let [xx, xy, yy] = tensor(p, unit, sigma);

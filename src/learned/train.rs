@@ -19,12 +19,12 @@
 //! Deterministic: each filter's sums run over its pixels in the order the
 //! pairs were added (pixels are grouped by filter first), so the weights do
 //! not depend on the thread count. The strength and coherence thresholds
-//! are the training data's own quantiles ([`thresholds`]).
+//! are the training data's own quantiles ([`Sampler`]).
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
-use super::hash::{Features, Layout, features, quantiles};
+use super::hash::{Layout, features, quantiles};
 use super::{Filters, Stage, pad};
 use crate::error::{Error, Result};
 use crate::frame::Plane;
@@ -81,24 +81,6 @@ impl Sums {
             .for_each(|(a, b)| *a += b);
         self.n += other.n;
     }
-}
-
-/// The strength and coherence thresholds of `p` (their quantiles over
-/// every `stride`-th pixel of every features list given).
-pub fn thresholds<'a>(
-    feats: impl Iterator<Item = &'a [Features]>,
-    stride: usize,
-    strengths: usize,
-    coherences: usize,
-) -> (Vec<f32>, Vec<f32>) {
-    let (mut s, mut c) = (Vec::new(), Vec::new());
-    for f in feats {
-        for v in f.iter().step_by(stride.max(1)) {
-            s.push(v.strength);
-            c.push(v.coherence);
-        }
-    }
-    (quantiles(&mut s, strengths), quantiles(&mut c, coherences))
 }
 
 /// Accumulates training pairs and solves them into a [`Filters`].
@@ -340,36 +322,66 @@ fn crop(p: &Plane, w: usize, h: usize) -> Plane {
 
 /// Trains a set on `pairs`: the thresholds from their features (every
 /// 7th pixel), then every pixel of every pair, in order. `done(k)` is
-/// called after pair `k` (for progress).
+/// called after pair `k` (for progress). [`Sampler`] and [`Trainer`] do
+/// the same over pairs made twice instead of kept (`flowsr train`).
 pub fn train(pairs: &[Pair], p: &Params, done: impl Fn(usize)) -> Result<Filters> {
-    if pairs.is_empty() {
-        return Err(Error::InvalidArgument(
-            "no training pictures large enough for the patch".into(),
-        ));
+    let mut sampler = Sampler::new(p);
+    for pair in pairs {
+        sampler.add(&pair.lr, pair.unit);
     }
-    let feats: Vec<Vec<Features>> = pairs
-        .iter()
-        .map(|pair| features(&pair.lr, pair.unit, p.sigma))
-        .collect();
-    let (strength, coherence) = thresholds(
-        feats.iter().map(|f| f.as_slice()),
-        7,
-        p.strengths,
-        p.coherences,
-    );
-    drop(feats);
-    let layout = Layout {
-        angles: p.angles,
-        strength: dedup(strength),
-        coherence: dedup(coherence),
-        sigma: p.sigma,
-    };
-    let mut t = Trainer::new(p.clone(), layout)?;
+    let mut t = Trainer::new(p.clone(), sampler.layout()?)?;
     for (k, pair) in pairs.iter().enumerate() {
         add_pair(&mut t, &pair.cheap, &pair.truth, &pair.lr, pair.unit);
         done(k);
     }
     t.solve()
+}
+
+/// The first pass of training: every 7th pixel's strength and coherence
+/// of each LR frame the keys are hashed on, in order, for the hash's
+/// thresholds (their quantiles). Holds two values per 7 LR pixels, not the
+/// pictures.
+pub struct Sampler {
+    p: Params,
+    strength: Vec<f32>,
+    coherence: Vec<f32>,
+    pictures: usize,
+}
+
+impl Sampler {
+    pub fn new(p: &Params) -> Self {
+        Sampler {
+            p: p.clone(),
+            strength: Vec::new(),
+            coherence: Vec::new(),
+            pictures: 0,
+        }
+    }
+
+    /// The samples of one pair's LR frame (`unit`: 1 / the format's
+    /// maximum).
+    pub fn add(&mut self, lr: &Plane, unit: f32) {
+        for v in features(lr, unit, self.p.sigma).iter().step_by(7) {
+            self.strength.push(v.strength);
+            self.coherence.push(v.coherence);
+        }
+        self.pictures += 1;
+    }
+
+    /// The hash layout: the thresholds at the samples' quantiles.
+    pub fn layout(mut self) -> Result<Layout> {
+        if self.pictures == 0 {
+            return Err(Error::InvalidArgument(
+                "no training pictures large enough for the patch".into(),
+            ));
+        }
+        Ok(Layout {
+            angles: self.p.angles,
+            strength: dedup(quantiles(&mut self.strength, self.p.strengths)),
+            coherence: dedup(quantiles(&mut self.coherence, self.p.coherences)),
+            sigma: self.p.sigma,
+        })
+    }
 }
 
 /// Thresholds made strictly increasing (equal quantiles of a plane with

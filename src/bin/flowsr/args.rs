@@ -129,6 +129,8 @@ pub struct TrainArgs {
 /// The cheap upscale under learned filters.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum BaseArg {
+    /// Nearest neighbour: the filters then see the LR samples themselves.
+    Nearest,
     Bilinear,
     Bicubic,
     Lanczos,
@@ -137,6 +139,7 @@ pub enum BaseArg {
 impl From<BaseArg> for Method {
     fn from(b: BaseArg) -> Self {
         match b {
+            BaseArg::Nearest => Method::Nearest,
             BaseArg::Bilinear => Method::Bilinear,
             BaseArg::Bicubic => Method::Bicubic,
             BaseArg::Lanczos => Method::Lanczos3,

@@ -79,49 +79,37 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         .build()
         .map_err(|e| Error::InvalidArgument(format!("cannot start threads: {e}")))?;
     let start = Instant::now();
-    let bar = progress(args.quiet, files.len() as u64, "reading");
-    let mut pairs = Vec::new();
+    // Two passes over the inputs, so that no picture is kept: the hash's
+    // thresholds from the LR frames, then the sums of every pair.
+    let bar = progress(args.quiet, files.len() as u64, "sampling");
+    let mut sampler = train::Sampler::new(&params);
+    let mut sample = |pair: Picture| {
+        sampler.add(&pair.lr, pair.unit);
+        Ok(())
+    };
     for f in &files {
-        let name = f.to_string_lossy();
-        let mut src = io::open_source(&name, Limits::default())?;
-        if !presets.is_empty() {
-            for &preset in &presets {
-                // Each preset reads the video again from its start.
-                let src = io::open_source(&name, Limits::default())?;
-                pairs.extend(pool.install(|| refine_pairs(src, args, &params, preset))?);
-            }
-            bar.inc(1);
-            continue;
-        }
-        let max = src.info().format.max_value();
-        let mut taken = 0u64;
-        let mut index = 0u64;
-        while args.frames.is_none_or(|k| taken < k) {
-            let Some(frame) = src.read_frame()? else {
-                break;
-            };
-            if index % args.every == 0 {
-                let y = frame.luma();
-                let (w, h) = (y.width(), y.height());
-                let mut views = vec![y.clone()];
-                if args.augment {
-                    views.push(Plane::from_fn(w, h, |x, yy| y.get(w - 1 - x, yy)));
-                    views.push(Plane::from_fn(h, w, |x, yy| y.get(yy, x)));
-                }
-                for v in &views {
-                    pairs.extend(pool.install(|| train::prepare(v, max, &params, args.shrink)));
-                }
-                taken += 1;
-            }
-            index += 1;
-        }
+        each_picture(f, args, &params, &presets, &pool, false, &mut sample)?;
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let pixels: usize = pairs.iter().map(|p| p.truth.data().len()).sum();
-    let bar = progress(args.quiet, pairs.len() as u64, "training");
-    let filters = pool.install(|| train::train(&pairs, &params, |_| bar.inc(1)))?;
+    let mut trainer = train::Trainer::new(params.clone(), sampler.layout()?)?;
+    let bar = progress(args.quiet, files.len() as u64, "training");
+    let (mut pictures, mut pixels) = (0usize, 0usize);
+    let mut add = |pair: Picture| {
+        let (Some(cheap), Some(truth)) = (&pair.cheap, &pair.truth) else {
+            return Ok(());
+        };
+        pool.install(|| train::add_pair(&mut trainer, cheap, truth, &pair.lr, pair.unit));
+        pictures += 1;
+        pixels += truth.data().len();
+        Ok(())
+    };
+    for f in &files {
+        each_picture(f, args, &params, &presets, &pool, true, &mut add)?;
+        bar.inc(1);
+    }
     bar.finish_and_clear();
+    let filters = pool.install(|| trainer.solve())?;
     let bytes = format::encode(&filters);
     std::fs::write(out, &bytes)
         .map_err(|e| Error::io(format!("cannot write {}", out.display()), e))?;
@@ -133,7 +121,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             args.patch,
             filters.layout.keys(),
             args.scale * args.scale,
-            pairs.len(),
+            pictures,
             pixels as f64 / 1e6,
             files.len(),
             bytes.len(),
@@ -144,41 +132,120 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// The training pairs of one video for a refinement of `preset`: its
-/// first `--frames` x `--every` frames, each reduced by `--shrink` and
-/// cropped to a multiple of the scale (the truth), degraded as `flowsr
-/// eval` does and run through the preset in order; every `--every`-th
-/// output is paired with its truth. Frames are streamed through the
-/// engine, so memory does not grow with the video.
-fn refine_pairs(
+/// One training picture: the LR frame the keys are hashed on and, when
+/// asked for, the picture to filter and the truth.
+struct Picture {
+    lr: Plane,
+    cheap: Option<Plane>,
+    truth: Option<Plane>,
+    /// 1 / the format's maximum.
+    unit: f32,
+}
+
+/// Calls `f` with each training picture of the input `file`, in order:
+/// with the picture to filter and the truth if `full` (else the LR frame
+/// alone, and a refinement runs no preset).
+fn each_picture(
+    file: &Path,
+    args: &TrainArgs,
+    params: &train::Params,
+    presets: &[Preset],
+    pool: &rayon::ThreadPool,
+    full: bool,
+    f: &mut (dyn FnMut(Picture) -> Result<()> + Send),
+) -> Result<()> {
+    let name = file.to_string_lossy();
+    if !presets.is_empty() {
+        // Each preset reads the video again from its start.
+        for &preset in presets {
+            let src = io::open_source(&name, Limits::default())?;
+            let run = full.then_some(preset);
+            pool.install(|| refine_pictures(src, args, params, run, &mut *f))?;
+            if !full {
+                // The LR frames are the same for every preset.
+                break;
+            }
+        }
+        return Ok(());
+    }
+    let mut src = io::open_source(&name, Limits::default())?;
+    let max = src.info().format.max_value();
+    let mut taken = 0u64;
+    let mut index = 0u64;
+    while args.frames.is_none_or(|k| taken < k) {
+        let Some(frame) = src.read_frame()? else {
+            break;
+        };
+        if index % args.every == 0 {
+            let y = frame.luma();
+            let (w, h) = (y.width(), y.height());
+            let mut views = vec![y.clone()];
+            if args.augment {
+                views.push(Plane::from_fn(w, h, |x, yy| y.get(w - 1 - x, yy)));
+                views.push(Plane::from_fn(h, w, |x, yy| y.get(yy, x)));
+            }
+            for v in &views {
+                if let Some(pair) = pool.install(|| train::prepare(v, max, params, args.shrink)) {
+                    f(Picture {
+                        lr: pair.lr,
+                        cheap: Some(pair.cheap),
+                        truth: Some(pair.truth),
+                        unit: pair.unit,
+                    })?;
+                }
+            }
+            taken += 1;
+        }
+        index += 1;
+    }
+    Ok(())
+}
+
+/// The training pictures of one video for a refinement of `preset`
+/// (`None`: the LR frames alone): its first `--frames` x `--every`
+/// frames, each reduced by `--shrink` and cropped to a multiple of the
+/// scale (the truth), degraded as `flowsr eval` does and run through the
+/// preset in order; every `--every`-th output is paired with its truth.
+/// Frames are streamed through the engine, so memory does not grow with
+/// the video.
+fn refine_pictures(
     mut src: Box<dyn io::Source>,
     args: &TrainArgs,
     p: &train::Params,
-    preset: Preset,
-) -> Result<Vec<train::Pair>> {
-    let config = Config::new(p.scale).with_preset(preset).with_blur(p.blur);
-    let mut engine = config.engine()?;
+    preset: Option<Preset>,
+    f: &mut (dyn FnMut(Picture) -> Result<()> + Send),
+) -> Result<()> {
+    let mut engine = match preset {
+        Some(preset) => Some(
+            Config::new(p.scale)
+                .with_preset(preset)
+                .with_blur(p.blur)
+                .engine()?,
+        ),
+        None => None,
+    };
     let limit = args.frames.map(|n| n.saturating_mul(args.every));
     // The inputs not yet output: (truth, LR frame) luma, if paired.
     let mut pending: VecDeque<Option<(Plane, Plane)>> = VecDeque::new();
-    let mut pairs = Vec::new();
     let mut read = 0u64;
     let mut unit = 1.0;
     loop {
-        match engine.pop()? {
-            Pop::Ready(out) => {
-                if let Some(Some((truth, lr))) = pending.pop_front() {
-                    pairs.push(train::Pair {
-                        lr,
-                        cheap: out.luma().clone(),
-                        truth,
-                        unit,
-                    });
+        if let Some(engine) = engine.as_mut() {
+            match engine.pop()? {
+                Pop::Ready(out) => {
+                    if let Some(Some((truth, lr))) = pending.pop_front() {
+                        f(Picture {
+                            lr,
+                            cheap: Some(out.luma().clone()),
+                            truth: Some(truth),
+                            unit,
+                        })?;
+                    }
+                    continue;
                 }
-                continue;
+                Pop::Done => break,
+                Pop::NotYet => {}
             }
-            Pop::Done => break,
-            Pop::NotYet => {}
         }
         let frame = if limit.is_none_or(|k| read < k) {
             src.read_frame()?
@@ -186,8 +253,13 @@ fn refine_pairs(
             None
         };
         let Some(frame) = frame else {
-            engine.flush();
-            continue;
+            match engine.as_mut() {
+                Some(engine) => {
+                    engine.flush();
+                    continue;
+                }
+                None => break,
+            }
         };
         unit = 1.0 / frame.format.max_value();
         let frame = if args.shrink > 1 {
@@ -201,12 +273,23 @@ fn refine_pairs(
         };
         let truth = eval::crop_to_multiple(&frame, p.scale);
         let lr = eval::degrade(&truth, p.scale, p.blur);
-        pending
-            .push_back((read % args.every == 0).then(|| (truth.luma().clone(), lr.luma().clone())));
-        engine.push(lr)?;
+        let take = read % args.every == 0;
         read += 1;
+        match engine.as_mut() {
+            Some(engine) => {
+                pending.push_back(take.then(|| (truth.luma().clone(), lr.luma().clone())));
+                engine.push(lr)?;
+            }
+            None if take => f(Picture {
+                lr: lr.luma().clone(),
+                cheap: None,
+                truth: None,
+                unit,
+            })?,
+            None => {}
+        }
     }
-    Ok(pairs)
+    Ok(())
 }
 
 /// The inputs, with each directory replaced by the files in it that
