@@ -49,9 +49,14 @@ pub fn builtin(scale: usize, blur: Blur, stage: Stage) -> Result<Arc<Filters>> {
         Some(bytes) => Ok(Arc::new(format::decode(bytes)?)),
         None => Err(Error::InvalidArgument(format!(
             "no built-in learned filters for x{scale} under --blur {blur} at stage {} \
-             (built in: {}); train a set with `flowsr train` and give it with --filters",
+             (built in: {}); train a set with `flowsr train{}` and give it with --filters",
             stage.name(),
-            available()
+            available(),
+            match stage {
+                Stage::Refine(Some(p)) => format!(" --refine {}", p.name()),
+                Stage::Refine(None) => " --refine PRESET".into(),
+                _ => String::new(),
+            }
         ))),
     }
 }
