@@ -165,7 +165,7 @@ impl Config {
         if self.refine && self.interp.is_some() {
             return Err(ConfigError::new(
                 "refine",
-                "the learned refinement follows a multi-frame preset, not a forced single-frame method"
+                "the learned refinement (--refine learned) follows a multi-frame preset, not a forced single-frame method (--interp)"
                     .to_string(),
             ));
         }

@@ -140,20 +140,27 @@ pub fn default_entries(scale: usize, protocol: Protocol) -> Vec<Entry> {
         Preset::ALL
             .into_iter()
             .filter(|&p| crate::learned::shipped::has(scale, blur, Stage::Refine(Some(p))))
-            .map(|p| Entry {
-                name: refined_name(p),
-                config: Config::new(scale)
-                    .with_preset(p)
-                    .with_blur(blur)
-                    .with_refine(true),
-            }),
+            .map(|p| refined(scale, blur, p, None)),
     );
     v
 }
 
-/// The name of `preset` with the learned refinement in eval's tables.
-pub fn refined_name(preset: Preset) -> String {
-    format!("{}+refine", preset.name())
+/// `preset` with the learned refinement (`filters`, or the built-in set),
+/// named `preset+refine`.
+pub fn refined(
+    scale: usize,
+    blur: Blur,
+    preset: Preset,
+    filters: Option<std::sync::Arc<crate::learned::Filters>>,
+) -> Entry {
+    Entry {
+        name: format!("{}+refine", preset.name()),
+        config: Config::new(scale)
+            .with_preset(preset)
+            .with_blur(blur)
+            .with_refine(true)
+            .with_filters(filters),
+    }
 }
 
 /// The methods of `flowsr eval --sweep`, the seed report's Table 1

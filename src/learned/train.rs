@@ -286,6 +286,19 @@ pub struct Pair {
 /// `flowsr eval`'s LR frames, then upscaled by the cheap interpolant on
 /// the model's grid. `None` when the plane is too small to give samples.
 pub fn prepare(hr: &Plane, max: f32, p: &Params, shrink: usize) -> Option<Pair> {
+    let (truth, lr) = degraded(hr, max, p, shrink)?;
+    let cheap = super::cheap_upscale(&lr, p.scale, p.base, p.blur);
+    Some(Pair {
+        lr,
+        cheap,
+        truth,
+        unit: 1.0 / max,
+    })
+}
+
+/// [`prepare`]'s truth and LR frame, without the cheap upscale (what the
+/// thresholds' first pass needs).
+pub fn degraded(hr: &Plane, max: f32, p: &Params, shrink: usize) -> Option<(Plane, Plane)> {
     let hr = if shrink > 1 {
         let (w, h) = (hr.width() / shrink, hr.height() / shrink);
         if w == 0 || h == 0 {
@@ -304,13 +317,7 @@ pub fn prepare(hr: &Plane, max: f32, p: &Params, shrink: usize) -> Option<Pair> 
     }
     let truth = crop(&hr, w, h);
     let lr = degrade_rounded(&truth, w / s, h / s, s, p.blur, max);
-    let cheap = super::cheap_upscale(&lr, s, p.base, p.blur);
-    Some(Pair {
-        lr,
-        cheap,
-        truth,
-        unit: 1.0 / max,
-    })
+    Some((truth, lr))
 }
 
 fn crop(p: &Plane, w: usize, h: usize) -> Plane {

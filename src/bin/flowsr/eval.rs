@@ -65,16 +65,8 @@ pub fn run(args: &EvalArgs) -> Result<()> {
         Some(f) => {
             // A refinement: each preset refined by it.
             entries.retain(|e| !e.config.refine());
-            entries.extend(Preset::ALL.map(|p| {
-                eval::Entry {
-                    name: eval::refined_name(p),
-                    config: Config::new(args.scale)
-                        .with_preset(p)
-                        .with_blur(blur)
-                        .with_refine(true)
-                        .with_filters(Some(f.clone())),
-                }
-            }));
+            entries
+                .extend(Preset::ALL.map(|p| eval::refined(args.scale, blur, p, Some(f.clone()))));
         }
         None => {}
     }

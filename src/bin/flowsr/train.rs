@@ -96,7 +96,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let bar = progress(args.quiet, files.len() as u64, "training");
     let (mut pictures, mut pixels) = (0usize, 0usize);
     let mut add = |pair: Picture| {
-        let (Some(cheap), Some(truth)) = (&pair.cheap, &pair.truth) else {
+        let Some((cheap, truth)) = &pair.filtered else {
             return Ok(());
         };
         pool.install(|| train::add_pair(&mut trainer, cheap, truth, &pair.lr, pair.unit));
@@ -136,8 +136,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
 /// asked for, the picture to filter and the truth.
 struct Picture {
     lr: Plane,
-    cheap: Option<Plane>,
-    truth: Option<Plane>,
+    /// The picture to filter and the truth.
+    filtered: Option<(Plane, Plane)>,
     /// 1 / the format's maximum.
     unit: f32,
 }
@@ -185,13 +185,23 @@ fn each_picture(
                 views.push(Plane::from_fn(h, w, |x, yy| y.get(yy, x)));
             }
             for v in &views {
-                if let Some(pair) = pool.install(|| train::prepare(v, max, params, args.shrink)) {
-                    f(Picture {
-                        lr: pair.lr,
-                        cheap: Some(pair.cheap),
-                        truth: Some(pair.truth),
-                        unit: pair.unit,
-                    })?;
+                let picture = pool.install(|| {
+                    if full {
+                        train::prepare(v, max, params, args.shrink).map(|pair| Picture {
+                            lr: pair.lr,
+                            filtered: Some((pair.cheap, pair.truth)),
+                            unit: pair.unit,
+                        })
+                    } else {
+                        train::degraded(v, max, params, args.shrink).map(|(_, lr)| Picture {
+                            lr,
+                            filtered: None,
+                            unit: 1.0 / max,
+                        })
+                    }
+                });
+                if let Some(picture) = picture {
+                    f(picture)?;
                 }
             }
             taken += 1;
@@ -236,8 +246,7 @@ fn refine_pictures(
                     if let Some(Some((truth, lr))) = pending.pop_front() {
                         f(Picture {
                             lr,
-                            cheap: Some(out.luma().clone()),
-                            truth: Some(truth),
+                            filtered: Some((out.luma().clone(), truth)),
                             unit,
                         })?;
                     }
@@ -282,8 +291,7 @@ fn refine_pictures(
             }
             None if take => f(Picture {
                 lr: lr.luma().clone(),
-                cheap: None,
-                truth: None,
+                filtered: None,
                 unit,
             })?,
             None => {}

@@ -55,11 +55,6 @@ pub fn run(args: &UpscaleArgs) -> Result<()> {
             "--filters is the filter set of --interp learned or --refine learned; add one".into(),
         ));
     }
-    if refine && args.interp.is_some() {
-        return Err(Error::InvalidArgument(
-            "--refine learned refines a multi-frame preset; it does not follow --interp".into(),
-        ));
-    }
     let config = Config::new(args.scale)
         .with_preset(args.preset.into())
         .with_interp(args.interp.map(Method::from))
