@@ -191,6 +191,7 @@ impl Merger {
             groups: &groups,
             floor,
             pin: g.grid == Grid::Dec,
+            pair: pair_gather(),
         };
         out.data_mut()
             .par_chunks_mut(hw * s)
@@ -213,6 +214,8 @@ struct Cells<'a> {
     floor: f32,
     /// Keep phase 0 at the base (the decimation grid).
     pin: bool,
+    /// The gather of two cells ([`pair_gather`]).
+    pair: PairGather,
 }
 
 /// Up to [`LANES`] phases merged side by side: their indices
@@ -316,15 +319,47 @@ impl Cells<'_> {
         buf.den.extend(buf.own.iter().map(|&o| self.floor + o));
         let frame = (lw as f32, lh as f32);
         for g in self.groups {
+            let offsets = (&g.ox, &g.oy);
             for (src, table) in self.sources.iter().zip(self.tables) {
                 let (fu, fv) = (src.flow.u.row(j), src.flow.v.row(j));
-                for (i, (&q, (&u, &v))) in qrow.iter().zip(fu.iter().zip(fv)).enumerate() {
-                    let at = (i as f32 + u, j as f32 + v);
-                    let (n, d) = gather_lanes(table, pw, q, at, (&g.ox, &g.oy), g.span, frame);
+                let at = |i: usize| (i as f32 + fu[i], j as f32 + fv[i]);
+                let mut add = |i: usize, (n, d): (Lanes, Lanes)| {
                     for (l, &ph) in g.phases.iter().enumerate() {
                         buf.num[ph * lw + i] += n[l];
                         buf.den[ph * lw + i] += d[l];
                     }
+                };
+                // Two cells at a time where both blocks are inside.
+                let mut i = 0;
+                while i + 1 < lw {
+                    let (a, b) = (at(i), at(i + 1));
+                    if let (Some(ba), Some(bb)) =
+                        (block_of(a, g.span, frame), block_of(b, g.span, frame))
+                    {
+                        let q = [qrow[i], qrow[i + 1]];
+                        // SAFETY: `pair_gather` chose a function this
+                        // machine runs.
+                        let (n, d) =
+                            unsafe { (self.pair)(table, pw, q, [a, b], [ba, bb], offsets) };
+                        add(i, (lanes(&n, 0), lanes(&d, 0)));
+                        add(i + 1, (lanes(&n, 1), lanes(&d, 1)));
+                    } else {
+                        add(
+                            i,
+                            gather_lanes(table, pw, qrow[i], a, offsets, g.span, frame),
+                        );
+                        add(
+                            i + 1,
+                            gather_lanes(table, pw, qrow[i + 1], b, offsets, g.span, frame),
+                        );
+                    }
+                    i += 2;
+                }
+                if i < lw {
+                    add(
+                        i,
+                        gather_lanes(table, pw, qrow[i], at(i), offsets, g.span, frame),
+                    );
                 }
             }
         }
@@ -477,10 +512,8 @@ fn gather_lanes(
     let qx: Lanes = std::array::from_fn(|l| at.0 + ox[l]);
     let qy: Lanes = std::array::from_fn(|l| at.1 + oy[l]);
     // The extremes of the lanes' positions, from those of the offsets.
-    let (x_lo, x_hi) = (at.0 + span.0, at.0 + span.1);
-    let (y_lo, y_hi) = (at.1 + span.2, at.1 + span.3);
     let (mut num, mut den) = ([0f32; LANES], [0f32; LANES]);
-    if !(x_lo > -1.0 && y_lo > -1.0 && x_hi < w && y_hi < h) {
+    let Some((bx, by)) = block_of(at, span, (w, h)) else {
         // At the border: each phase on its own.
         for l in 0..LANES {
             if qx[l] > -1.0 && qy[l] > -1.0 && qx[l] < w && qy[l] < h {
@@ -488,10 +521,7 @@ fn gather_lanes(
             }
         }
         return (num, den);
-    }
-    // Padded index of the block's top-left sample (the floor of the
-    // lowest position, plus the pad of one).
-    let (bx, by) = ((x_lo + 1.0) as u32 as usize, (y_lo + 1.0) as u32 as usize);
+    };
     let (qa, qb, qc) = (q[0], 2.0 * q[1], q[2]);
     for r in 0..3 {
         let row = &table[(by + r) * pw + bx..][..3];
@@ -516,6 +546,181 @@ fn gather_lanes(
         }
     }
     (num, den)
+}
+
+/// The padded index of the top-left sample of the 3 x 3 block that holds
+/// the 2 x 2 windows of every phase of a cell whose LR pixel lands at `at`
+/// (the floor of the lowest position, plus the pad of one), or `None` when
+/// a phase's position is outside (-1, w) x (-1, h) (the border cells).
+#[inline(always)]
+fn block_of(
+    at: (f32, f32),
+    span: (f32, f32, f32, f32),
+    (w, h): (f32, f32),
+) -> Option<(usize, usize)> {
+    let (x_lo, x_hi) = (at.0 + span.0, at.0 + span.1);
+    let (y_lo, y_hi) = (at.1 + span.2, at.1 + span.3);
+    (x_lo > -1.0 && y_lo > -1.0 && x_hi < w && y_hi < h)
+        .then_some(((x_lo + 1.0) as u32 as usize, (y_lo + 1.0) as u32 as usize))
+}
+
+/// Lanes of two cells side by side (cell `c` in lanes `c * LANES..`).
+const PAIR: usize = 2 * LANES;
+
+/// Cell `c`'s lanes of a pair.
+#[inline(always)]
+fn lanes(v: &[f32; PAIR], c: usize) -> Lanes {
+    std::array::from_fn(|l| v[c * LANES + l])
+}
+
+/// A gather of two cells: [`gather_pair`] or a build of it for the machine.
+type PairGather = unsafe fn(
+    &[[f32; 2]],
+    usize,
+    [[f32; 3]; 2],
+    [(f32, f32); 2],
+    [(usize, usize); 2],
+    (&Lanes, &Lanes),
+) -> ([f32; PAIR], [f32; PAIR]);
+
+/// The pair gather for this machine: [`gather_pair_avx`] where the CPU
+/// has AVX (x86-64), otherwise [`gather_pair`]. Both give the same bits.
+fn pair_gather() -> PairGather {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx") {
+        return gather_pair_avx;
+    }
+    gather_pair
+}
+
+/// [`gather_lanes`] for two cells at once, both inside (their blocks from
+/// [`block_of`]): the same sums lane by lane, in the same order. The
+/// portable definition of [`gather_pair_avx`].
+// The column index also places the sample (`sx`), as in the AVX build.
+#[allow(clippy::needless_range_loop)]
+fn gather_pair(
+    table: &[[f32; 2]],
+    pw: usize,
+    q: [[f32; 3]; 2],
+    at: [(f32, f32); 2],
+    block: [(usize, usize); 2],
+    (ox, oy): (&Lanes, &Lanes),
+) -> ([f32; PAIR], [f32; PAIR]) {
+    let cell = |l: usize| l / LANES;
+    let qx: [f32; PAIR] = std::array::from_fn(|l| at[cell(l)].0 + ox[l % LANES]);
+    let qy: [f32; PAIR] = std::array::from_fn(|l| at[cell(l)].1 + oy[l % LANES]);
+    let qa: [f32; PAIR] = std::array::from_fn(|l| q[cell(l)][0]);
+    let qb: [f32; PAIR] = std::array::from_fn(|l| 2.0 * q[cell(l)][1]);
+    let qc: [f32; PAIR] = std::array::from_fn(|l| q[cell(l)][2]);
+    let (mut num, mut den) = ([0f32; PAIR], [0f32; PAIR]);
+    for r in 0..3 {
+        let rows = block.map(|(bx, by)| &table[(by + r) * pw + bx..][..3]);
+        let sy = block.map(|(_, by)| (by + r) as f32 - 1.0);
+        let sy: [f32; PAIR] = std::array::from_fn(|l| sy[cell(l)]);
+        let mut dy = [0f32; PAIR];
+        let mut row_in = [false; PAIR];
+        for l in 0..PAIR {
+            dy[l] = sy[l] - qy[l];
+            row_in[l] = (dy[l] > -1.0) & (dy[l] <= 1.0);
+        }
+        for c in 0..3 {
+            let sx = block.map(|(bx, _)| (bx + c) as f32 - 1.0);
+            let sx: [f32; PAIR] = std::array::from_fn(|l| sx[cell(l)]);
+            let rv: [f32; PAIR] = std::array::from_fn(|l| rows[cell(l)][c][0]);
+            let wv: [f32; PAIR] = std::array::from_fn(|l| rows[cell(l)][c][1]);
+            for l in 0..PAIR {
+                let dx = sx[l] - qx[l];
+                let t = (qa[l] * dx + qb[l] * dy[l]) * dx + qc[l] * dy[l] * dy[l];
+                let keep = (t < 1.0) & (dx > -1.0) & (dx <= 1.0) & row_in[l];
+                let k = 1.0 - t;
+                let k2 = if keep { k * k } else { 0.0 };
+                num[l] += k2 * rv[l];
+                den[l] += k2 * wv[l];
+            }
+        }
+    }
+    (num, den)
+}
+
+/// [`gather_pair`] in AVX: the two cells' eight lanes in one register,
+/// the same operations in the same order (no fused multiply-add), so the
+/// same bits (`the_avx_pair_gather_is_the_portable_one`). The merge at
+/// 640x480, x2, one thread (`benches/merge.rs`, fastest of three runs
+/// interleaved with the code before): without the prior 28.5 -> 23.3 ms,
+/// with it 44.7 -> 37.3 ms. (The portable pairs compiled for AVX2 stayed in
+/// four-lane operations: 28.8 -> 25.9 ms without the prior.)
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn gather_pair_avx(
+    table: &[[f32; 2]],
+    pw: usize,
+    q: [[f32; 3]; 2],
+    at: [(f32, f32); 2],
+    block: [(usize, usize); 2],
+    (ox, oy): (&Lanes, &Lanes),
+) -> ([f32; PAIR], [f32; PAIR]) {
+    use std::arch::x86_64::*;
+    /// Cell 0's value in the low four lanes, cell 1's in the high four.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn cells(a: f32, b: f32) -> __m256 {
+        _mm256_setr_m128(_mm_set1_ps(a), _mm_set1_ps(b))
+    }
+    let [(bx0, by0), (bx1, by1)] = block;
+    // SAFETY: `Lanes` is four f32, read unaligned.
+    let (ox, oy) = unsafe { (_mm_loadu_ps(ox.as_ptr()), _mm_loadu_ps(oy.as_ptr())) };
+    let qx = _mm256_add_ps(cells(at[0].0, at[1].0), _mm256_setr_m128(ox, ox));
+    let qy = _mm256_add_ps(cells(at[0].1, at[1].1), _mm256_setr_m128(oy, oy));
+    let qa = cells(q[0][0], q[1][0]);
+    let qb = cells(2.0 * q[0][1], 2.0 * q[1][1]);
+    let qc = cells(q[0][2], q[1][2]);
+    let (one, minus_one) = (_mm256_set1_ps(1.0), _mm256_set1_ps(-1.0));
+    let (mut num, mut den) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+    for r in 0..3 {
+        let (row0, row1) = (
+            &table[(by0 + r) * pw + bx0..][..3],
+            &table[(by1 + r) * pw + bx1..][..3],
+        );
+        let sy = cells((by0 + r) as f32 - 1.0, (by1 + r) as f32 - 1.0);
+        let dy = _mm256_sub_ps(sy, qy);
+        let row_in = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_GT_OQ>(dy, minus_one),
+            _mm256_cmp_ps::<_CMP_LE_OQ>(dy, one),
+        );
+        let qb_dy = _mm256_mul_ps(qb, dy);
+        let qc_dy2 = _mm256_mul_ps(_mm256_mul_ps(qc, dy), dy);
+        for c in 0..3 {
+            let sx = cells((bx0 + c) as f32 - 1.0, (bx1 + c) as f32 - 1.0);
+            let dx = _mm256_sub_ps(sx, qx);
+            let t = _mm256_add_ps(
+                _mm256_mul_ps(_mm256_add_ps(_mm256_mul_ps(qa, dx), qb_dy), dx),
+                qc_dy2,
+            );
+            let keep = _mm256_and_ps(
+                _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
+                    _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
+                ),
+                _mm256_and_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(dx, one), row_in),
+            );
+            let k = _mm256_sub_ps(one, t);
+            // k^2 where kept, +0 elsewhere (as the portable select).
+            let k2 = _mm256_and_ps(_mm256_mul_ps(k, k), keep);
+            let (s0, s1) = (row0[c], row1[c]);
+            num = _mm256_add_ps(num, _mm256_mul_ps(k2, cells(s0[0], s1[0])));
+            den = _mm256_add_ps(den, _mm256_mul_ps(k2, cells(s0[1], s1[1])));
+        }
+    }
+    let (mut n, mut d) = ([0f32; PAIR], [0f32; PAIR]);
+    // SAFETY: eight f32 each, written unaligned.
+    unsafe {
+        _mm256_storeu_ps(n.as_mut_ptr(), num);
+        _mm256_storeu_ps(d.as_mut_ptr(), den);
+    }
+    (n, d)
 }
 
 /// The weighted sums (residual, weight) of the 2 x 2 samples of a padded
@@ -636,6 +841,79 @@ mod tests {
             amp * ((0.37 * x + seed).sin() * (0.23 * y - seed).cos()
                 + 0.3 * (1.3 * x * y + seed).sin())
         })
+    }
+
+    /// Pseudo-random numbers in [0, 1).
+    fn lcg(seed: &mut u32) -> f32 {
+        *seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (*seed >> 8) as f32 / (1u32 << 24) as f32
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx_pair_gather_is_the_portable_one() {
+        if !std::arch::is_x86_feature_detected!("avx") {
+            return;
+        }
+        let (w, h) = (12usize, 9usize);
+        let pw = w + SAMPLE_PAD + SAMPLE_PAD_AFTER;
+        let mut seed = 11;
+        let table: Vec<[f32; 2]> = (0..pw * (h + 3))
+            .map(|_| [lcg(&mut seed) * 2.0 - 1.0, lcg(&mut seed)])
+            .collect();
+        let frame = (w as f32, h as f32);
+        for s in [2usize, 3, 4] {
+            let g = Geometry {
+                scale: s,
+                grid: Grid::Centred,
+            };
+            let offs: Vec<f32> = (0..s).map(|p| g.lr_of_hr(p)).collect();
+            let phases: Vec<usize> = (0..s * s).collect();
+            for group in phases.chunks(LANES) {
+                let pg = PhaseGroup::new(group, &offs);
+                let mut tried = 0;
+                while tried < 2000 {
+                    // Footprints from round to strongly stretched, and
+                    // positions anywhere in the frame (sub-pixel).
+                    let mut q = || {
+                        let (a, c) = (0.3 + 4.0 * lcg(&mut seed), 0.3 + 4.0 * lcg(&mut seed));
+                        [a, (lcg(&mut seed) - 0.5) * (a * c).sqrt(), c]
+                    };
+                    let qs = [q(), q()];
+                    // Half of them on quarter pixels, where samples fall
+                    // exactly on the windows' edges.
+                    let snap = tried % 2 == 0;
+                    let mut at = || {
+                        let mut v = [lcg(&mut seed) * w as f32, lcg(&mut seed) * h as f32];
+                        if snap {
+                            v = v.map(|x| (x * 4.0).floor() / 4.0);
+                        }
+                        (v[0], v[1])
+                    };
+                    let ats = [at(), at()];
+                    let (Some(b0), Some(b1)) = (
+                        block_of(ats[0], pg.span, frame),
+                        block_of(ats[1], pg.span, frame),
+                    ) else {
+                        continue;
+                    };
+                    tried += 1;
+                    let offsets = (&pg.ox, &pg.oy);
+                    let want = gather_pair(&table, pw, qs, ats, [b0, b1], offsets);
+                    // SAFETY: the CPU has AVX (checked above).
+                    let got = unsafe { gather_pair_avx(&table, pw, qs, ats, [b0, b1], offsets) };
+                    let bits = |v: &[f32; PAIR]| v.map(f32::to_bits);
+                    assert_eq!(bits(&got.0), bits(&want.0), "x{s} {qs:?} {ats:?}");
+                    assert_eq!(bits(&got.1), bits(&want.1), "x{s} {qs:?} {ats:?}");
+                    // And the portable pair is the single-cell gather.
+                    for c in 0..2 {
+                        let one = gather_lanes(&table, pw, qs[c], ats[c], offsets, pg.span, frame);
+                        assert_eq!(lanes(&want.0, c).map(f32::to_bits), one.0.map(f32::to_bits));
+                        assert_eq!(lanes(&want.1, c).map(f32::to_bits), one.1.map(f32::to_bits));
+                    }
+                }
+            }
+        }
     }
 
     #[test]
