@@ -115,11 +115,21 @@ pub fn clamp_to_local_range(out: &mut Plane, z: &Plane) {
                     *u = u.max(v);
                 }
             }
-            for (x, o) in row.iter_mut().enumerate() {
-                let span = x.saturating_sub(1)..(x + 2).min(w);
-                let a = lo[span.clone()].iter().fold(f32::MAX, |m, &v| m.min(v));
-                let b = hi[span].iter().fold(f32::MIN, |m, &v| m.max(v));
-                *o = o.clamp(a, b);
+            // The columns' range over three columns: the ends over two,
+            // the interior from three shifted slices (so that it
+            // vectorises; `max` then `min` is the clamp, as lo <= hi).
+            if w == 1 {
+                row[0] = row[0].clamp(lo[0], hi[0]);
+                return;
+            }
+            row[0] = row[0].clamp(lo[0].min(lo[1]), hi[0].max(hi[1]));
+            row[w - 1] = row[w - 1].clamp(lo[w - 2].min(lo[w - 1]), hi[w - 2].max(hi[w - 1]));
+            let lows = lo.iter().zip(&lo[1..]).zip(&lo[2..]);
+            let highs = hi.iter().zip(&hi[1..]).zip(&hi[2..]);
+            for (o, (((&l0, &l1), &l2), ((&h0, &h1), &h2))) in
+                row[1..w - 1].iter_mut().zip(lows.zip(highs))
+            {
+                *o = o.max(l0.min(l1).min(l2)).min(h0.max(h1).max(h2));
             }
         },
     );
