@@ -105,18 +105,58 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
     if width == 0 || height == 0 {
         return Flow::zero(width, height);
     }
-    flow_on(&pyramid_of(a, p), &pyramid_of(b, p), p, init)
+    flow_on(&Analysis::new(a, p), &pyramid_of(b, p), p, init)
 }
 
 /// Flows `a -> b` and `b -> a` (as two calls of [`flow`] without `init`),
-/// each frame's pyramid built once for both, the two searches side by side.
+/// each frame analysed once for both, the two searches side by side.
 pub fn pair(a: &Plane, b: &Plane, p: &Params) -> (Flow, Flow) {
     let (width, height) = (a.width(), a.height());
     if width == 0 || height == 0 {
         return (Flow::zero(width, height), Flow::zero(width, height));
     }
-    let (pa, pb) = rayon::join(|| pyramid_of(a, p), || pyramid_of(b, p));
-    rayon::join(|| flow_on(&pa, &pb, p, None), || flow_on(&pb, &pa, p, None))
+    let (aa, ab) = rayon::join(|| Analysis::new(a, p), || Analysis::new(b, p));
+    pair_of(&aa, &ab, p)
+}
+
+/// [`pair`] of two frames analysed beforehand (with the same `p`): a
+/// video's frame is in two pairs, the one from its previous frame and the
+/// one to its next, and is analysed once for both.
+pub fn pair_of(a: &Analysis, b: &Analysis, p: &Params) -> (Flow, Flow) {
+    let (width, height) = (a.levels[0].width(), a.levels[0].height());
+    if width == 0 || height == 0 {
+        return (Flow::zero(width, height), Flow::zero(width, height));
+    }
+    debug_assert_eq!(a.levels.len(), b.levels.len(), "frames of one size");
+    rayon::join(
+        || flow_on(a, &b.levels, p, None),
+        || flow_on(b, &a.levels, p, None),
+    )
+}
+
+/// A frame as DIS searches from and in it: its pyramid (ratio 0.5) and,
+/// on the levels searched, each level's gradients (the template side of
+/// a search).
+pub struct Analysis {
+    levels: Vec<Plane>,
+    /// Per level, `None` below the finest level searched.
+    gradients: Vec<Option<(Plane, Plane)>>,
+}
+
+impl Analysis {
+    /// The analysis of a unit-range plane for searches with `p`.
+    pub fn new(a: &Plane, p: &Params) -> Self {
+        let levels = pyramid_of(a, p);
+        let finest = p.finest.min(levels.len() - 1);
+        let gradients = levels
+            .iter()
+            .enumerate()
+            .map(|(l, level)| {
+                (l >= finest && a.width() > 0 && a.height() > 0).then(|| gradient(level))
+            })
+            .collect();
+        Analysis { levels, gradients }
+    }
 }
 
 /// The search pyramid of a frame.
@@ -124,8 +164,9 @@ fn pyramid_of(a: &Plane, p: &Params) -> Vec<Plane> {
     pyramid::build(a, 0.5, p.min_size.max(1), 64)
 }
 
-/// [`flow`] on the two frames' pyramids.
-fn flow_on(pa: &[Plane], pb: &[Plane], p: &Params, init: Option<&Flow>) -> Flow {
+/// [`flow`] from the analysed frame `a` to the pyramid `pb`.
+fn flow_on(a: &Analysis, pb: &[Plane], p: &Params, init: Option<&Flow>) -> Flow {
+    let pa = &a.levels;
     let (width, height) = (pa[0].width(), pa[0].height());
     let finest = p.finest.min(pa.len() - 1);
     let coarsest = pa.last().expect("a pyramid has a level");
@@ -142,11 +183,15 @@ fn flow_on(pa: &[Plane], pb: &[Plane], p: &Params, init: Option<&Flow>) -> Flow 
         median: p.refine_median,
         ..variational::Params::default()
     };
-    for (la, lb) in pa.iter().zip(pb).skip(finest).rev() {
+    let levels = pa.iter().zip(&a.gradients).zip(pb);
+    for ((la, grad), lb) in levels.skip(finest).rev() {
         if (w.width(), w.height()) != (la.width(), la.height()) {
             w = w.resized(la.width(), la.height());
         }
-        w = level(la, lb, &w, p);
+        let (ax, ay) = grad
+            .as_ref()
+            .expect("the analysis has the searched levels' gradients");
+        w = level(la, (ax, ay), lb, &w, p);
         if p.refine_outer > 0 {
             variational::refine(la, lb, &mut w, &vp);
         }
@@ -173,12 +218,12 @@ fn grid(len: usize, patch: usize, stride: usize) -> (Vec<usize>, usize) {
 /// weights at its pixels (patch after patch, row-major).
 type PatchRow = (Vec<(f32, f32)>, Vec<f32>);
 
-/// One level: patch search initialised from `prev`, then densification.
-fn level(a: &Plane, b: &Plane, prev: &Flow, p: &Params) -> Flow {
+/// One level: patch search initialised from `prev`, then densification
+/// (`a`'s gradients `(ax, ay)`).
+fn level(a: &Plane, (ax, ay): (&Plane, &Plane), b: &Plane, prev: &Flow, p: &Params) -> Flow {
     let (width, height) = (a.width(), a.height());
     let (xs, pw) = grid(width, p.patch, p.stride);
     let (ys, ph) = grid(height, p.patch, p.stride);
-    let (ax, ay) = gradient(a);
     let n = pw * ph;
     // Per patch row: the displacement of each patch and its densification
     // weight at each of its pixels.
@@ -195,7 +240,7 @@ fn level(a: &Plane, b: &Plane, prev: &Flow, p: &Params) -> Flow {
                     sample_bilinear(&prev.u, cx, cy),
                     sample_bilinear(&prev.v, cx, cy),
                 );
-                let patch = Patch::new(a, &ax, &ay, x0, y0, pw, ph, p.damping);
+                let patch = Patch::new(a, ax, ay, x0, y0, pw, ph, p.damping);
                 let d = patch.search(b, start, p, &mut s);
                 // Residual at the final displacement.
                 sample_patch(b, x0, y0, pw, ph, d, p.bicubic, &mut s);
@@ -475,6 +520,11 @@ mod tests {
             let (ab, ba) = pair(&a, &b, &p);
             assert_eq!(ab, flow(&a, &b, &p, None));
             assert_eq!(ba, flow(&b, &a, &p, None));
+            // One analysis of b serves both of its pairs.
+            let c = waves(40, 30, 2.1, 0.4);
+            let [xa, xb, xc] = [&a, &b, &c].map(|f| Analysis::new(f, &p));
+            assert_eq!(pair_of(&xa, &xb, &p), (ab, ba));
+            assert_eq!(pair_of(&xb, &xc, &p), pair(&b, &c, &p));
         }
     }
 

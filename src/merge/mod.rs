@@ -107,6 +107,9 @@ pub struct Realtime {
     next_link: Option<Link>,
     /// The flows after it, measured ahead beside this frame's merge.
     ahead_pair: Option<Pair>,
+    /// The DIS analysis of that pair's second frame, the first frame of
+    /// the pair measured ahead next time.
+    ahead_analysis: Option<(Arc<Frame>, Arc<dis::Analysis>)>,
     /// The previous merged luma (before restoration).
     prev_z: Option<Plane>,
     /// The plane before it, whose memory the next merge writes into (a
@@ -125,6 +128,7 @@ impl Realtime {
             p,
             next_link: None,
             ahead_pair: None,
+            ahead_analysis: None,
             prev_z: None,
             spare_z: None,
             restore: Restore::new(taps, p.dering),
@@ -330,21 +334,28 @@ impl Reconstruct for Realtime {
             (Some(n), Some(a)) if self.p.neighbours => Some((n.clone(), a.clone())),
             _ => None,
         };
-        let solver = self.solver();
+        let fp = self.p.flow;
         let max = w.cur.format.max_value();
+        let analysed = self.ahead_analysis.take();
         let (out, ahead) = rayon::join(
             || self.frame(w),
             move || {
                 ahead.map(|(a, b)| {
                     let t = Instant::now();
-                    let (au, bu) = (flow::unit(a.luma(), max), flow::unit(b.luma(), max));
-                    let (ab, ba) = solver.pair(&au, &bu);
-                    ((a, b, ab, ba), t.elapsed())
+                    let analyse =
+                        |f: &Frame| Arc::new(dis::Analysis::new(&flow::unit(f.luma(), max), &fp));
+                    let (aa, ab) = match analysed {
+                        Some((f, an)) if Arc::ptr_eq(&f, &a) => (an, analyse(&b)),
+                        _ => rayon::join(|| analyse(&a), || analyse(&b)),
+                    };
+                    let (fab, fba) = dis::pair_of(&aa, &ab, &fp);
+                    ((a, b.clone(), fab, fba), (b, ab), t.elapsed())
                 })
             },
         );
-        if let Some((pair, t)) = ahead {
+        if let Some((pair, analysis, t)) = ahead {
             self.ahead_pair = Some(pair);
+            self.ahead_analysis = Some(analysis);
             self.times.flow += t;
         }
         out
