@@ -6,6 +6,7 @@ use rayon::prelude::*;
 
 use super::Flow;
 use crate::frame::Plane;
+use crate::ops::exp::exp_in_place;
 use crate::ops::sample::BilinearCell;
 
 /// Per-pixel confidence in `[0, 1]` of `fwd` (A->B) given `bwd` (B->A):
@@ -30,7 +31,9 @@ pub fn confidence_photometric(
 }
 
 /// Both confidences in one pass over the rows, in parallel, their product
-/// taken as one exponential of the summed exponents (one `exp` a pixel).
+/// taken as one exponential of the summed exponents (one `exp` a pixel,
+/// a row at a time: [`exp_in_place`]; a point outside the frame gets
+/// `exp(-inf) = 0`).
 fn confidence_with(
     fwd: &Flow,
     bwd: &Flow,
@@ -38,40 +41,238 @@ fn confidence_with(
     photo: Option<(&Plane, &Plane, f32)>,
 ) -> Plane {
     let (w, h) = (fwd.width(), fwd.height());
+    // The vector rows gather from these planes by the index of `fwd`'s.
+    assert!(
+        (bwd.width(), bwd.height()) == (w, h)
+            && photo.is_none_or(|(a, b, _)| {
+                (a.width(), a.height()) == (w, h) && (b.width(), b.height()) == (w, h)
+            }),
+        "flows and frames of one size"
+    );
     let k = 1.0 / (2.0 * sigma * sigma);
     let photo = photo.map(|(a, b, sigma_ph)| (a, b, 1.0 / (2.0 * sigma_ph * sigma_ph)));
+    let vector = photo.is_some() && w * h < i32::MAX as usize && has_avx2();
     let mut c = Plane::new(w, h);
     c.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(y, row)| {
-            let (ur, vr) = (fwd.u.row(y), fwd.v.row(y));
-            for (x, o) in row.iter_mut().enumerate() {
-                let (u, v) = (ur[x], vr[x]);
-                let (tx, ty) = (x as f32 + u, y as f32 + v);
-                // The three planes sampled at the target share one cell.
-                let cell = BilinearCell::new(w, h, tx, ty);
-                *o = if tx < -0.5 || ty < -0.5 || tx > w as f32 - 0.5 || ty > h as f32 - 0.5 {
-                    0.0
-                } else {
-                    let eu = u + cell.sample(&bwd.u);
-                    let ev = v + cell.sample(&bwd.v);
-                    // exp(-a) exp(-b) as one exp(-(a + b)).
-                    let mut e = (eu * eu + ev * ev) * k;
-                    if let Some((a, b, kp)) = photo {
-                        let r = a.row(y)[x] - cell.sample(b);
-                        e += r * r * kp;
-                    }
-                    (-e).exp()
-                };
+            let mut x0 = 0;
+            #[cfg(target_arch = "x86_64")]
+            if let (true, Some(photo)) = (vector, photo) {
+                // SAFETY: the CPU has AVX2, the planes have one size
+                // (asserted above) of fewer than 2^31 samples.
+                x0 = unsafe { exponents_avx2(fwd, bwd, y, k, photo, row) };
             }
+            for (x, o) in row.iter_mut().enumerate().skip(x0) {
+                *o = exponent(fwd, bwd, x, y, k, photo);
+            }
+            exp_in_place(row);
         });
     c
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// The confidence's exponent at (x, y): minus the summed exponents, or
+/// `-inf` where `x + fwd(x)` leaves the frame.
+#[inline]
+fn exponent(
+    fwd: &Flow,
+    bwd: &Flow,
+    x: usize,
+    y: usize,
+    k: f32,
+    photo: Option<(&Plane, &Plane, f32)>,
+) -> f32 {
+    let (w, h) = (fwd.width(), fwd.height());
+    let (u, v) = (fwd.u.row(y)[x], fwd.v.row(y)[x]);
+    let (tx, ty) = (x as f32 + u, y as f32 + v);
+    if tx < -0.5 || ty < -0.5 || tx > w as f32 - 0.5 || ty > h as f32 - 0.5 {
+        return f32::NEG_INFINITY;
+    }
+    // The three planes sampled at the target share one cell.
+    let cell = BilinearCell::new(w, h, tx, ty);
+    let eu = u + cell.sample(&bwd.u);
+    let ev = v + cell.sample(&bwd.v);
+    // exp(-a) exp(-b) as one exp(-(a + b)).
+    let mut e = (eu * eu + ev * ev) * k;
+    if let Some((a, b, kp)) = photo {
+        let r = a.row(y)[x] - cell.sample(b);
+        e += r * r * kp;
+    }
+    -e
+}
+
+/// [`exponent`] with the photometric check for the pixels of row `y`
+/// eight at a time into `row`, in AVX2 (gathers for the bilinear samples,
+/// the same operations in the same order, so the same bits:
+/// `the_vector_rows_are_the_portable_ones`); returns where the portable
+/// code takes over (the row's last `w % 8` pixels). The confidence at
+/// 640x480 on one thread (`benches/merge.rs`, fastest of three runs
+/// interleaved): 6.4 ms with the portable rows and `expf` a pixel, 5.4 ms
+/// with the exponentials a row at a time, 1.5 ms with these.
+///
+/// # Safety
+/// The CPU must have AVX2; `fwd`, `bwd` and both planes of `photo` must
+/// have one size, of fewer than `2^31` samples.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn exponents_avx2(
+    fwd: &Flow,
+    bwd: &Flow,
+    y: usize,
+    k: f32,
+    (a, b, kp): (&Plane, &Plane, f32),
+    row: &mut [f32],
+) -> usize {
+    use std::arch::x86_64::*;
+    let (w, h) = (fwd.width(), fwd.height());
+    let n = w / 8 * 8;
+    let (ur, vr, ar) = (fwd.u.row(y), fwd.v.row(y), a.row(y));
+    // One axis's bilinear cell, as `bilinear_cell`: the coordinate
+    // clamped to [0, len - 1] (`max` then `min` with the coordinate
+    // second, which keeps it where it equals a bound, as `clamp` does),
+    // the left sample at most len - 2 (and 0 for a NaN, as `as u32`),
+    // the fraction, and the right sample.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn cell(t: __m256, len: usize) -> (__m256i, __m256, __m256i) {
+        let c = _mm256_min_ps(
+            _mm256_set1_ps((len - 1) as f32),
+            _mm256_max_ps(_mm256_setzero_ps(), t),
+        );
+        let i0 = _mm256_min_epi32(
+            _mm256_max_epi32(_mm256_cvttps_epi32(c), _mm256_setzero_si256()),
+            _mm256_set1_epi32(len.saturating_sub(2) as i32),
+        );
+        let f = _mm256_sub_ps(c, _mm256_cvtepi32_ps(i0));
+        let i1 = _mm256_min_epi32(
+            _mm256_add_epi32(i0, _mm256_set1_epi32(1)),
+            _mm256_set1_epi32(len as i32 - 1),
+        );
+        (i0, f, i1)
+    }
+    let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+    let (lim_x, lim_y) = (
+        _mm256_set1_ps(w as f32 - 0.5),
+        _mm256_set1_ps(h as f32 - 0.5),
+    );
+    let half = _mm256_set1_ps(-0.5);
+    let wv = _mm256_set1_epi32(w as i32);
+    let (kv, kpv) = (_mm256_set1_ps(k), _mm256_set1_ps(kp));
+    let sign = _mm256_set1_ps(-0.0);
+    let yf = _mm256_set1_ps(y as f32);
+    for x in (0..n).step_by(8) {
+        // SAFETY: x + 8 <= n <= w, the rows' length.
+        let (u, v, av) = unsafe {
+            (
+                _mm256_loadu_ps(ur[x..].as_ptr()),
+                _mm256_loadu_ps(vr[x..].as_ptr()),
+                _mm256_loadu_ps(ar[x..].as_ptr()),
+            )
+        };
+        let tx = _mm256_add_ps(_mm256_add_ps(_mm256_set1_ps(x as f32), lanes), u);
+        let ty = _mm256_add_ps(yf, v);
+        let outside = _mm256_or_ps(
+            _mm256_or_ps(
+                _mm256_cmp_ps::<_CMP_LT_OQ>(tx, half),
+                _mm256_cmp_ps::<_CMP_LT_OQ>(ty, half),
+            ),
+            _mm256_or_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(tx, lim_x),
+                _mm256_cmp_ps::<_CMP_GT_OQ>(ty, lim_y),
+            ),
+        );
+        let (x0, fx, x1) = cell(tx, w);
+        let (y0, fy, y1) = cell(ty, h);
+        let r0 = _mm256_mullo_epi32(y0, wv);
+        let step = _mm256_mullo_epi32(_mm256_sub_epi32(y1, y0), wv);
+        let (i00, i01) = (_mm256_add_epi32(r0, x0), _mm256_add_epi32(r0, x1));
+        let (i10, i11) = (_mm256_add_epi32(i00, step), _mm256_add_epi32(i01, step));
+        let sample = |p: &Plane| {
+            let d = p.data().as_ptr();
+            // SAFETY: every index is a cell of the w x h plane.
+            let [d00, d01, d10, d11] =
+                [i00, i01, i10, i11].map(|i| unsafe { _mm256_i32gather_ps::<4>(d, i) });
+            let top = _mm256_add_ps(d00, _mm256_mul_ps(fx, _mm256_sub_ps(d01, d00)));
+            let bottom = _mm256_add_ps(d10, _mm256_mul_ps(fx, _mm256_sub_ps(d11, d10)));
+            _mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bottom, top)))
+        };
+        let eu = _mm256_add_ps(u, sample(&bwd.u));
+        let ev = _mm256_add_ps(v, sample(&bwd.v));
+        let e = _mm256_mul_ps(
+            _mm256_add_ps(_mm256_mul_ps(eu, eu), _mm256_mul_ps(ev, ev)),
+            kv,
+        );
+        let r = _mm256_sub_ps(av, sample(b));
+        let e = _mm256_add_ps(e, _mm256_mul_ps(_mm256_mul_ps(r, r), kpv));
+        let out = _mm256_blendv_ps(
+            _mm256_xor_ps(e, sign),
+            _mm256_set1_ps(f32::NEG_INFINITY),
+            outside,
+        );
+        // SAFETY: as the loads.
+        unsafe { _mm256_storeu_ps(row[x..].as_mut_ptr(), out) };
+    }
+    n
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_vector_rows_are_the_portable_ones() {
+        if !has_avx2() {
+            return;
+        }
+        let mut seed = 5u32;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for (w, h) in [(8, 1), (9, 3), (17, 5), (40, 2), (33, 31), (64, 64)] {
+            // Flows of up to 3 px (some leave the frame), half of them on
+            // quarter pixels (cells and bounds met exactly).
+            let mut plane = |amp: f32, snap: bool| {
+                Plane::from_fn(w, h, |_, _| {
+                    let v = (rnd() * 2.0 - 1.0) * amp;
+                    if snap { (v * 4.0).round() / 4.0 } else { v }
+                })
+            };
+            for snap in [false, true] {
+                let fwd = Flow {
+                    u: plane(3.0, snap),
+                    v: plane(3.0, snap),
+                };
+                let bwd = Flow {
+                    u: plane(3.0, snap),
+                    v: plane(3.0, snap),
+                };
+                let (a, b) = (plane(1.0, false), plane(1.0, false));
+                let photo = (&a, &b, 1.0 / (2.0 * 0.06 * 0.06));
+                let k = 2.0;
+                for y in 0..h {
+                    let mut got = vec![0f32; w];
+                    // SAFETY: the CPU has AVX2 (checked above), the planes
+                    // one size.
+                    let n = unsafe { exponents_avx2(&fwd, &bwd, y, k, photo, &mut got) };
+                    assert_eq!(n, w / 8 * 8);
+                    for (x, g) in got.iter().enumerate().take(n) {
+                        let want = exponent(&fwd, &bwd, x, y, k, Some(photo));
+                        assert_eq!(g.to_bits(), want.to_bits(), "{w}x{h} ({x}, {y})");
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn consistent_shift_is_confident_inside() {
