@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::Flow;
 use crate::frame::Plane;
 use crate::ops::exp::exp_in_place;
-use crate::ops::sample::BilinearCell;
+use crate::ops::sample::{BilinearCell, has_avx2};
 
 /// Per-pixel confidence in `[0, 1]` of `fwd` (A->B) given `bwd` (B->A):
 /// `exp(-e^2 / (2 sigma^2))` with `e = |fwd(x) + bwd(x + fwd(x))|`, and 0
@@ -72,13 +72,6 @@ fn confidence_with(
     c
 }
 
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return std::arch::is_x86_feature_detected!("avx2");
-    #[cfg(not(target_arch = "x86_64"))]
-    false
-}
-
 /// The confidence's exponent at (x, y): minus the summed exponents, or
 /// `-inf` where `x + fwd(x)` leaves the frame.
 #[inline]
@@ -110,8 +103,9 @@ fn exponent(
 }
 
 /// [`exponent`] with the photometric check for the pixels of row `y`
-/// eight at a time into `row`, in AVX2 (gathers for the bilinear samples,
-/// the same operations in the same order, so the same bits:
+/// eight at a time into `row`, in AVX2 (the bilinear samples gathered by
+/// [`crate::ops::sample::avx2::Cells`], the same operations in the same
+/// order, so the same bits:
 /// `the_vector_rows_are_the_portable_ones`); returns where the portable
 /// code takes over (the row's last `w % 8` pixels). The confidence at
 /// 640x480 on one thread (`benches/merge.rs`, fastest of three runs
@@ -131,40 +125,17 @@ unsafe fn exponents_avx2(
     (a, b, kp): (&Plane, &Plane, f32),
     row: &mut [f32],
 ) -> usize {
+    use crate::ops::sample::avx2::Cells;
     use std::arch::x86_64::*;
     let (w, h) = (fwd.width(), fwd.height());
     let n = w / 8 * 8;
     let (ur, vr, ar) = (fwd.u.row(y), fwd.v.row(y), a.row(y));
-    // One axis's bilinear cell, as `bilinear_cell`: the coordinate
-    // clamped to [0, len - 1] (`max` then `min` with the coordinate
-    // second, which keeps it where it equals a bound, as `clamp` does),
-    // the left sample at most len - 2 (and 0 for a NaN, as `as u32`),
-    // the fraction, and the right sample.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn cell(t: __m256, len: usize) -> (__m256i, __m256, __m256i) {
-        let c = _mm256_min_ps(
-            _mm256_set1_ps((len - 1) as f32),
-            _mm256_max_ps(_mm256_setzero_ps(), t),
-        );
-        let i0 = _mm256_min_epi32(
-            _mm256_max_epi32(_mm256_cvttps_epi32(c), _mm256_setzero_si256()),
-            _mm256_set1_epi32(len.saturating_sub(2) as i32),
-        );
-        let f = _mm256_sub_ps(c, _mm256_cvtepi32_ps(i0));
-        let i1 = _mm256_min_epi32(
-            _mm256_add_epi32(i0, _mm256_set1_epi32(1)),
-            _mm256_set1_epi32(len as i32 - 1),
-        );
-        (i0, f, i1)
-    }
     let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
     let (lim_x, lim_y) = (
         _mm256_set1_ps(w as f32 - 0.5),
         _mm256_set1_ps(h as f32 - 0.5),
     );
     let half = _mm256_set1_ps(-0.5);
-    let wv = _mm256_set1_epi32(w as i32);
     let (kv, kpv) = (_mm256_set1_ps(k), _mm256_set1_ps(kp));
     let sign = _mm256_set1_ps(-0.0);
     let yf = _mm256_set1_ps(y as f32);
@@ -189,28 +160,14 @@ unsafe fn exponents_avx2(
                 _mm256_cmp_ps::<_CMP_GT_OQ>(ty, lim_y),
             ),
         );
-        let (x0, fx, x1) = cell(tx, w);
-        let (y0, fy, y1) = cell(ty, h);
-        let r0 = _mm256_mullo_epi32(y0, wv);
-        let step = _mm256_mullo_epi32(_mm256_sub_epi32(y1, y0), wv);
-        let (i00, i01) = (_mm256_add_epi32(r0, x0), _mm256_add_epi32(r0, x1));
-        let (i10, i11) = (_mm256_add_epi32(i00, step), _mm256_add_epi32(i01, step));
-        let sample = |p: &Plane| {
-            let d = p.data().as_ptr();
-            // SAFETY: every index is a cell of the w x h plane.
-            let [d00, d01, d10, d11] =
-                [i00, i01, i10, i11].map(|i| unsafe { _mm256_i32gather_ps::<4>(d, i) });
-            let top = _mm256_add_ps(d00, _mm256_mul_ps(fx, _mm256_sub_ps(d01, d00)));
-            let bottom = _mm256_add_ps(d10, _mm256_mul_ps(fx, _mm256_sub_ps(d11, d10)));
-            _mm256_add_ps(top, _mm256_mul_ps(fy, _mm256_sub_ps(bottom, top)))
-        };
-        let eu = _mm256_add_ps(u, sample(&bwd.u));
-        let ev = _mm256_add_ps(v, sample(&bwd.v));
+        let cells = Cells::new(w, h, tx, ty);
+        let eu = _mm256_add_ps(u, cells.sample(&bwd.u));
+        let ev = _mm256_add_ps(v, cells.sample(&bwd.v));
         let e = _mm256_mul_ps(
             _mm256_add_ps(_mm256_mul_ps(eu, eu), _mm256_mul_ps(ev, ev)),
             kv,
         );
-        let r = _mm256_sub_ps(av, sample(b));
+        let r = _mm256_sub_ps(av, cells.sample(b));
         let e = _mm256_add_ps(e, _mm256_mul_ps(_mm256_mul_ps(r, r), kpv));
         let out = _mm256_blendv_ps(
             _mm256_xor_ps(e, sign),

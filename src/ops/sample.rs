@@ -65,6 +65,111 @@ impl BilinearCell {
     }
 }
 
+/// Whether this CPU runs [`avx2`] (x86-64 with AVX2).
+pub fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// [`BilinearCell`] and its samples for eight points at once, in AVX2:
+/// the same arithmetic lane by lane, so the same bits (the callers' tests
+/// hold their vector rows to their portable ones).
+#[cfg(target_arch = "x86_64")]
+pub mod avx2 {
+    use std::arch::x86_64::*;
+
+    use crate::frame::Plane;
+
+    /// Eight bilinear cells of a `w` x `h` plane (`w * h < 2^31`).
+    pub struct Cells {
+        i00: __m256i,
+        i01: __m256i,
+        i10: __m256i,
+        i11: __m256i,
+        fx: __m256,
+        fy: __m256,
+        len: usize,
+    }
+
+    /// One axis's cell, as [`super::bilinear_cell`]: the coordinate
+    /// clamped to [0, n - 1] (`max` then `min` with the coordinate second,
+    /// which keeps it where it equals a bound, as `clamp` does), the left
+    /// sample at most n - 2 (and 0 for a NaN, as `as u32`), the fraction,
+    /// and the right sample.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn axis(t: __m256, n: usize) -> (__m256i, __m256, __m256i) {
+        let c = _mm256_min_ps(
+            _mm256_set1_ps((n - 1) as f32),
+            _mm256_max_ps(_mm256_setzero_ps(), t),
+        );
+        let i0 = _mm256_min_epi32(
+            _mm256_max_epi32(_mm256_cvttps_epi32(c), _mm256_setzero_si256()),
+            _mm256_set1_epi32(n.saturating_sub(2) as i32),
+        );
+        let f = _mm256_sub_ps(c, _mm256_cvtepi32_ps(i0));
+        let i1 = _mm256_min_epi32(
+            _mm256_add_epi32(i0, _mm256_set1_epi32(1)),
+            _mm256_set1_epi32(n as i32 - 1),
+        );
+        (i0, f, i1)
+    }
+
+    impl Cells {
+        /// The cells of the points (x, y) in a `w` x `h` plane.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 (a call from code not built for it is
+        /// unsafe).
+        ///
+        /// # Panics
+        /// If the plane is empty or has `2^31` samples or more.
+        #[inline]
+        #[target_feature(enable = "avx2")]
+        pub fn new(w: usize, h: usize, x: __m256, y: __m256) -> Self {
+            assert!(w > 0 && h > 0 && w * h < i32::MAX as usize);
+            let (x0, fx, x1) = axis(x, w);
+            let (y0, fy, y1) = axis(y, h);
+            let wv = _mm256_set1_epi32(w as i32);
+            let r0 = _mm256_mullo_epi32(y0, wv);
+            let step = _mm256_mullo_epi32(_mm256_sub_epi32(y1, y0), wv);
+            let (i00, i01) = (_mm256_add_epi32(r0, x0), _mm256_add_epi32(r0, x1));
+            Cells {
+                i00,
+                i01,
+                i10: _mm256_add_epi32(i00, step),
+                i11: _mm256_add_epi32(i01, step),
+                fx,
+                fy,
+                len: w * h,
+            }
+        }
+
+        /// The samples of `p` (of the cells' plane size) at the points,
+        /// as [`super::BilinearCell::sample`].
+        ///
+        /// # Safety
+        /// As [`Cells::new`].
+        ///
+        /// # Panics
+        /// If `p` is not of the cells' plane size.
+        #[inline]
+        #[target_feature(enable = "avx2")]
+        pub fn sample(&self, p: &Plane) -> __m256 {
+            assert_eq!(p.data().len(), self.len, "a plane of the cells' size");
+            let d = p.data().as_ptr();
+            // SAFETY: every index is a cell of the plane (checked size).
+            let [d00, d01, d10, d11] = [self.i00, self.i01, self.i10, self.i11]
+                .map(|i| unsafe { _mm256_i32gather_ps::<4>(d, i) });
+            let top = _mm256_add_ps(d00, _mm256_mul_ps(self.fx, _mm256_sub_ps(d01, d00)));
+            let bottom = _mm256_add_ps(d10, _mm256_mul_ps(self.fx, _mm256_sub_ps(d11, d10)));
+            _mm256_add_ps(top, _mm256_mul_ps(self.fy, _mm256_sub_ps(bottom, top)))
+        }
+    }
+}
+
 /// Keys bicubic (a = -0.5, [`keys4`]) sample at (x, y), coordinates clamped.
 #[inline]
 pub fn sample_bicubic(p: &Plane, x: f32, y: f32) -> f32 {
