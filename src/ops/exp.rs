@@ -159,7 +159,10 @@ mod tests {
     }
 
     /// Every 61st float from -120 to 90 (about 40 million), the special
-    /// values, and rows of every length up to 9 (the tails).
+    /// values, and rows of every length up to 9 (the tails). (With AVX2
+    /// and FMA on another C library than glibc the bits are glibc's, not
+    /// that `f32::exp`'s: see the module docs.)
+    #[cfg(any(not(target_arch = "x86_64"), target_env = "gnu"))]
     #[test]
     fn each_element_is_f32_exp_to_the_bit() {
         let (lo, hi) = ((-120f32).to_bits(), 90f32.to_bits());
