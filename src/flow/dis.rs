@@ -151,9 +151,7 @@ impl Analysis {
         let gradients = levels
             .iter()
             .enumerate()
-            .map(|(l, level)| {
-                (l >= finest && a.width() > 0 && a.height() > 0).then(|| gradient(level))
-            })
+            .map(|(l, level)| (l >= finest).then(|| gradient(level)))
             .collect();
         Analysis { levels, gradients }
     }

@@ -109,7 +109,7 @@ pub struct Realtime {
     ahead_pair: Option<Pair>,
     /// The DIS analysis of that pair's second frame, the first frame of
     /// the pair measured ahead next time.
-    ahead_analysis: Option<(Arc<Frame>, Arc<dis::Analysis>)>,
+    ahead_analysis: Option<(Arc<Frame>, dis::Analysis)>,
     /// The previous merged luma (before restoration).
     prev_z: Option<Plane>,
     /// The plane before it, whose memory the next merge writes into (a
@@ -342,8 +342,7 @@ impl Reconstruct for Realtime {
             move || {
                 ahead.map(|(a, b)| {
                     let t = Instant::now();
-                    let analyse =
-                        |f: &Frame| Arc::new(dis::Analysis::new(&flow::unit(f.luma(), max), &fp));
+                    let analyse = |f: &Frame| dis::Analysis::new(&flow::unit(f.luma(), max), &fp);
                     let (aa, ab) = match analysed {
                         Some((f, an)) if Arc::ptr_eq(&f, &a) => (an, analyse(&b)),
                         _ => rayon::join(|| analyse(&a), || analyse(&b)),

@@ -250,7 +250,7 @@ impl Merger {
             groups: &groups,
             floor,
             pin: g.grid == Grid::Dec,
-            pair: pair_gather(),
+            avx: has_avx(),
         };
         out.data_mut()
             .par_chunks_mut(hw * s)
@@ -273,8 +273,8 @@ struct Cells<'a> {
     floor: f32,
     /// Keep phase 0 at the base (the decimation grid).
     pin: bool,
-    /// The gather of two cells ([`pair_gather`]).
-    pair: PairGather,
+    /// Gather pairs of cells with [`gather_pair_avx`] ([`has_avx`]).
+    avx: bool,
 }
 
 /// Up to [`LANES`] phases merged side by side: their indices
@@ -396,10 +396,13 @@ impl Cells<'_> {
                         (block_of(a, g.span, frame), block_of(b, g.span, frame))
                     {
                         let q = [qrow[i], qrow[i + 1]];
-                        // SAFETY: `pair_gather` chose a function this
-                        // machine runs.
-                        let (n, d) =
-                            unsafe { (self.pair)(table, pw, q, [a, b], [ba, bb], offsets) };
+                        let (blocks, at) = ([ba, bb], [a, b]);
+                        let (n, d) = match self.avx {
+                            // SAFETY: the CPU has AVX.
+                            #[cfg(target_arch = "x86_64")]
+                            true => unsafe { gather_pair_avx(table, pw, q, at, blocks, offsets) },
+                            _ => gather_pair(table, pw, q, at, blocks, offsets),
+                        };
                         add(i, (lanes(&n, 0), lanes(&d, 0)));
                         add(i + 1, (lanes(&n, 1), lanes(&d, 1)));
                     } else {
@@ -632,24 +635,13 @@ fn lanes(v: &[f32; PAIR], c: usize) -> Lanes {
     std::array::from_fn(|l| v[c * LANES + l])
 }
 
-/// A gather of two cells: [`gather_pair`] or a build of it for the machine.
-type PairGather = unsafe fn(
-    &[[f32; 2]],
-    usize,
-    [[f32; 3]; 2],
-    [(f32, f32); 2],
-    [(usize, usize); 2],
-    (&Lanes, &Lanes),
-) -> ([f32; PAIR], [f32; PAIR]);
-
-/// The pair gather for this machine: [`gather_pair_avx`] where the CPU
-/// has AVX (x86-64), otherwise [`gather_pair`]. Both give the same bits.
-fn pair_gather() -> PairGather {
+/// Whether this CPU runs [`gather_pair_avx`] (x86-64 with AVX); both
+/// gathers give the same bits.
+fn has_avx() -> bool {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        return gather_pair_avx;
-    }
-    gather_pair
+    return std::arch::is_x86_feature_detected!("avx");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 /// [`gather_lanes`] for two cells at once, both inside (their blocks from
