@@ -203,11 +203,154 @@ impl Layout {
     /// [`MAX_KEYS`] keys).
     pub fn keys_of(&self, p: &Plane, unit: f32) -> Vec<u16> {
         let [xx, xy, yy] = tensor(p, unit, self.sigma);
-        xx.data()
-            .par_iter()
-            .zip(xy.data().par_iter().zip(yy.data()))
-            .map(|(&a, (&b, &c))| self.key_of_tensor(a, b, c) as u16)
-            .collect()
+        let w = p.width().max(1);
+        let mut keys = vec![0u16; p.width() * p.height()];
+        #[cfg(target_arch = "x86_64")]
+        let vector = crate::ops::sample::has_avx2().then(|| avx2::Bins::new(self));
+        keys.par_chunks_mut(w)
+            .zip(xx.data().par_chunks(w))
+            .zip(xy.data().par_chunks(w).zip(yy.data().par_chunks(w)))
+            .for_each(|((out, a), (b, c))| {
+                let mut done = 0;
+                #[cfg(target_arch = "x86_64")]
+                if let Some(bins) = &vector {
+                    // SAFETY: `Bins` exists only where the CPU has AVX2.
+                    done = unsafe { bins.row(a, b, c, out) };
+                }
+                for x in done..out.len() {
+                    out[x] = self.key_of_tensor(a[x], b[x], c[x]) as u16;
+                }
+            });
+        keys
+    }
+}
+
+/// [`Layout::key_of_tensor`] for eight pixels at once in AVX2: the same
+/// operations in the same order lane by lane, so the same keys (a test
+/// holds the two to each other).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::Layout;
+
+    /// A layout's constants, as the vector rows use them.
+    pub struct Bins {
+        angles: usize,
+        /// The squared strength thresholds.
+        strength: Vec<f32>,
+        /// Per coherence threshold `t`: `1 - t` and `1 + t`.
+        coherence: Vec<(f32, f32)>,
+        layout: Layout,
+    }
+
+    impl Bins {
+        pub fn new(l: &Layout) -> Self {
+            Bins {
+                angles: l.angles,
+                strength: l.strength.iter().map(|t| t * t).collect(),
+                coherence: l.coherence.iter().map(|t| (1.0 - t, 1.0 + t)).collect(),
+                layout: l.clone(),
+            }
+        }
+
+        /// The keys of the tensors `[[a, b], [b, c]]` of a row into `out`
+        /// eight at a time; returns how many were done (the rest, fewer
+        /// than eight, are the caller's).
+        ///
+        /// # Safety
+        /// The CPU must have AVX2.
+        #[target_feature(enable = "avx2")]
+        pub unsafe fn row(&self, a: &[f32], b: &[f32], c: &[f32], out: &mut [u16]) -> usize {
+            use std::f32::consts::{FRAC_PI_2, PI};
+            let n = out.len().min(a.len()).min(b.len()).min(c.len()) / 8 * 8;
+            let ps = _mm256_set1_ps;
+            let (zero, half) = (_mm256_setzero_ps(), ps(0.5));
+            let sign = ps(-0.0);
+            let (strengths, coherences) = (self.strength.len() + 1, self.coherence.len() + 1);
+            let mut keys = [0i32; 8];
+            for x in (0..n).step_by(8) {
+                // SAFETY: x + 8 <= n, within every row.
+                let (a, b, c) = unsafe {
+                    (
+                        _mm256_loadu_ps(a.as_ptr().add(x)),
+                        _mm256_loadu_ps(b.as_ptr().add(x)),
+                        _mm256_loadu_ps(c.as_ptr().add(x)),
+                    )
+                };
+                let d = _mm256_sub_ps(a, c);
+                let h = _mm256_mul_ps(half, d);
+                let root = _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(h, h), _mm256_mul_ps(b, b)));
+                let mean = _mm256_mul_ps(half, _mm256_add_ps(a, c));
+                let l1 = _mm256_max_ps(_mm256_add_ps(mean, root), zero);
+                let l2 = _mm256_max_ps(_mm256_sub_ps(mean, root), zero);
+                // atan2(2b, a - c), as super::atan2.
+                let (yv, xv) = (_mm256_mul_ps(ps(2.0), b), d);
+                let (ax, ay) = (_mm256_andnot_ps(sign, xv), _mm256_andnot_ps(sign, yv));
+                let (lo, hi) = (_mm256_min_ps(ax, ay), _mm256_max_ps(ax, ay));
+                let t = _mm256_div_ps(lo, hi);
+                let t2 = _mm256_mul_ps(t, t);
+                let mut p = _mm256_sub_ps(ps(0.052_653_32), _mm256_mul_ps(ps(0.011_721_2), t2));
+                p = _mm256_add_ps(ps(-0.116_432_87), _mm256_mul_ps(t2, p));
+                p = _mm256_add_ps(ps(0.193_543_46), _mm256_mul_ps(t2, p));
+                p = _mm256_add_ps(ps(-0.332_623_47), _mm256_mul_ps(t2, p));
+                p = _mm256_add_ps(ps(0.999_977_26), _mm256_mul_ps(t2, p));
+                let mut r = _mm256_mul_ps(t, p);
+                let steep = _mm256_cmp_ps::<_CMP_GT_OQ>(ay, ax);
+                r = _mm256_blendv_ps(r, _mm256_sub_ps(ps(FRAC_PI_2), r), steep);
+                let left = _mm256_cmp_ps::<_CMP_LT_OQ>(xv, zero);
+                r = _mm256_blendv_ps(r, _mm256_sub_ps(ps(PI), r), left);
+                let below = _mm256_cmp_ps::<_CMP_LT_OQ>(yv, zero);
+                r = _mm256_blendv_ps(r, _mm256_xor_ps(r, sign), below);
+                let none = _mm256_cmp_ps::<_CMP_EQ_OQ>(hi, zero);
+                r = _mm256_blendv_ps(r, zero, none);
+                // The angle's bin.
+                let mut angle = _mm256_mul_ps(half, r);
+                let neg = _mm256_cmp_ps::<_CMP_LT_OQ>(angle, zero);
+                angle = _mm256_blendv_ps(angle, _mm256_add_ps(angle, ps(PI)), neg);
+                let scaled = _mm256_mul_ps(_mm256_div_ps(angle, ps(PI)), ps(self.angles as f32));
+                let ab = _mm256_min_epi32(
+                    _mm256_max_epi32(_mm256_cvttps_epi32(scaled), _mm256_setzero_si256()),
+                    _mm256_set1_epi32(self.angles as i32 - 1),
+                );
+                // The strength's and coherence's bins: the run of
+                // thresholds met from the first.
+                let mut run = _mm256_set1_epi32(-1);
+                let mut sb = _mm256_setzero_si256();
+                for &t2 in &self.strength {
+                    let met = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GE_OQ>(l1, ps(t2)));
+                    run = _mm256_and_si256(run, met);
+                    sb = _mm256_sub_epi32(sb, run);
+                }
+                let mut run = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(l1, zero));
+                let mut cb = _mm256_setzero_si256();
+                for &(m, p) in &self.coherence {
+                    let (m, p) = (ps(m), ps(p));
+                    let lhs = _mm256_mul_ps(_mm256_mul_ps(l1, m), m);
+                    let rhs = _mm256_mul_ps(_mm256_mul_ps(l2, p), p);
+                    let met = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GE_OQ>(lhs, rhs));
+                    run = _mm256_and_si256(run, met);
+                    cb = _mm256_sub_epi32(cb, run);
+                }
+                let key = _mm256_add_epi32(
+                    _mm256_mullo_epi32(
+                        _mm256_add_epi32(
+                            _mm256_mullo_epi32(ab, _mm256_set1_epi32(strengths as i32)),
+                            sb,
+                        ),
+                        _mm256_set1_epi32(coherences as i32),
+                    ),
+                    cb,
+                );
+                // SAFETY: eight i32 into an array of eight.
+                unsafe { _mm256_storeu_si256(keys.as_mut_ptr() as *mut __m256i, key) };
+                for (o, &k) in out[x..x + 8].iter_mut().zip(&keys) {
+                    *o = k as u16;
+                }
+            }
+            debug_assert!(self.layout.keys() <= super::MAX_KEYS);
+            n
+        }
     }
 }
 
@@ -316,6 +459,64 @@ mod tests {
         // Only a pixel within rounding of a threshold may differ.
         assert!(same + 3 >= keys.len(), "{same} of {}", keys.len());
         assert!(keys.iter().collect::<std::collections::HashSet<_>>().len() > 40);
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_vector_keys_are_the_scalar_ones() {
+        if !crate::ops::sample::has_avx2() {
+            return;
+        }
+        // Tensors from structure tensors of every kind, with exact ties
+        // (a = c, b = 0, zeros, eigenvalues on a threshold) among them.
+        let l = Layout {
+            angles: 16,
+            strength: vec![0.003, 0.02],
+            coherence: vec![0.2, 0.45],
+            sigma: 1.0,
+        };
+        let mut seed = 99u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let n = 8 * 4000 + 5;
+        let mut t = [Vec::new(), Vec::new(), Vec::new()];
+        for i in 0..n {
+            // Two gradients' outer products: from isotropic to straight.
+            let (gx, gy, q) = (rnd() - 0.5, rnd() - 0.5, rnd());
+            let (hx, hy) = (rnd() - 0.5, rnd() - 0.5);
+            let s = [1e-6, 1e-3, 0.05, 0.3][i % 4] * rnd();
+            let (mut a, mut b, mut c) = (
+                (gx * gx + q * hx * hx) * s,
+                (gx * gy + q * hx * hy) * s,
+                (gy * gy + q * hy * hy) * s,
+            );
+            match i % 11 {
+                0 => (a, b, c) = (0.0, 0.0, 0.0),
+                1 => c = a,
+                2 => b = 0.0,
+                3 => b = -b,
+                4 => (a, b, c) = (0.0004, 0.0, 0.0),
+                5 => (a, c) = (c, a),
+                _ => {}
+            }
+            t[0].push(a);
+            t[1].push(b);
+            t[2].push(c);
+        }
+        let bins = avx2::Bins::new(&l);
+        let mut out = vec![0u16; n];
+        // SAFETY: the CPU has AVX2.
+        let done = unsafe { bins.row(&t[0], &t[1], &t[2], &mut out) };
+        assert_eq!(done, n / 8 * 8);
+        let mut seen = std::collections::HashSet::new();
+        for x in 0..done {
+            let want = l.key_of_tensor(t[0][x], t[1][x], t[2][x]) as u16;
+            assert_eq!(out[x], want, "{x}: {:?}", (t[0][x], t[1][x], t[2][x]));
+            seen.insert(want);
+        }
+        assert!(seen.len() > 100, "{} keys met", seen.len());
     }
 
     #[test]

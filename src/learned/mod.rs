@@ -196,9 +196,7 @@ impl Filters {
 
     /// [`Filters::apply`] with the keys given (row-major on a grid
     /// `key_width` wide, each key covering `c x c` pixels of `p`), rows in
-    /// parallel. (A second build of the row loop for AVX2, picked at run
-    /// time, gave the same bits and no speed: 3.62 s against 3.36 s for
-    /// 150 frames at 640x480 x2, so it is not kept.)
+    /// parallel; each pixel is [`dot`] of its patch and its filter.
     pub fn apply_keys(&self, p: &Plane, keys: &[u16], key_width: usize, max: f32, out: &mut Plane) {
         let (w, h) = (p.width(), p.height());
         if w == 0 || h == 0 {
@@ -226,11 +224,27 @@ impl Filters {
             pw,
             max,
         };
+        let vector = has_fma();
         out.data_mut()
             .par_chunks_mut(w)
             .enumerate()
-            .for_each(|(y, row)| rows.row(y, row));
+            .for_each(|(y, row)| {
+                if vector {
+                    rows.row_fma(y, row)
+                } else {
+                    rows.row(y, row)
+                }
+            });
     }
+}
+
+/// Whether this CPU runs [`Rows::row_fma`] (x86-64 with AVX2 and FMA).
+fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
 }
 
 /// What the rows of [`Filters::apply_keys`] read.
@@ -247,66 +261,138 @@ struct Rows<'a> {
 }
 
 impl Rows<'_> {
-    /// Row `y` into `out`.
-    fn row(&self, y: usize, out: &mut [f32]) {
-        let (f, pw) = (self.f, self.pw);
+    /// The padded rows from row `y`'s patches on, and a function from a
+    /// column to its filter.
+    #[inline(always)]
+    fn of<'s>(&'s self, y: usize) -> (&'s [f32], impl Fn(usize) -> &'s [f32] + 's) {
+        let f = self.f;
         let s = f.scale;
         let taps = f.patch * f.patch;
         let krow = &self.keys[(y / self.cell) * self.key_width..][..self.key_width];
-        let win = &self.padded[y * pw..];
         let row_phase = (y % s) * s;
-        let filter = |x: usize| {
+        let filter = move |x: usize| {
             let (kx, px) = self.columns[x];
             let i = (krow[kx as usize] as usize * s * s) + row_phase + px as usize;
             &f.weights[i * taps..(i + 1) * taps]
         };
+        (&self.padded[y * self.pw..], filter)
+    }
+
+    /// Row `y` into `out`, [`dot`] pixel by pixel.
+    fn row(&self, y: usize, out: &mut [f32]) {
+        let (win, filter) = self.of(y);
+        let k = self.f.patch;
         for (x, o) in out.iter_mut().enumerate() {
-            let taps = filter(x);
-            let v = match f.patch {
-                5 => dot::<5>(win, pw, x, taps),
-                7 => dot::<7>(win, pw, x, taps),
-                9 => dot::<9>(win, pw, x, taps),
-                11 => dot::<11>(win, pw, x, taps),
-                n => dot_any(win, pw, x, taps, n),
-            };
-            *o = v.clamp(0.0, self.max);
+            *o = dot(win, self.pw, x, filter(x), k).clamp(0.0, self.max);
         }
     }
+
+    /// [`Rows::row`] in AVX2 with fused multiply-adds: the same bits.
+    fn row_fma(&self, y: usize, out: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `row_fma` runs only where `has_fma` holds.
+        unsafe {
+            match self.f.patch {
+                3 => self.row_avx2::<3>(y, out),
+                5 => self.row_avx2::<5>(y, out),
+                7 => self.row_avx2::<7>(y, out),
+                9 => self.row_avx2::<9>(y, out),
+                11 => self.row_avx2::<11>(y, out),
+                13 => self.row_avx2::<13>(y, out),
+                _ => self.row_avx2::<15>(y, out),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        self.row(y, out)
+    }
+
+    /// [`Rows::row`] for patch side `K` (odd, at most 15): per row of the
+    /// patch, columns 0..8 in one register and 8..K in another (a single
+    /// lane when `K` is 9).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn row_avx2<const K: usize>(&self, y: usize, out: &mut [f32]) {
+        use std::arch::x86_64::*;
+        debug_assert_eq!(self.f.patch, K);
+        let (win, filter) = self.of(y);
+        let pw = self.pw;
+        // Lane i of a mask of n lanes is set for i < n.
+        let mask = |n: usize| {
+            let i = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), i)
+        };
+        let (lo_mask, hi_mask) = (mask(K.min(8)), mask(K.saturating_sub(8)));
+        let (zero, max) = (_mm_setzero_ps(), _mm_set_ss(self.max));
+        for (x, o) in out.iter_mut().enumerate() {
+            let f = filter(x);
+            assert!(f.len() == K * K && win.len() >= (K - 1) * pw + x + K);
+            let (mut lo, mut hi) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+            let mut last = _mm_setzero_ps();
+            for r in 0..K {
+                // SAFETY: row r's K samples from x and the filter's row r
+                // are in bounds (the assertion); a masked load reads only
+                // its lanes.
+                unsafe {
+                    let (src, taps) = (win.as_ptr().add(r * pw + x), f.as_ptr().add(r * K));
+                    if K >= 8 {
+                        lo = _mm256_fmadd_ps(_mm256_loadu_ps(src), _mm256_loadu_ps(taps), lo);
+                    } else {
+                        lo = _mm256_fmadd_ps(
+                            _mm256_maskload_ps(src, lo_mask),
+                            _mm256_maskload_ps(taps, lo_mask),
+                            lo,
+                        );
+                    }
+                    if K == 9 {
+                        last =
+                            _mm_fmadd_ss(_mm_load_ss(src.add(8)), _mm_load_ss(taps.add(8)), last);
+                    } else if K > 9 {
+                        hi = _mm256_fmadd_ps(
+                            _mm256_maskload_ps(src.add(8), hi_mask),
+                            _mm256_maskload_ps(taps.add(8), hi_mask),
+                            hi,
+                        );
+                    }
+                }
+            }
+            if K == 9 {
+                hi = _mm256_zextps128_ps256(last);
+            }
+            let v = _mm256_add_ps(lo, hi);
+            let s4 = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+            let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+            let s1 = _mm_add_ss(s2, _mm_shuffle_ps::<1>(s2, s2));
+            *o = _mm_cvtss_f32(_mm_min_ss(_mm_max_ss(s1, zero), max));
+        }
+    }
+}
+
+/// The filter `f` (`k x k` taps, row-major) on the patch of side `k` at
+/// column `x` of the padded rows `win` (row length `pw`): per column of the
+/// patch, a sum of fused multiply-adds down its rows in order; columns 0..8
+/// and 8..16 (those past `k` zero) added lane by lane into eight, which are
+/// summed as a tree, `((0 + 4) + (2 + 6)) + ((1 + 5) + (3 + 7))`. This
+/// order is what eight-lane vectors do fastest ([`Rows::row_fma`]); off
+/// x86-64 the fused multiply-add is the CPU's own.
+fn dot(win: &[f32], pw: usize, x: usize, f: &[f32], k: usize) -> f32 {
+    let mut acc = [0f32; 16];
+    for (r, fr) in f.chunks_exact(k).enumerate() {
+        let src = &win[r * pw + x..][..k];
+        for ((a, &v), &c) in acc.iter_mut().zip(src).zip(fr) {
+            *a = v.mul_add(c, *a);
+        }
+    }
+    let v: [f32; 8] = std::array::from_fn(|i| acc[i] + acc[i + 8]);
+    ((v[0] + v[4]) + (v[2] + v[6])) + ((v[1] + v[5]) + (v[3] + v[7]))
 }
 
 /// How many pixels of a plane `w` wide one key of a grid `key_width`
 /// wide covers along each axis.
 pub(crate) fn cell(w: usize, key_width: usize) -> usize {
     (w / key_width.max(1)).max(1)
-}
-
-/// The patch of side `K` at column `x` of the padded rows `win` (row
-/// length `pw`) against the filter `f`, row by row into `K` partial sums
-/// added in order at the end, as [`dot_any`] does. (Measured slower, at
-/// 640x480 x2 with 9 x 9 taps: four pixels at a time, 4.24 s against 3.99
-/// for 150 frames, and two sets of partial sums, 5.91 s.)
-#[inline(always)]
-fn dot<const K: usize>(win: &[f32], pw: usize, x: usize, f: &[f32]) -> f32 {
-    let mut acc = [0f32; K];
-    for (r, fr) in f.chunks_exact(K).enumerate() {
-        let src = &win[r * pw + x..][..K];
-        for ((a, &v), &c) in acc.iter_mut().zip(src).zip(fr) {
-            *a += v * c;
-        }
-    }
-    acc.iter().sum()
-}
-
-/// One pixel of any patch side, in [`dot`]'s order.
-fn dot_any(win: &[f32], pw: usize, x: usize, f: &[f32], k: usize) -> f32 {
-    let mut acc = [0f32; MAX_PATCH];
-    for (r, fr) in f.chunks_exact(k).enumerate() {
-        let src = &win[r * pw + x..][..k];
-        for ((a, &v), &c) in acc.iter_mut().zip(src).zip(fr) {
-            *a += v * c;
-        }
-    }
-    acc[..k].iter().sum()
 }
 
 /// `p` with a border of `r` repeated edge samples, row-major.
@@ -523,6 +609,70 @@ mod tests {
             }
         }
         assert_eq!(set.filter(0, 3)[4], 4.0);
+    }
+
+    #[test]
+    fn the_vector_rows_are_the_portable_ones() {
+        // Random taps, keys and pictures (values well beyond the clamp, so
+        // both ends are met), every patch side: the AVX2 rows give the
+        // portable rows' bits.
+        if !has_fma() {
+            return;
+        }
+        let mut seed = 0x1234_5678u32;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (seed >> 8) as f32 / (1u32 << 24) as f32
+        };
+        let l = layout();
+        for patch in [3, 5, 7, 9, 11, 13, 15] {
+            for s in [2, 3] {
+                let n = l.keys() * s * s * patch * patch;
+                let t = (patch * patch) as f32;
+                let weights: Vec<f32> = (0..n).map(|_| (rnd() * 4.0 - 1.0) / t).collect();
+                let set = Filters::new(
+                    s,
+                    Blur::Bicubic,
+                    Stage::Interp,
+                    Method::Bicubic,
+                    l.clone(),
+                    patch,
+                    weights,
+                )
+                .unwrap();
+                let (w, h) = (7 * s + 3, 5 * s);
+                let p = Plane::from_fn(w, h, |_, _| rnd() * 400.0 - 50.0);
+                let (kw, kh) = (w / s + 1, h / s);
+                let keys: Vec<u16> = (0..kw * kh)
+                    .map(|_| (rnd() * l.keys() as f32) as u16)
+                    .collect();
+                let r = patch / 2;
+                let padded = pad(&p, r);
+                let columns: Vec<(u32, u32)> =
+                    (0..w).map(|x| ((x / s) as u32, (x % s) as u32)).collect();
+                let rows = Rows {
+                    f: &set,
+                    columns: &columns,
+                    keys: &keys,
+                    key_width: kw,
+                    cell: s,
+                    padded: &padded,
+                    pw: w + 2 * r,
+                    max: 255.0,
+                };
+                let (mut a, mut b) = (vec![0f32; w], vec![0f32; w]);
+                let mut inside = 0;
+                for y in 0..h {
+                    rows.row(y, &mut a);
+                    rows.row_fma(y, &mut b);
+                    for (x, (a, b)) in a.iter().zip(&b).enumerate() {
+                        assert_eq!(a.to_bits(), b.to_bits(), "{patch} x{s} at ({x}, {y})");
+                        inside += (*a > 0.0 && *a < 255.0) as usize;
+                    }
+                }
+                assert!(inside > w * h / 4, "{inside} of {} unclamped", w * h);
+            }
+        }
     }
 
     #[test]
