@@ -231,6 +231,10 @@ impl Filters {
             .for_each(|(y, row)| {
                 if vector {
                     rows.row_fma(y, row)
+                } else if cfg!(target_arch = "x86_64") {
+                    // No fused multiply-add in hardware: `f32::mul_add`
+                    // would call the C library's, many times slower.
+                    rows.row_by(y, row, mul_add_f64)
                 } else {
                     rows.row(y, row)
                 }
@@ -280,10 +284,17 @@ impl Rows<'_> {
 
     /// Row `y` into `out`, [`dot`] pixel by pixel.
     fn row(&self, y: usize, out: &mut [f32]) {
+        self.row_by(y, out, f32::mul_add)
+    }
+
+    /// [`Rows::row`] with the multiply-add `fma` (`fma(a, b, c)` is `a b +
+    /// c`).
+    #[inline(always)]
+    fn row_by(&self, y: usize, out: &mut [f32], fma: impl Fn(f32, f32, f32) -> f32 + Copy) {
         let (win, filter) = self.of(y);
         let k = self.f.patch;
         for (x, o) in out.iter_mut().enumerate() {
-            *o = dot(win, self.pw, x, filter(x), k).clamp(0.0, self.max);
+            *o = dot(win, self.pw, x, filter(x), k, fma).clamp(0.0, self.max);
         }
     }
 
@@ -372,21 +383,41 @@ impl Rows<'_> {
 
 /// The filter `f` (`k x k` taps, row-major) on the patch of side `k` at
 /// column `x` of the padded rows `win` (row length `pw`): per column of the
-/// patch, a sum of fused multiply-adds down its rows in order; columns 0..8
-/// and 8..16 (those past `k` zero) added lane by lane into eight, which are
-/// summed as a tree, `((0 + 4) + (2 + 6)) + ((1 + 5) + (3 + 7))`. This
-/// order is what eight-lane vectors do fastest ([`Rows::row_fma`]); off
-/// x86-64 the fused multiply-add is the CPU's own.
-fn dot(win: &[f32], pw: usize, x: usize, f: &[f32], k: usize) -> f32 {
+/// patch, a sum of multiply-adds `fma(a, b, c) = a b + c` down its rows in
+/// order; columns 0..8 and 8..16 (those past `k` zero) added lane by lane
+/// into eight, which are summed as a tree, `((0 + 4) + (2 + 6)) + ((1 +
+/// 5) + (3 + 7))`. This order is what eight-lane vectors do fastest.
+///
+/// The multiply-add is fused (`f32::mul_add`, rounded once): in AVX2
+/// ([`Rows::row_fma`], the same bits) or the CPU's own off x86-64. An
+/// x86-64 CPU without FMA (from before 2013, or a low-power one) uses
+/// [`mul_add_f64`] instead: the same but for rare double roundings.
+#[inline(always)]
+fn dot(
+    win: &[f32],
+    pw: usize,
+    x: usize,
+    f: &[f32],
+    k: usize,
+    fma: impl Fn(f32, f32, f32) -> f32,
+) -> f32 {
     let mut acc = [0f32; 16];
     for (r, fr) in f.chunks_exact(k).enumerate() {
         let src = &win[r * pw + x..][..k];
         for ((a, &v), &c) in acc.iter_mut().zip(src).zip(fr) {
-            *a = v.mul_add(c, *a);
+            *a = fma(v, c, *a);
         }
     }
     let v: [f32; 8] = std::array::from_fn(|i| acc[i] + acc[i + 8]);
     ((v[0] + v[4]) + (v[2] + v[6])) + ((v[1] + v[5]) + (v[3] + v[7]))
+}
+
+/// `a b + c` in `f64`, rounded to `f32`: the product is exact, so this is
+/// the fused multiply-add but where the sum's rounding to `f64` and then
+/// to `f32` differs from one rounding (about one case in 2^28).
+#[inline(always)]
+fn mul_add_f64(a: f32, b: f32, c: f32) -> f32 {
+    (a as f64 * b as f64 + c as f64) as f32
 }
 
 /// How many pixels of a plane `w` wide one key of a grid `key_width`
@@ -616,9 +647,10 @@ mod tests {
         // Random taps, keys and pictures (values well beyond the clamp, so
         // both ends are met), every patch side: the AVX2 rows give the
         // portable rows' bits.
-        if !has_fma() {
-            return;
-        }
+        // The f64 multiply-add of CPUs without FMA: within rounding of
+        // the fused one, and nearly always equal.
+        let vector = has_fma();
+        let (mut same, mut all) = (0, 0);
         let mut seed = 0x1234_5678u32;
         let mut rnd = || {
             seed = seed.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
@@ -660,19 +692,29 @@ mod tests {
                     pw: w + 2 * r,
                     max: 255.0,
                 };
-                let (mut a, mut b) = (vec![0f32; w], vec![0f32; w]);
+                let (mut a, mut b, mut e) = (vec![0f32; w], vec![0f32; w], vec![0f32; w]);
                 let mut inside = 0;
                 for y in 0..h {
                     rows.row(y, &mut a);
-                    rows.row_fma(y, &mut b);
-                    for (x, (a, b)) in a.iter().zip(&b).enumerate() {
-                        assert_eq!(a.to_bits(), b.to_bits(), "{patch} x{s} at ({x}, {y})");
-                        inside += (*a > 0.0 && *a < 255.0) as usize;
+                    rows.row_by(y, &mut e, mul_add_f64);
+                    if vector {
+                        rows.row_fma(y, &mut b);
                     }
+                    for x in 0..w {
+                        let at = format!("{patch} x{s} at ({x}, {y})");
+                        if vector {
+                            assert_eq!(a[x].to_bits(), b[x].to_bits(), "{at}");
+                        }
+                        assert!((a[x] - e[x]).abs() <= 1e-5 * a[x].abs().max(1.0), "{at}");
+                        same += (a[x] == e[x]) as usize;
+                        inside += (a[x] > 0.0 && a[x] < 255.0) as usize;
+                    }
+                    all += w;
                 }
                 assert!(inside > w * h / 4, "{inside} of {} unclamped", w * h);
             }
         }
+        assert!(same * 1000 >= all * 999, "{same} of {all} the same");
     }
 
     #[test]
