@@ -214,7 +214,7 @@ impl Layout {
                 let mut done = 0;
                 #[cfg(target_arch = "x86_64")]
                 if let Some(bins) = &vector {
-                    // SAFETY: `Bins` exists only where the CPU has AVX2.
+                    // SAFETY: `vector` is set only where the CPU has AVX2.
                     done = unsafe { bins.row(a, b, c, out) };
                 }
                 for x in done..out.len() {
@@ -241,7 +241,6 @@ mod avx2 {
         strength: Vec<f32>,
         /// Per coherence threshold `t`: `1 - t` and `1 + t`.
         coherence: Vec<(f32, f32)>,
-        layout: Layout,
     }
 
     impl Bins {
@@ -250,7 +249,6 @@ mod avx2 {
                 angles: l.angles,
                 strength: l.strength.iter().map(|t| t * t).collect(),
                 coherence: l.coherence.iter().map(|t| (1.0 - t, 1.0 + t)).collect(),
-                layout: l.clone(),
             }
         }
 
@@ -348,7 +346,6 @@ mod avx2 {
                     *o = k as u16;
                 }
             }
-            debug_assert!(self.layout.keys() <= super::MAX_KEYS);
             n
         }
     }

@@ -413,8 +413,8 @@ fn dot(
 }
 
 /// `a b + c` in `f64`, rounded to `f32`: the product is exact, so this is
-/// the fused multiply-add but where the sum's rounding to `f64` and then
-/// to `f32` differs from one rounding (about one case in 2^28).
+/// the fused multiply-add except in the rare cases where rounding the sum
+/// to `f64` and then to `f32` differs from rounding it once.
 #[inline(always)]
 fn mul_add_f64(a: f32, b: f32, c: f32) -> f32 {
     (a as f64 * b as f64 + c as f64) as f32
@@ -646,9 +646,8 @@ mod tests {
     fn the_vector_rows_are_the_portable_ones() {
         // Random taps, keys and pictures (values well beyond the clamp, so
         // both ends are met), every patch side: the AVX2 rows give the
-        // portable rows' bits.
-        // The f64 multiply-add of CPUs without FMA: within rounding of
-        // the fused one, and nearly always equal.
+        // portable rows' bits, and the f64 multiply-add of CPUs without
+        // FMA is within rounding of them and nearly always equal.
         let vector = has_fma();
         let (mut same, mut all) = (0, 0);
         let mut seed = 0x1234_5678u32;
