@@ -125,7 +125,7 @@ unsafe fn exponents_avx2(
     (a, b, kp): (&Plane, &Plane, f32),
     row: &mut [f32],
 ) -> usize {
-    use crate::ops::sample::avx2::Cells;
+    use crate::ops::sample::avx2::{Cells, load};
     use std::arch::x86_64::*;
     let (w, h) = (fwd.width(), fwd.height());
     let n = w / 8 * 8;
@@ -140,14 +140,8 @@ unsafe fn exponents_avx2(
     let sign = _mm256_set1_ps(-0.0);
     let yf = _mm256_set1_ps(y as f32);
     for x in (0..n).step_by(8) {
-        // SAFETY: x + 8 <= n <= w, the rows' length.
-        let (u, v, av) = unsafe {
-            (
-                _mm256_loadu_ps(ur[x..].as_ptr()),
-                _mm256_loadu_ps(vr[x..].as_ptr()),
-                _mm256_loadu_ps(ar[x..].as_ptr()),
-            )
-        };
+        // SAFETY: the caller's CPU has AVX2.
+        let (u, v, av) = unsafe { (load(ur, x), load(vr, x), load(ar, x)) };
         let tx = _mm256_add_ps(_mm256_add_ps(_mm256_set1_ps(x as f32), lanes), u);
         let ty = _mm256_add_ps(yf, v);
         let outside = _mm256_or_ps(

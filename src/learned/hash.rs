@@ -233,6 +233,7 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     use super::Layout;
+    use crate::ops::sample::avx2::load;
 
     /// A layout's constants, as the vector rows use them.
     pub struct Bins {
@@ -268,14 +269,8 @@ mod avx2 {
             let (strengths, coherences) = (self.strength.len() + 1, self.coherence.len() + 1);
             let mut keys = [0i32; 8];
             for x in (0..n).step_by(8) {
-                // SAFETY: x + 8 <= n, within every row.
-                let (a, b, c) = unsafe {
-                    (
-                        _mm256_loadu_ps(a.as_ptr().add(x)),
-                        _mm256_loadu_ps(b.as_ptr().add(x)),
-                        _mm256_loadu_ps(c.as_ptr().add(x)),
-                    )
-                };
+                // SAFETY: the caller's CPU has AVX2.
+                let (a, b, c) = unsafe { (load(a, x), load(b, x), load(c, x)) };
                 let d = _mm256_sub_ps(a, c);
                 let h = _mm256_mul_ps(half, d);
                 let root = _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(h, h), _mm256_mul_ps(b, b)));

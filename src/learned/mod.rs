@@ -37,6 +37,7 @@ use crate::error::{Error, Result};
 use crate::frame::{Frame, Plane};
 use crate::interp::{self, Grid, Method};
 use crate::observe::Blur;
+use crate::ops::sample::has_fma;
 use crate::presets::Preset;
 use crate::strategy::{Reconstruct, StageTimes};
 use crate::window::Triple;
@@ -240,15 +241,6 @@ impl Filters {
                 }
             });
     }
-}
-
-/// Whether this CPU runs [`Rows::row_fma`] (x86-64 with AVX2 and FMA).
-fn has_fma() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    return std::arch::is_x86_feature_detected!("avx2")
-        && std::arch::is_x86_feature_detected!("fma");
-    #[cfg(not(target_arch = "x86_64"))]
-    false
 }
 
 /// What the rows of [`Filters::apply_keys`] read.

@@ -131,7 +131,7 @@ unsafe fn residuals_avx2(
     j: usize,
     row: &mut [f32],
 ) -> usize {
-    use crate::ops::sample::avx2::Cells;
+    use crate::ops::sample::avx2::{Cells, load};
     use std::arch::x86_64::*;
     let n = row.len() / 8 * 8;
     let (yr, ur, vr) = (y.row(j), to_cur.u.row(j), to_cur.v.row(j));
@@ -145,14 +145,8 @@ unsafe fn residuals_avx2(
     let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
     let jf = _mm256_set1_ps(j as f32);
     for i in (0..n).step_by(8) {
-        // SAFETY: i + 8 <= n <= the rows' length.
-        let (yv, u, v) = unsafe {
-            (
-                _mm256_loadu_ps(yr[i..].as_ptr()),
-                _mm256_loadu_ps(ur[i..].as_ptr()),
-                _mm256_loadu_ps(vr[i..].as_ptr()),
-            )
-        };
+        // SAFETY: the caller's CPU has AVX2.
+        let (yv, u, v) = unsafe { (load(yr, i), load(ur, i), load(vr, i)) };
         let x = hr(_mm256_add_ps(
             _mm256_add_ps(_mm256_set1_ps(i as f32), lanes),
             u,

@@ -21,7 +21,7 @@
 /// Every element of `v` replaced by its exponential (see the module docs).
 pub fn exp_in_place(v: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if crate::ops::sample::has_fma() {
         // SAFETY: the CPU has AVX2 and FMA.
         unsafe { exp_avx2(v) };
         return;

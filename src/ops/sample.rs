@@ -73,6 +73,16 @@ pub fn has_avx2() -> bool {
     false
 }
 
+/// Whether this CPU has AVX2 and FMA (x86-64), for the kernels whose
+/// vector path uses fused multiply-adds.
+pub fn has_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// [`BilinearCell`] and its samples for eight points at once, in AVX2:
 /// the same arithmetic lane by lane, so the same bits (the callers' tests
 /// hold their vector rows to their portable ones).
@@ -81,6 +91,22 @@ pub mod avx2 {
     use std::arch::x86_64::*;
 
     use crate::frame::Plane;
+
+    /// The eight samples of `row` from `at` on (which must be in the row).
+    ///
+    /// # Safety
+    /// The CPU must have AVX.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    pub unsafe fn load(row: &[f32], at: usize) -> __m256 {
+        assert!(
+            at + 8 <= row.len(),
+            "eight samples from {at} of {}",
+            row.len()
+        );
+        // SAFETY: the eight are in the row (the assertion).
+        unsafe { _mm256_loadu_ps(row.as_ptr().add(at)) }
+    }
 
     /// Eight bilinear cells of a `w` x `h` plane (`w * h < 2^31`).
     pub struct Cells {
