@@ -83,12 +83,12 @@ fn operators(c: &mut Criterion) {
     g.bench_function("observe_degrade", |b| b.iter(|| obs.degrade(black_box(&x))));
     // The solver's forward for a neighbour: warp and degrade, stored
     // separately and fused (rows of the warp fed to the degrade).
-    let (mut mid, mut out) = (Plane::new(LR.0, HR.1), Plane::new(LR.0, LR.1));
+    let mut out = Plane::new(LR.0, LR.1);
     g.bench_function("warp_then_degrade", |b| {
-        b.iter(|| obs.degrade_into(&warp.apply(black_box(&x)), &mut mid, &mut out))
+        b.iter(|| obs.degrade_into(&warp.apply(black_box(&x)), &mut out))
     });
     g.bench_function("degrade_warped", |b| {
-        b.iter(|| obs.degrade_warped_into(&warp, black_box(&x), &mut mid, &mut out))
+        b.iter(|| obs.degrade_warped_into(&warp, black_box(&x), &mut out))
     });
     g.bench_function("observe_adjoint", |b| {
         b.iter(|| obs.adjoint(black_box(&lr)))

@@ -188,6 +188,69 @@ pub fn quantize(v: f32, max: f32) -> u16 {
     unsafe { (v + 0.5).to_int_unchecked::<i32>() as u16 }
 }
 
+/// [`quantize`] of every sample of `src` into the 8-bit codes `out` (of
+/// the same length; `max` at most 255), in AVX2 where the CPU has it (the
+/// same codes: `quantize_u8_is_quantize`).
+pub fn quantize_u8(src: &[f32], max: f32, out: &mut [u8]) {
+    assert_eq!(src.len(), out.len(), "as many codes as samples");
+    assert!(max <= 255.0, "8-bit codes");
+    #[cfg(target_arch = "x86_64")]
+    let done = if crate::ops::sample::has_avx2() {
+        // SAFETY: the CPU has AVX2.
+        unsafe { avx2::quantize_u8(src, max, out) }
+    } else {
+        0
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
+    for (o, &v) in out[done..].iter_mut().zip(&src[done..]) {
+        *o = quantize(v, max) as u8;
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use crate::ops::sample::avx2::load;
+
+    /// [`super::quantize_u8`] of the first samples, 32 at a time: the
+    /// same comparisons in the same order; returns how many were done.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn quantize_u8(src: &[f32], max: f32, out: &mut [u8]) -> usize {
+        let n = src.len().min(out.len()) / 32 * 32;
+        let max = if max > 0.0 { max } else { 0.0 };
+        let (zero, top, half) = (
+            _mm256_setzero_ps(),
+            _mm256_set1_ps(max),
+            _mm256_set1_ps(0.5),
+        );
+        // maxps(v, 0) is v when v > 0 and 0 otherwise (NaN too), minps(v,
+        // max) is v when v < max and max otherwise: `quantize`'s tests.
+        let code = |at: usize| {
+            // SAFETY: AVX2 is enabled here.
+            let v = unsafe { load(src, at) };
+            let v = _mm256_min_ps(_mm256_max_ps(v, zero), top);
+            _mm256_cvttps_epi32(_mm256_add_ps(v, half))
+        };
+        // After the two packs the 4-byte groups are a0 b0 c0 d0 a1 b1 c1 d1
+        // (x0 = codes 0..4 of vector x, x1 = codes 4..8).
+        let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+        for (c, o) in out[..n].chunks_exact_mut(32).enumerate() {
+            let at = 32 * c;
+            let ab = _mm256_packus_epi32(code(at), code(at + 8));
+            let cd = _mm256_packus_epi32(code(at + 16), code(at + 24));
+            let bytes = _mm256_permutevar8x32_epi32(_mm256_packus_epi16(ab, cd), order);
+            // SAFETY: `o` holds 32 bytes.
+            unsafe { _mm256_storeu_si256(o.as_mut_ptr().cast(), bytes) };
+        }
+        n
+    }
+}
+
 /// A 2-D array of samples, row-major with no padding.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plane<T = f32> {
@@ -461,6 +524,35 @@ mod tests {
         assert_eq!(quantize(1022.6, 1023.0), 1023);
         assert_eq!(quantize(f32::INFINITY, f32::NAN), 0);
         assert_eq!(quantize(1e30, 1e30), 65535);
+    }
+
+    #[test]
+    fn quantize_u8_is_quantize() {
+        // Every code's rounding edge, both signs of zero, NaN, infinities,
+        // past the top, and lengths that leave a tail for the scalar code.
+        let mut src: Vec<f32> = vec![
+            -0.0,
+            0.0,
+            f32::NAN,
+            f32::INFINITY,
+            -f32::INFINITY,
+            1e9,
+            -1e9,
+        ];
+        for c in 0..=256 {
+            for d in [-0.5f32, -1e-4, 0.0, 1e-4, 0.4999, 0.5] {
+                src.push(c as f32 + d);
+            }
+        }
+        for max in [255.0, 100.0, 0.0] {
+            for len in [src.len(), 95, 31, 0] {
+                let mut out = vec![7u8; len];
+                quantize_u8(&src[..len], max, &mut out);
+                for (i, (&o, &v)) in out.iter().zip(&src).enumerate() {
+                    assert_eq!(o, quantize(v, max) as u8, "{v} at {i} under {max}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -258,17 +258,16 @@ impl Observation {
         apply(r, &self.tx_t, &self.ty_t)
     }
 
-    /// [`degrade`](Self::degrade) into `out` (LR size), with `mid` (LR
-    /// width x HR height) as scratch.
-    pub fn degrade_into(&self, x: &Plane, mid: &mut Plane, out: &mut Plane) {
-        apply_into(x, &self.tx, &self.ty, mid, out);
+    /// [`degrade`](Self::degrade) into `out` (LR size).
+    pub fn degrade_into(&self, x: &Plane, out: &mut Plane) {
+        apply_into(x, &self.tx, &self.ty, out);
     }
 
     /// `D B W x` (the frame `warp` reads from `x`, degraded) into `out`:
     /// the same as [`degrade_into`](Self::degrade_into) of `warp.apply(x)`,
     /// with each warped row made where the horizontal pass reads it rather
     /// than stored as a whole plane first.
-    pub fn degrade_warped_into(&self, warp: &WarpOp, x: &Plane, mid: &mut Plane, out: &mut Plane) {
+    pub fn degrade_warped_into(&self, warp: &WarpOp, x: &Plane, out: &mut Plane) {
         let (width, height) = warp.target_size();
         debug_assert_eq!((width, height), self.hr);
         let row = |y: usize, buf: &mut [f32]| warp.apply_row(x, y, buf);
@@ -277,13 +276,12 @@ impl Observation {
             height,
             row: &row,
         };
-        apply_rows_into(rows, &self.tx, &self.ty, mid, out);
+        apply_rows_into(rows, &self.tx, &self.ty, out);
     }
 
-    /// [`adjoint`](Self::adjoint) into `out` (HR size), with `mid` (HR
-    /// width x LR height) as scratch.
-    pub fn adjoint_into(&self, r: &Plane, mid: &mut Plane, out: &mut Plane) {
-        apply_into(r, &self.tx_t, &self.ty_t, mid, out);
+    /// [`adjoint`](Self::adjoint) into `out` (HR size).
+    pub fn adjoint_into(&self, r: &Plane, out: &mut Plane) {
+        apply_into(r, &self.tx_t, &self.ty_t, out);
     }
 }
 
@@ -336,8 +334,8 @@ mod tests {
                 let obs = Observation::new(w, h, s, blur);
                 let want = obs.degrade(&warp.apply(&x));
                 let (lw, lh) = obs.lr_size();
-                let (mut mid, mut got) = (Plane::new(lw, h), Plane::new(lw, lh));
-                obs.degrade_warped_into(&warp, &x, &mut mid, &mut got);
+                let mut got = Plane::new(lw, lh);
+                obs.degrade_warped_into(&warp, &x, &mut got);
                 let bits = |p: &Plane| p.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&got), bits(&want), "{blur} x{s}");
             }

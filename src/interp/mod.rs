@@ -8,8 +8,9 @@
 //! sum to one. NEDI is aligned with the same grids.
 //!
 //! - [`kernel`]: the kernels (nearest, bilinear, Keys bicubic, Lanczos-3);
-//! - [`separable`]: the fast path (weight tables, vertical then horizontal
-//!   pass per output row, rows in parallel on the current rayon pool);
+//! - [`separable`]: the fast path (weight tables applied by
+//!   [`crate::ops::resample`]: horizontal then vertical pass, bands of
+//!   rows in parallel on the current rayon pool);
 //! - [`nedi`]: new edge-directed interpolation (Li and Orchard 2001) for
 //!   the power-of-two scales, covariance-weighted with a bicubic fallback;
 //! - `reference` (feature `unstable`): a naive per-pixel implementation the fast one is tested

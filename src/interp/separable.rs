@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use super::{Grid, Method};
 use crate::frame::Plane;
-use crate::ops::resample::{Phase, WeightTable, apply_phased};
+use crate::ops::resample::{Phase, Phases, WeightTable, apply_phased};
 
 /// The weights for upscaling `n_in` samples to `n_out` by the factor
 /// `scale` with `method`, output centres placed by `grid`.
@@ -28,7 +28,7 @@ pub fn table(n_in: usize, n_out: usize, scale: f64, method: Method, grid: Grid) 
 /// output of phase `p` has the same weights, so each phase is a short
 /// convolution over contiguous input that the compiler vectorises.
 /// `None` when the factor is not an integer.
-fn phases(tx: &WeightTable, scale: f64, method: Method, grid: Grid) -> Option<(usize, Vec<Phase>)> {
+fn phases(tx: &WeightTable, scale: f64, method: Method, grid: Grid) -> Option<Phases> {
     let s = scale as usize;
     if s as f64 != scale || s == 0 {
         return None;
@@ -87,7 +87,7 @@ pub fn resize_clamped(
 struct Tables {
     tx: WeightTable,
     ty: WeightTable,
-    phases: Option<(usize, Vec<Phase>)>,
+    phases: Option<Phases>,
 }
 
 /// (input and output sizes, scale bits, method, grid).

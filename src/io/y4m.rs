@@ -520,8 +520,8 @@ pub fn pack_plane(plane: &Plane, format: PixelFormat, out: &mut Vec<u8>) {
     let start = out.len();
     let data = plane.data();
     if format.bytes_per_sample() == 1 {
-        // Extended from the samples (vectorised, and nothing is zeroed first).
-        out.extend(data.iter().map(|&v| quantize(v, max) as u8));
+        out.resize(start + data.len(), 0);
+        crate::frame::quantize_u8(data, max, &mut out[start..]);
     } else {
         out.resize(start + 2 * data.len(), 0);
         for (o, &v) in out[start..].chunks_exact_mut(2).zip(data) {

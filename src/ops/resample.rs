@@ -6,6 +6,10 @@
 //!   ([`crate::interp`]) and the observation model ([`crate::observe`])
 //!   build their tables from the kernels in [`super::kernel`] and apply
 //!   them here; [`WeightTable::transpose`] gives the exact adjoint.
+//!   Each band of output rows makes the horizontal rows it reads in a
+//!   per-thread buffer and sums them vertically (no intermediate plane);
+//!   the sums run eight at a time in AVX2 where the CPU has it, with the
+//!   portable code's bits.
 //! - [`resize_bilinear`]: resampling to any size by bilinear point
 //!   sampling in `f32` ([`super::sample::sample_bilinear`]), for pyramid
 //!   levels, flow fields and confidence maps.
@@ -154,6 +158,10 @@ impl WeightTable {
     }
 }
 
+/// The phases of an integer-factor horizontal upscale: the factor and
+/// one [`Phase`] per output phase.
+pub type Phases = (usize, Vec<Phase>);
+
 /// One phase of an integer-factor horizontal upscale: output `s*i + p`
 /// reads input samples `i + offset ..= i + offset + taps - 1` with
 /// `weight` (the table's weights of that phase).
@@ -163,7 +171,7 @@ pub struct Phase {
 }
 
 /// Applies separable tables: `out = Ty * src * Tx^T` (rows through `tx`,
-/// columns through `ty`), any sizes, in parallel over rows.
+/// columns through `ty`), any sizes, in parallel over bands of rows.
 pub fn apply(src: &Plane, tx: &WeightTable, ty: &WeightTable) -> Plane {
     apply_phased(src, tx, ty, None, None)
 }
@@ -179,26 +187,18 @@ pub fn apply_phased(
     src: &Plane,
     tx: &WeightTable,
     ty: &WeightTable,
-    phases: Option<&(usize, Vec<Phase>)>,
+    phases: Option<&Phases>,
     clamp: Option<f32>,
 ) -> Plane {
     let mut out = Plane::new(tx.len(), ty.len());
-    let mut mid = Plane::new(tx.len(), src.height());
-    apply_phased_into(Rows::Plane(src), tx, ty, phases, clamp, &mut mid, &mut out);
+    apply_phased_into(Rows::Plane(src), tx, ty, phases, clamp, VECTOR, &mut out);
     out
 }
 
-/// [`apply`] into `out` (`tx.len()` x `ty.len()`), with `mid`
-/// (`tx.len()` x the source height) for the horizontal pass: the same
-/// result, without allocating (the solver's steady state).
-pub fn apply_into(
-    src: &Plane,
-    tx: &WeightTable,
-    ty: &WeightTable,
-    mid: &mut Plane,
-    out: &mut Plane,
-) {
-    apply_phased_into(Rows::Plane(src), tx, ty, None, None, mid, out);
+/// [`apply`] into `out` (`tx.len()` x `ty.len()`): the same result,
+/// without allocating (the solver's steady state).
+pub fn apply_into(src: &Plane, tx: &WeightTable, ty: &WeightTable, out: &mut Plane) {
+    apply_phased_into(Rows::Plane(src), tx, ty, None, None, VECTOR, out);
 }
 
 /// Where the horizontal pass reads its input rows.
@@ -225,10 +225,11 @@ impl Rows<'_> {
     }
 
     /// Row `y`, made in `buf` if it has to be.
-    fn row<'b>(&'b self, y: usize, buf: &'b mut [f32]) -> &'b [f32] {
+    fn row<'b>(&'b self, y: usize, buf: &'b mut Vec<f32>) -> &'b [f32] {
         match *self {
             Rows::Plane(p) => p.row(y),
-            Rows::Made { row, .. } => {
+            Rows::Made { width, row, .. } => {
+                buf.resize(width, 0.0);
                 row(y, buf);
                 buf
             }
@@ -238,136 +239,194 @@ impl Rows<'_> {
 
 /// [`apply_into`] on rows from `src` ([`Rows::Made`] lets a row-wise
 /// operator feed the horizontal pass directly).
-pub fn apply_rows_into(
-    src: Rows,
-    tx: &WeightTable,
-    ty: &WeightTable,
-    mid: &mut Plane,
-    out: &mut Plane,
-) {
-    apply_phased_into(src, tx, ty, None, None, mid, out);
+pub fn apply_rows_into(src: Rows, tx: &WeightTable, ty: &WeightTable, out: &mut Plane) {
+    apply_phased_into(src, tx, ty, None, None, VECTOR, out);
 }
 
+/// Whether the public entry points use the vector sums (where the CPU has
+/// them); the tests compare both.
+const VECTOR: bool = true;
+
+/// A worker's buffers for one band: its horizontal rows and the
+/// horizontal pass's line buffers. Kept per thread, so a video's steady
+/// state allocates nothing; every element a band reads it has written.
+#[derive(Default)]
+struct Scratch {
+    /// The band's horizontal rows (input rows `lo..=hi`, output width).
+    mid: Vec<f32>,
+    /// Which of those rows the band's outputs read.
+    read: Vec<bool>,
+    /// A made input row.
+    line: Vec<f32>,
+    /// The edge-padded or phase-split input row.
+    split: Vec<f32>,
+    /// One phase's outputs.
+    acc: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+}
+
+/// Output rows per band: about eight bands per thread, so the rows a band
+/// shares with the next (made twice) stay few, and at least eight rows.
+fn band_rows(out_h: usize) -> usize {
+    out_h.div_ceil(8 * rayon::current_num_threads()).max(8)
+}
+
+/// Each band of output rows makes the horizontal rows it reads (input
+/// rows, each through `tx`), then its vertical sums from them: no
+/// intermediate plane, and the result does not depend on the band size
+/// (each sample is the same sums in the same order). With `vector` the
+/// sums run in AVX2 where the CPU has it (the same bits).
 fn apply_phased_into(
     src: Rows,
     tx: &WeightTable,
     ty: &WeightTable,
-    phases: Option<&(usize, Vec<Phase>)>,
+    phases: Option<&Phases>,
     clamp: Option<f32>,
-    mid: &mut Plane,
+    vector: bool,
     out: &mut Plane,
 ) {
+    let vector = vector && super::sample::has_avx2();
     let (in_w, in_h) = src.size();
     let (out_w, out_h) = (tx.len(), ty.len());
     assert_eq!((out.width(), out.height()), (out_w, out_h), "output size");
-    assert_eq!(
-        (mid.width(), mid.height()),
-        (out_w, in_h),
-        "intermediate size"
-    );
     if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
         out.data_mut().fill(0.0);
         return;
     }
-
-    let band = (in_h / 32).clamp(1, 16);
-    // The buffer a made row is written into (empty for a plane's rows).
-    let line_buf = || match src {
-        Rows::Plane(_) => Vec::new(),
-        Rows::Made { .. } => vec![0f32; in_w],
-    };
-    // Input rows no output reads (decimation reads one row in s) are not
-    // made: nothing depends on their intermediate rows.
-    let made = matches!(src, Rows::Made { .. });
-    let mut read = vec![!made; in_h];
-    if made {
-        ty.index.iter().for_each(|&i| read[i as usize] = true);
-    }
-    let read = &read;
-    match phases {
-        Some(&(s, ref ph)) => {
-            let pad = tx.taps + 1;
-            mid.data_mut()
-                .par_chunks_mut(out_w * band)
-                .enumerate()
-                .for_each(|(b, rows)| {
-                    let mut padded = vec![0f32; in_w + 2 * pad + s];
-                    let mut acc = vec![0f32; out_w.div_ceil(s)];
-                    let mut buf = line_buf();
-                    for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                        if !read[b * band + i] {
-                            continue;
-                        }
-                        horizontal_polyphase(
-                            src.row(b * band + i, &mut buf),
-                            s,
-                            ph,
-                            pad,
-                            &mut padded,
-                            &mut acc,
-                            row,
-                        );
-                    }
-                });
+    let band = band_rows(out_h);
+    let each = |(b, rows): (usize, &mut [f32]), s: &mut Scratch| {
+        let y0 = b * band;
+        let n = rows.len() / out_w;
+        let idx = &ty.index[y0 * ty.taps..(y0 + n) * ty.taps];
+        let lo = idx.iter().copied().min().unwrap_or(0) as usize;
+        let hi = idx.iter().copied().max().unwrap_or(0) as usize;
+        s.read.clear();
+        s.read.resize(hi + 1 - lo, false);
+        idx.iter().for_each(|&i| s.read[i as usize - lo] = true);
+        s.mid.resize((hi + 1 - lo) * out_w, 0.0);
+        let Scratch {
+            mid,
+            read,
+            line,
+            split,
+            acc,
+        } = s;
+        let pad = tx.taps + 1;
+        match (phases, tx.uniform) {
+            (Some(&(s, _)), _) => {
+                split.resize(in_w + 2 * pad + s, 0.0);
+                acc.resize(out_w.div_ceil(s), 0.0);
+            }
+            (None, Some(u)) => {
+                split.resize(u.stride * (out_w + tx.taps.div_ceil(u.stride) + 1), 0.0)
+            }
+            (None, None) => {}
         }
-        None => match tx.uniform {
-            Some(u) => {
-                mid.data_mut()
-                    .par_chunks_mut(out_w * band)
-                    .enumerate()
-                    .for_each(|(b, rows)| {
-                        let reach = tx.taps.div_ceil(u.stride) + 1;
-                        let mut phases = vec![0f32; u.stride * (out_w + reach)];
-                        let mut buf = line_buf();
-                        for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                            if !read[b * band + i] {
-                                continue;
-                            }
-                            let line = src.row(b * band + i, &mut buf);
-                            horizontal_uniform(line, tx, u, &mut phases, row);
-                        }
-                    });
+        for ((i, m), _) in mid
+            .chunks_exact_mut(out_w)
+            .enumerate()
+            .zip(read.iter())
+            .filter(|(_, r)| **r)
+        {
+            let line = src.row(lo + i, line);
+            match (phases, tx.uniform) {
+                (Some(&(s, ref ph)), _) => {
+                    horizontal_polyphase(line, s, ph, pad, split, acc, vector, m)
+                }
+                (None, Some(u)) => horizontal_uniform(line, tx, u, split, m),
+                (None, None) => horizontal(line, tx, m),
             }
-            None => {
-                mid.data_mut()
-                    .par_chunks_mut(out_w * band)
-                    .enumerate()
-                    .for_each(|(b, rows)| {
-                        let mut buf = line_buf();
-                        for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                            if !read[b * band + i] {
-                                continue;
-                            }
-                            horizontal(src.row(b * band + i, &mut buf), tx, row);
-                        }
-                    });
-            }
-        },
-    }
-
-    let band = (out_h / 32).clamp(1, 16);
-    let mid = &*mid;
+        }
+        for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+            let (idx, w) = ty.at(y0 + i);
+            vertical(mid, out_w, lo, idx, w, clamp, vector, row);
+        }
+    };
     out.data_mut()
         .par_chunks_mut(out_w * band)
         .enumerate()
-        .for_each(|(b, rows)| {
-            for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
-                vertical(mid, ty, b * band + i, row);
-                if let Some(max) = clamp {
-                    row.iter_mut().for_each(|v| *v = v.clamp(0.0, max));
-                }
-            }
+        .for_each(|job| {
+            SCRATCH.with(|cell| match cell.try_borrow_mut() {
+                Ok(mut s) => each(job, &mut s),
+                // A row maker that itself ran a parallel loop could start
+                // another band on this thread: it gets its own buffers.
+                Err(_) => each(job, &mut Scratch::default()),
+            })
         });
 }
 
-/// `row[x] = sum_k w_k * src[idx_k][x]` for output row `y`.
-fn vertical(src: &Plane, ty: &WeightTable, y: usize, row: &mut [f32]) {
-    let (idx, w) = ty.at(y);
-    row.fill(0.0);
-    for (&i, &wk) in idx.iter().zip(w) {
-        for (t, &s) in row.iter_mut().zip(src.row(i as usize)) {
-            *t += wk * s;
+/// Columns of a vertical sum kept in registers at once.
+const LANES: usize = 16;
+
+/// `row[x] = sum_k w_k * mid[idx_k - lo][x]` (taps in order, from zero),
+/// clamped to `[0, max]` with `clamp`; in AVX2 with `vector` (which
+/// the caller sets only where the CPU has it).
+#[allow(clippy::too_many_arguments)]
+fn vertical(
+    mid: &[f32],
+    width: usize,
+    lo: usize,
+    idx: &[u32],
+    w: &[f32],
+    clamp: Option<f32>,
+    vector: bool,
+    row: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    let done = if vector {
+        // SAFETY: the caller checked the CPU has AVX2.
+        unsafe { avx2::vertical(mid, width, lo, idx, w, clamp, row) }
+    } else {
+        0
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = {
+        let _ = vector;
+        0
+    };
+    vertical_from(mid, width, lo, idx, w, clamp, row, done);
+}
+
+/// [`vertical`] of the columns from `from` on, in portable code.
+#[allow(clippy::too_many_arguments)]
+fn vertical_from(
+    mid: &[f32],
+    width: usize,
+    lo: usize,
+    idx: &[u32],
+    w: &[f32],
+    clamp: Option<f32>,
+    row: &mut [f32],
+    from: usize,
+) {
+    let src = |i: u32| &mid[(i as usize - lo) * width..][..width];
+    let end = |a: f32| match clamp {
+        Some(max) => a.clamp(0.0, max),
+        None => a,
+    };
+    let whole = from + (width - from) / LANES * LANES;
+    for (c, out) in row[from..whole].chunks_exact_mut(LANES).enumerate() {
+        let x = from + c * LANES;
+        let mut acc = [0f32; LANES];
+        for (&i, &wk) in idx.iter().zip(w) {
+            let s = &src(i)[x..x + LANES];
+            for (a, &v) in acc.iter_mut().zip(s) {
+                *a += wk * v;
+            }
         }
+        for (o, a) in out.iter_mut().zip(acc) {
+            *o = end(a);
+        }
+    }
+    for (x, o) in row.iter_mut().enumerate().skip(whole) {
+        let mut a = 0f32;
+        for (&i, &wk) in idx.iter().zip(w) {
+            a += wk * src(i)[x];
+        }
+        *o = end(a);
     }
 }
 
@@ -417,7 +476,10 @@ fn horizontal_uniform(
 }
 
 /// The same sums as [`horizontal`], phase by phase over an edge-padded copy
-/// of the line (padding by repetition is the table's index clamping).
+/// of the line (padding by repetition is the table's index clamping); in
+/// AVX2 at x2 with `vector` (which the caller sets only where the CPU has
+/// it).
+#[allow(clippy::too_many_arguments)]
 fn horizontal_polyphase(
     line: &[f32],
     s: usize,
@@ -425,6 +487,7 @@ fn horizontal_polyphase(
     pad: usize,
     padded: &mut [f32],
     acc: &mut [f32],
+    vector: bool,
     row: &mut [f32],
 ) {
     let n = line.len();
@@ -432,23 +495,170 @@ fn horizontal_polyphase(
     padded[..pad].fill(first);
     padded[pad..pad + n].copy_from_slice(line);
     padded[pad + n..].fill(last);
+    #[cfg(target_arch = "x86_64")]
+    let done = match phases {
+        [p0, p1] if vector => {
+            // SAFETY: the caller checked the CPU has AVX2.
+            unsafe { avx2::horizontal_x2(padded, pad, p0, p1, row) }
+        }
+        _ => 0,
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = {
+        let _ = vector;
+        0
+    };
     let count = row.len().div_ceil(s);
     for (p, ph) in phases.iter().enumerate() {
         // A row shorter than the factor (the chroma of a 1-wide 4:2:0
         // frame at x4) has no output at all in its last phases.
         let outs = row.len().saturating_sub(p).div_ceil(s).min(count);
         let acc = &mut acc[..outs];
-        acc.fill(0.0);
+        acc[done..].fill(0.0);
         let base = (pad as isize + ph.offset) as usize;
         for (k, &wk) in ph.weight.iter().enumerate() {
             let src = &padded[base + k..base + k + outs];
-            for (a, &v) in acc.iter_mut().zip(src) {
+            for (a, &v) in acc.iter_mut().zip(src).skip(done) {
                 *a += wk * v;
             }
         }
-        for (i, &a) in acc.iter().enumerate() {
+        for (i, &a) in acc.iter().enumerate().skip(done) {
             row[i * s + p] = a;
         }
+    }
+}
+
+/// The polyphase and vertical sums in AVX2, eight outputs per vector:
+/// separate multiplies and adds in the portable code's order, so the
+/// same bits (`vector_passes_are_the_portable_ones`).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::Phase;
+    use crate::ops::sample::avx2::load;
+
+    /// `acc + w * v`, rounded twice as the portable `acc += w * v`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn madd(acc: __m256, w: __m256, v: __m256) -> __m256 {
+        _mm256_add_ps(acc, _mm256_mul_ps(w, v))
+    }
+
+    /// Eight sums `out[j] = sum_k w_k * line[at + k + j]`, from zero.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn phase8(line: &[f32], at: usize, w: &[__m256]) -> __m256 {
+        let mut acc = _mm256_setzero_ps();
+        for (k, &wk) in w.iter().enumerate() {
+            // SAFETY: AVX2 is enabled here.
+            acc = madd(acc, wk, unsafe { load(line, at + k) });
+        }
+        acc
+    }
+
+    /// The x2 polyphase outputs `row[..2m]` for the largest `m`, a multiple
+    /// of eight, whose reads fall in `padded`; returns `m` (the outputs of
+    /// each phase done).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn horizontal_x2(
+        padded: &[f32],
+        pad: usize,
+        p0: &Phase,
+        p1: &Phase,
+        row: &mut [f32],
+    ) -> usize {
+        const MAX: usize = 16;
+        let taps = p0.weight.len();
+        if taps > MAX || p1.weight.len() != taps {
+            return 0;
+        }
+        let base = |p: &Phase| (pad as isize + p.offset) as usize;
+        let (b0, b1) = (base(p0), base(p1));
+        // Phase outputs i < m read up to padded[b + taps - 1 + m - 1].
+        let reach = b0.max(b1) + taps;
+        let by_len = padded.len().saturating_sub(reach) + 1;
+        let m = (row.len() / 2).min(by_len) / 8 * 8;
+        let mut w0 = [_mm256_setzero_ps(); MAX];
+        let mut w1 = [_mm256_setzero_ps(); MAX];
+        for k in 0..taps {
+            w0[k] = _mm256_set1_ps(p0.weight[k]);
+            w1[k] = _mm256_set1_ps(p1.weight[k]);
+        }
+        let (w0, w1) = (&w0[..taps], &w1[..taps]);
+        for (c, out) in row[..2 * m].chunks_exact_mut(16).enumerate() {
+            let i = 8 * c;
+            let a = phase8(padded, b0 + i, w0);
+            let b = phase8(padded, b1 + i, w1);
+            // a0 b0 a1 b1 | a4 b4 a5 b5 and a2 b2 a3 b3 | a6 b6 a7 b7.
+            let lo = _mm256_unpacklo_ps(a, b);
+            let hi = _mm256_unpackhi_ps(a, b);
+            // SAFETY: `out` holds sixteen samples.
+            unsafe {
+                _mm256_storeu_ps(out.as_mut_ptr(), _mm256_permute2f128_ps(lo, hi, 0x20));
+                _mm256_storeu_ps(
+                    out.as_mut_ptr().add(8),
+                    _mm256_permute2f128_ps(lo, hi, 0x31),
+                );
+            }
+        }
+        m
+    }
+
+    /// The vertical sums of the columns `..c`, `c` the largest multiple of
+    /// eight in the row; returns `c`.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn vertical(
+        mid: &[f32],
+        width: usize,
+        lo: usize,
+        idx: &[u32],
+        w: &[f32],
+        clamp: Option<f32>,
+        row: &mut [f32],
+    ) -> usize {
+        let src = |i: u32| &mid[(i as usize - lo) * width..][..width];
+        let zero = _mm256_setzero_ps();
+        // max(0, a) then min(max, _) keeps a NaN, as `f32::clamp` does.
+        let end = |a: __m256| match clamp {
+            Some(max) => _mm256_min_ps(_mm256_set1_ps(max), _mm256_max_ps(zero, a)),
+            None => a,
+        };
+        assert_eq!(row.len(), width, "row width");
+        let whole = width / 8 * 8;
+        let mut x = 0;
+        while x + 32 <= whole {
+            let mut acc = [zero; 4];
+            for (&i, &wk) in idx.iter().zip(w) {
+                let (s, wv) = (src(i), _mm256_set1_ps(wk));
+                for (j, a) in acc.iter_mut().enumerate() {
+                    // SAFETY: AVX2 is enabled here.
+                    *a = madd(*a, wv, unsafe { load(s, x + 8 * j) });
+                }
+            }
+            for (j, a) in acc.into_iter().enumerate() {
+                // SAFETY: x + 32 <= whole <= the row's length.
+                unsafe { _mm256_storeu_ps(row.as_mut_ptr().add(x + 8 * j), end(a)) };
+            }
+            x += 32;
+        }
+        while x < whole {
+            let mut a = zero;
+            for (&i, &wk) in idx.iter().zip(w) {
+                // SAFETY: AVX2 is enabled here.
+                a = madd(a, _mm256_set1_ps(wk), unsafe { load(src(i), x) });
+            }
+            // SAFETY: x + 8 <= whole <= the row's length.
+            unsafe { _mm256_storeu_ps(row.as_mut_ptr().add(x), end(a)) };
+            x += 8;
+        }
+        whole
     }
 }
 
@@ -590,6 +800,153 @@ mod tests {
             |d| keys(d, -0.5),
         );
         assert!(up.uniform.is_none());
+    }
+
+    /// The polyphase form of an integer-factor upscale table, as
+    /// `interp::separable` builds it: each phase's weights and first tap
+    /// taken from an interior output.
+    fn phases_of(t: &WeightTable, s: usize) -> Phases {
+        let phases = (0..s)
+            .map(|p| {
+                let o = (t.len() / s / 2) * s + p;
+                let (idx, w) = t.at(o);
+                Phase {
+                    offset: idx[0] as isize - (o / s) as isize,
+                    weight: w.to_vec(),
+                }
+            })
+            .collect();
+        (s, phases)
+    }
+
+    /// Input rows, tables, phases and clamp of one resampling.
+    type Case<'a> = (
+        Rows<'a>,
+        &'a WeightTable,
+        &'a WeightTable,
+        Option<&'a Phases>,
+        Option<f32>,
+    );
+
+    #[test]
+    fn vector_passes_are_the_portable_ones() {
+        // Upscales (polyphase at x2 and x3, with and without clamping, one
+        // plane with values past the clamp and a NaN), an alike-outputs
+        // downscale and its transpose, on made rows and on a plane's, at
+        // widths with and without a tail: the vector sums give the same
+        // bits as the portable ones. Vacuous on a CPU without AVX2.
+        let bits = |p: &Plane| p.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for (w, h) in [(77, 41), (64, 16), (9, 5)] {
+            let mut src = Plane::from_fn(w, h, |x, y| {
+                ((x * 7919 + y * 104_729) % 331) as f32 * 0.93 - 20.0
+            });
+            src.data_mut()[w + 3] = f32::NAN;
+            let made = |y: usize, buf: &mut [f32]| buf.copy_from_slice(src.row(y));
+            for s in [2usize, 3] {
+                let sf = s as f64;
+                let up = |n: usize| {
+                    WeightTable::build(
+                        n,
+                        n * s,
+                        6,
+                        3.0,
+                        |o| (o as f64 + 0.5) / sf - 0.5,
+                        |d| crate::ops::kernel::lanczos(d, 3.0),
+                    )
+                };
+                let (tx, ty) = (up(w), up(h));
+                let ph = phases_of(&tx, s);
+                let down = |n: usize| {
+                    WeightTable::build(
+                        n,
+                        n / s,
+                        4 * s + 1,
+                        2.0 * sf,
+                        |o| (o as f64 + 0.5) * sf - 0.5,
+                        |d| keys(d / sf, -0.5),
+                    )
+                };
+                let (dx, dy) = (down(w), down(h));
+                let (dxt, dyt) = (dx.transpose(w), dy.transpose(h));
+                let small = Plane::from_fn(w / s, h / s, |x, y| (x * 3 + y * 5) as f32 * 0.7);
+                let cases: [Case; 5] = [
+                    (Rows::Plane(&src), &tx, &ty, Some(&ph), Some(255.0)),
+                    (Rows::Plane(&src), &tx, &ty, Some(&ph), None),
+                    (
+                        Rows::Made {
+                            width: w,
+                            height: h,
+                            row: &made,
+                        },
+                        &tx,
+                        &ty,
+                        None,
+                        None,
+                    ),
+                    (
+                        Rows::Made {
+                            width: w,
+                            height: h,
+                            row: &made,
+                        },
+                        &dx,
+                        &dy,
+                        None,
+                        None,
+                    ),
+                    (Rows::Plane(&small), &dxt, &dyt, None, Some(100.0)),
+                ];
+                for (i, &(rows, tx, ty, ph, clamp)) in cases.iter().enumerate() {
+                    let run = |vector| {
+                        let mut out = Plane::new(tx.len(), ty.len());
+                        apply_phased_into(rows, tx, ty, ph, clamp, vector, &mut out);
+                        out
+                    };
+                    let (v, p) = (run(true), run(false));
+                    assert_eq!(bits(&v), bits(&p), "{w}x{h} x{s} case {i}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn polyphase_and_banded_passes_are_the_plain_sums() {
+        // Against a per-sample evaluation of Ty * src * Tx^T in the
+        // tables' order: the polyphase horizontal pass, the bands and the
+        // clamp change nothing.
+        let (w, h) = (53, 70);
+        let src = Plane::from_fn(w, h, |x, y| ((x * 31 + y * 17) % 97) as f32 * 2.9 - 10.0);
+        let t = |n: usize| {
+            WeightTable::build(
+                n,
+                2 * n,
+                6,
+                3.0,
+                |o| (o as f64 + 0.5) / 2.0 - 0.5,
+                |d| crate::ops::kernel::lanczos(d, 3.0),
+            )
+        };
+        let (tx, ty) = (t(w), t(h));
+        let out = apply_phased(&src, &tx, &ty, Some(&phases_of(&tx, 2)), Some(255.0));
+        for oy in 0..2 * h {
+            let (iy, wy) = ty.at(oy);
+            for ox in 0..2 * w {
+                let (ix, wx) = tx.at(ox);
+                let mut v = 0f32;
+                for (&r, &a) in iy.iter().zip(wy) {
+                    let mut m = 0f32;
+                    for (&c, &b) in ix.iter().zip(wx) {
+                        m += b * src.get(c as usize, r as usize);
+                    }
+                    v += a * m;
+                }
+                assert_eq!(
+                    out.get(ox, oy).to_bits(),
+                    v.clamp(0.0, 255.0).to_bits(),
+                    "{ox},{oy}"
+                );
+            }
+        }
     }
 
     #[test]

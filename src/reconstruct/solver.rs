@@ -199,10 +199,6 @@ struct Work {
     /// (the forward warp feeds the degrade's rows directly).
     up: Plane,
     back: Plane,
-    /// Scratch of the separable passes: LR width x HR height (degrade) and
-    /// HR width x LR height (adjoint).
-    dmid: Plane,
-    amid: Plane,
     /// LR: a weighted residual on its way back.
     lr: Plane,
 }
@@ -218,8 +214,6 @@ impl Work {
         Work {
             up: Plane::new(hw, hh),
             back: Plane::new(hw, hh),
-            dmid: Plane::new(lw, hh),
-            amid: Plane::new(hw, lh),
             lr: Plane::new(lw, lh),
         }
     }
@@ -227,17 +221,16 @@ impl Work {
 
 impl Problem<'_> {
     /// `A W_k x` into `out`.
-    fn forward(&self, k: usize, x: &Plane, dmid: &mut Plane, out: &mut Plane) {
+    fn forward(&self, k: usize, x: &Plane, out: &mut Plane) {
         match self.frames[k].warp {
-            Some(w) => self.obs.degrade_warped_into(w, x, dmid, out),
-            None => self.obs.degrade_into(x, dmid, out),
+            Some(w) => self.obs.degrade_warped_into(w, x, out),
+            None => self.obs.degrade_into(x, out),
         }
     }
 
     /// `W_k^T A^T work.lr`, left in `work` ([`Work::result`]).
     fn backward(&self, k: usize, work: &mut Work) {
-        self.obs
-            .adjoint_into(&work.lr, &mut work.amid, &mut work.up);
+        self.obs.adjoint_into(&work.lr, &mut work.up);
         if let Some(w) = self.frames[k].warp {
             w.adjoint_into(&work.up, &mut work.back);
         }
@@ -294,7 +287,7 @@ impl Problem<'_> {
                     match fx {
                         Some(fx) => product(work.lr.data_mut(), fx[k].data(), ck.data()),
                         None => {
-                            self.forward(k, x, &mut work.dmid, &mut work.lr);
+                            self.forward(k, x, &mut work.lr);
                             let lr = work.lr.data_mut();
                             lr.par_chunks_mut(CHUNK)
                                 .zip(ck.data().par_chunks(CHUNK))
@@ -363,9 +356,8 @@ impl Problem<'_> {
         let [mut b, mut hx, mut p, mut hp] = std::array::from_fn(|_| Plane::new(hw, hh));
         for _ in 0..s.outer {
             fx.par_iter_mut()
-                .zip(works.par_iter_mut())
                 .enumerate()
-                .for_each(|(k, (fk, w))| self.forward(k, &x, &mut w.dmid, fk));
+                .for_each(|(k, fk)| self.forward(k, &x, fk));
             self.data_weights(&fx, s.robust, &mut c);
             if let Some(wt) = wt.as_mut() {
                 tv_weights_into(&x, s.tv, s.tv_eps, wt);

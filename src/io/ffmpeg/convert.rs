@@ -166,9 +166,7 @@ pub fn from_frame(frame: &Frame) -> Result<AvFrame> {
             let row = &mut data[y * stride..y * stride + pw * bps];
             let src = plane.row(y);
             if bps == 1 {
-                for (o, &v) in row.iter_mut().zip(src) {
-                    *o = quantize(v, max) as u8;
-                }
+                crate::frame::quantize_u8(src, max, row);
             } else {
                 for (o, &v) in row.chunks_exact_mut(2).zip(src) {
                     o.copy_from_slice(&quantize(v, max).to_le_bytes());
