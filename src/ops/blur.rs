@@ -71,33 +71,11 @@ pub fn separable(p: &Plane, k: &[f32]) -> Plane {
     out
 }
 
-/// `out[x] = sum_j k[j] src(j)[x]`, the taps in order from a zero sum,
-/// eight outputs at a time held in registers across the taps (one store
-/// per output rather than one per tap; the compiler vectorises the
-/// eight lanes). `src(j)` is at least as long as `out`.
+/// `out[x] = sum_j k[j] src(j)[x]`, the taps in order from a zero sum
+/// ([`super::taps::weighted_sum`]). `src(j)` is at least as long as `out`.
 #[inline]
 fn taps_into<'a>(out: &mut [f32], k: &[f32], src: impl Fn(usize) -> &'a [f32]) {
-    const L: usize = 8;
-    let x0 = out.len() / L * L;
-    let mut chunks = out.chunks_exact_mut(L);
-    for (c, o) in chunks.by_ref().enumerate() {
-        let x0 = c * L;
-        let mut acc = [0f32; L];
-        for (j, &kv) in k.iter().enumerate() {
-            let s: &[f32; L] = src(j)[x0..x0 + L].try_into().expect("L samples");
-            for l in 0..L {
-                acc[l] += kv * s[l];
-            }
-        }
-        o.copy_from_slice(&acc);
-    }
-    for (x, o) in (x0..).zip(chunks.into_remainder()) {
-        let mut acc = 0.0;
-        for (j, &kv) in k.iter().enumerate() {
-            acc += kv * src(j)[x];
-        }
-        *o = acc;
-    }
+    super::taps::weighted_sum(out, k, src, None)
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@
 //! | [`kernel`] | 1-D kernels by distance: Keys cubic (`keys`, and `keys4`, its four `f32` taps at a fraction), Lanczos, triangle and `linear2` taps, nearest, box, Gaussian |
 //! | [`resample`] | separable weight tables (`WeightTable`, `apply`, polyphase `apply_phased`, exact transposes) and `resize_bilinear` for any size ratio |
 //! | [`blur`] | separable Gaussian blur (`gaussian_blur`) |
+//! | [`taps`] | weighted sums of rows (`weighted_sum`), the inner loop of the separable passes, in AVX2 where the CPU has it |
 //! | [`exp`] | the exponential of a row in place (`exp_in_place`), vectorised and bit-identical to `f32::exp` (glibc) |
 //! | [`gradient`] | 5-point central differences (`gradient`) |
 //! | [`sample`] | point sampling at fractional coordinates (`sample_bilinear`, `sample_bicubic`, `bilinear_cell`) and the bicubic backward warp (`warp_bicubic`) |
@@ -30,3 +31,4 @@ pub mod gradient;
 pub mod kernel;
 pub mod resample;
 pub mod sample;
+pub mod taps;

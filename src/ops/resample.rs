@@ -358,12 +358,8 @@ fn apply_phased_into(
         });
 }
 
-/// Columns of a vertical sum kept in registers at once.
-const LANES: usize = 16;
-
 /// `row[x] = sum_k w_k * mid[idx_k - lo][x]` (taps in order, from zero),
-/// clamped to `[0, max]` with `clamp`; in AVX2 with `vector` (which
-/// the caller sets only where the CPU has it).
+/// clamped to `[0, max]` with `clamp`; in AVX2 with `vector`.
 #[allow(clippy::too_many_arguments)]
 fn vertical(
     mid: &[f32],
@@ -375,59 +371,8 @@ fn vertical(
     vector: bool,
     row: &mut [f32],
 ) {
-    #[cfg(target_arch = "x86_64")]
-    let done = if vector {
-        // SAFETY: the caller checked the CPU has AVX2.
-        unsafe { avx2::vertical(mid, width, lo, idx, w, clamp, row) }
-    } else {
-        0
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let done = {
-        let _ = vector;
-        0
-    };
-    vertical_from(mid, width, lo, idx, w, clamp, row, done);
-}
-
-/// [`vertical`] of the columns from `from` on, in portable code.
-#[allow(clippy::too_many_arguments)]
-fn vertical_from(
-    mid: &[f32],
-    width: usize,
-    lo: usize,
-    idx: &[u32],
-    w: &[f32],
-    clamp: Option<f32>,
-    row: &mut [f32],
-    from: usize,
-) {
-    let src = |i: u32| &mid[(i as usize - lo) * width..][..width];
-    let end = |a: f32| match clamp {
-        Some(max) => a.clamp(0.0, max),
-        None => a,
-    };
-    let whole = from + (width - from) / LANES * LANES;
-    for (c, out) in row[from..whole].chunks_exact_mut(LANES).enumerate() {
-        let x = from + c * LANES;
-        let mut acc = [0f32; LANES];
-        for (&i, &wk) in idx.iter().zip(w) {
-            let s = &src(i)[x..x + LANES];
-            for (a, &v) in acc.iter_mut().zip(s) {
-                *a += wk * v;
-            }
-        }
-        for (o, a) in out.iter_mut().zip(acc) {
-            *o = end(a);
-        }
-    }
-    for (x, o) in row.iter_mut().enumerate().skip(whole) {
-        let mut a = 0f32;
-        for (&i, &wk) in idx.iter().zip(w) {
-            a += wk * src(i)[x];
-        }
-        *o = end(a);
-    }
+    let src = |j: usize| &mid[(idx[j] as usize - lo) * width..][..width];
+    super::taps::weighted_sum_with(row, w, src, clamp, vector);
 }
 
 /// `row[o] = sum_k w_k * line[idx_k]` for every output column.
@@ -528,7 +473,7 @@ fn horizontal_polyphase(
     }
 }
 
-/// The polyphase and vertical sums in AVX2, eight outputs per vector:
+/// The polyphase sums in AVX2, eight outputs per vector:
 /// separate multiplies and adds in the portable code's order, so the
 /// same bits (`vector_passes_are_the_portable_ones`).
 #[cfg(target_arch = "x86_64")]
@@ -537,13 +482,7 @@ mod avx2 {
 
     use super::Phase;
     use crate::ops::sample::avx2::load;
-
-    /// `acc + w * v`, rounded twice as the portable `acc += w * v`.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn madd(acc: __m256, w: __m256, v: __m256) -> __m256 {
-        _mm256_add_ps(acc, _mm256_mul_ps(w, v))
-    }
+    use crate::ops::taps::madd;
 
     /// Eight sums `out[j] = sum_k w_k * line[at + k + j]`, from zero.
     #[inline]
@@ -606,59 +545,6 @@ mod avx2 {
             }
         }
         m
-    }
-
-    /// The vertical sums of the columns `..c`, `c` the largest multiple of
-    /// eight in the row; returns `c`.
-    ///
-    /// # Safety
-    /// The CPU must have AVX2.
-    #[target_feature(enable = "avx2")]
-    pub unsafe fn vertical(
-        mid: &[f32],
-        width: usize,
-        lo: usize,
-        idx: &[u32],
-        w: &[f32],
-        clamp: Option<f32>,
-        row: &mut [f32],
-    ) -> usize {
-        let src = |i: u32| &mid[(i as usize - lo) * width..][..width];
-        let zero = _mm256_setzero_ps();
-        // max(0, a) then min(max, _) keeps a NaN, as `f32::clamp` does.
-        let end = |a: __m256| match clamp {
-            Some(max) => _mm256_min_ps(_mm256_set1_ps(max), _mm256_max_ps(zero, a)),
-            None => a,
-        };
-        assert_eq!(row.len(), width, "row width");
-        let whole = width / 8 * 8;
-        let mut x = 0;
-        while x + 32 <= whole {
-            let mut acc = [zero; 4];
-            for (&i, &wk) in idx.iter().zip(w) {
-                let (s, wv) = (src(i), _mm256_set1_ps(wk));
-                for (j, a) in acc.iter_mut().enumerate() {
-                    // SAFETY: AVX2 is enabled here.
-                    *a = madd(*a, wv, unsafe { load(s, x + 8 * j) });
-                }
-            }
-            for (j, a) in acc.into_iter().enumerate() {
-                // SAFETY: x + 32 <= whole <= the row's length.
-                unsafe { _mm256_storeu_ps(row.as_mut_ptr().add(x + 8 * j), end(a)) };
-            }
-            x += 32;
-        }
-        while x < whole {
-            let mut a = zero;
-            for (&i, &wk) in idx.iter().zip(w) {
-                // SAFETY: AVX2 is enabled here.
-                a = madd(a, _mm256_set1_ps(wk), unsafe { load(src(i), x) });
-            }
-            // SAFETY: x + 8 <= whole <= the row's length.
-            unsafe { _mm256_storeu_ps(row.as_mut_ptr().add(x), end(a)) };
-            x += 8;
-        }
-        whole
     }
 }
 
