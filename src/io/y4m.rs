@@ -516,9 +516,19 @@ impl Y4mWriter {
 
 /// Rounds and clamps f32 samples into `out` as 8-bit or 16-bit LE codes.
 pub fn pack_plane(plane: &Plane, format: PixelFormat, out: &mut Vec<u8>) {
+    pack_samples(plane.data(), format, out)
+}
+
+/// Samples a frame is packed and written in at a time: the codes are
+/// still in the cache when the kernel copies them out (a whole 1536x1152
+/// frame packed first, then written, spent a third of a file-to-file
+/// upscale in that copy).
+const WRITE_CHUNK: usize = 1 << 15;
+
+/// [`pack_plane`] of any run of samples.
+fn pack_samples(data: &[f32], format: PixelFormat, out: &mut Vec<u8>) {
     let max = format.max_value();
     let start = out.len();
-    let data = plane.data();
     if format.bytes_per_sample() == 1 {
         out.resize(start + data.len(), 0);
         crate::frame::quantize_u8(data, max, &mut out[start..]);
@@ -533,15 +543,17 @@ pub fn pack_plane(plane: &Plane, format: PixelFormat, out: &mut Vec<u8>) {
 impl Sink for Y4mWriter {
     fn write_frame(&mut self, frame: &Frame) -> Result<()> {
         self.info.check_frame(frame)?;
-        self.buf.clear();
-        for p in &frame.planes {
-            pack_plane(p, frame.format, &mut self.buf);
-        }
         let what = &self.what;
-        self.out
-            .write_all(b"FRAME\n")
-            .and_then(|_| self.out.write_all(&self.buf))
-            .map_err(|e| Error::io(format!("cannot write to {what}"), e))
+        let failed = |e| Error::io(format!("cannot write to {what}"), e);
+        self.out.write_all(b"FRAME\n").map_err(failed)?;
+        for p in &frame.planes {
+            for run in p.data().chunks(WRITE_CHUNK) {
+                self.buf.clear();
+                pack_samples(run, frame.format, &mut self.buf);
+                self.out.write_all(&self.buf).map_err(failed)?;
+            }
+        }
+        Ok(())
     }
 
     fn finish(&mut self) -> Result<()> {
@@ -725,6 +737,19 @@ mod tests {
         assert_eq!((out[0], out[24], out[30]), (255, 0, 8));
     }
 
+    /// A writer whose bytes the test keeps.
+    struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+    impl Write for Shared {
+        fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
     #[test]
     fn round_trip_through_writer() {
         let mut s = b"YUV4MPEG2 W3 H1 C422p10 XCOLORRANGE=FULL\nFRAME\n".to_vec();
@@ -735,16 +760,6 @@ mod tests {
         assert_eq!(r.info().color.range, ColorRange::Full);
         let f = r.read_frame().unwrap().unwrap();
         let shared = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-        struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
-        impl Write for Shared {
-            fn write(&mut self, b: &[u8]) -> io::Result<usize> {
-                self.0.lock().unwrap().extend_from_slice(b);
-                Ok(b.len())
-            }
-            fn flush(&mut self) -> io::Result<()> {
-                Ok(())
-            }
-        }
         let mut w =
             Y4mWriter::new(Box::new(Shared(shared.clone())), r.info(), "test".into()).unwrap();
         // A frame whose planes do not fit its format is refused, not written.
@@ -757,5 +772,41 @@ mod tests {
         w.write_frame(&f).unwrap();
         w.finish().unwrap();
         assert_eq!(*shared.lock().unwrap(), s);
+    }
+
+    #[test]
+    fn frames_larger_than_a_write_run_are_written_whole() {
+        // 8 and 10 bits, planes of several runs and a part run: the
+        // stream is the header, then per frame FRAME and each plane's codes
+        // in order, as a frame packed whole.
+        for depth in [8u8, 10] {
+            let format = PixelFormat::new(Chroma::C420, depth).unwrap();
+            let (w, h) = (301, 250);
+            let mut frame = Frame::new(format, w, h, FrameMeta::default());
+            for (k, p) in frame.planes.iter_mut().enumerate() {
+                for (i, v) in p.data_mut().iter_mut().enumerate() {
+                    *v = ((i * 7 + k * 13) % 1100) as f32 * 0.93 - 20.0;
+                }
+            }
+            assert!(frame.planes[0].data().len() > 2 * WRITE_CHUNK);
+            let info = StreamInfo::new(w, h, format);
+            let shared = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+            let mut y4m =
+                Y4mWriter::new(Box::new(Shared(shared.clone())), &info, "test".into()).unwrap();
+            for _ in 0..2 {
+                y4m.write_frame(&frame).unwrap();
+            }
+            y4m.finish().unwrap();
+            let out = shared.lock().unwrap();
+            let mut want = Vec::new();
+            for _ in 0..2 {
+                want.extend_from_slice(b"FRAME\n");
+                for p in &frame.planes {
+                    pack_plane(p, format, &mut want);
+                }
+            }
+            let header = out.iter().position(|&b| b == b'\n').unwrap() + 1;
+            assert_eq!(out[header..], want[..], "{depth} bits");
+        }
     }
 }

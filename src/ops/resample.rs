@@ -796,6 +796,43 @@ mod tests {
     }
 
     #[test]
+    fn bands_do_not_depend_on_the_thread_count() {
+        // The band size follows the pool's threads; the sums must not.
+        let src = Plane::from_fn(97, 301, |x, y| ((x * 13 + y * 29) % 89) as f32 * 1.7);
+        let t = |n: usize| {
+            WeightTable::build(
+                n,
+                2 * n,
+                6,
+                3.0,
+                |o| (o as f64 + 0.5) / 2.0 - 0.5,
+                |d| crate::ops::kernel::lanczos(d, 3.0),
+            )
+        };
+        let (tx, ty) = (t(97), t(301));
+        let ph = phases_of(&tx, 2);
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let p = apply_phased(&src, &tx, &ty, Some(&ph), Some(255.0));
+                (p, band_rows(602))
+            })
+        };
+        let (one, band) = run(1);
+        for threads in [2, 3, 7] {
+            let (p, b) = run(threads);
+            assert!(
+                b < band,
+                "{threads} threads, bands of {b} rows against {band}"
+            );
+            assert_eq!(p, one, "{threads} threads");
+        }
+    }
+
+    #[test]
     fn polyphase_and_banded_passes_are_the_plain_sums() {
         // Against a per-sample evaluation of Ty * src * Tx^T in the
         // tables' order: the polyphase horizontal pass, the bands and the
