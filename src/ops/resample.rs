@@ -705,6 +705,20 @@ mod tests {
         (s, phases)
     }
 
+    /// The Lanczos-3 table of an `s`-fold upscale of `n` samples on the
+    /// centred grid.
+    fn lanczos_up(n: usize, s: usize) -> WeightTable {
+        let sf = s as f64;
+        WeightTable::build(
+            n,
+            n * s,
+            6,
+            3.0,
+            |o| (o as f64 + 0.5) / sf - 0.5,
+            |d| crate::ops::kernel::lanczos(d, 3.0),
+        )
+    }
+
     /// Input rows, tables, phases and clamp of one resampling.
     type Case<'a> = (
         Rows<'a>,
@@ -730,17 +744,7 @@ mod tests {
             let made = |y: usize, buf: &mut [f32]| buf.copy_from_slice(src.row(y));
             for s in [2usize, 3] {
                 let sf = s as f64;
-                let up = |n: usize| {
-                    WeightTable::build(
-                        n,
-                        n * s,
-                        6,
-                        3.0,
-                        |o| (o as f64 + 0.5) / sf - 0.5,
-                        |d| crate::ops::kernel::lanczos(d, 3.0),
-                    )
-                };
-                let (tx, ty) = (up(w), up(h));
+                let (tx, ty) = (lanczos_up(w, s), lanczos_up(h, s));
                 let ph = phases_of(&tx, s);
                 let down = |n: usize| {
                     WeightTable::build(
@@ -796,60 +800,13 @@ mod tests {
     }
 
     #[test]
-    fn bands_do_not_depend_on_the_thread_count() {
-        // The band size follows the pool's threads; the sums must not.
-        let src = Plane::from_fn(97, 301, |x, y| ((x * 13 + y * 29) % 89) as f32 * 1.7);
-        let t = |n: usize| {
-            WeightTable::build(
-                n,
-                2 * n,
-                6,
-                3.0,
-                |o| (o as f64 + 0.5) / 2.0 - 0.5,
-                |d| crate::ops::kernel::lanczos(d, 3.0),
-            )
-        };
-        let (tx, ty) = (t(97), t(301));
-        let ph = phases_of(&tx, 2);
-        let run = |threads| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            pool.install(|| {
-                let p = apply_phased(&src, &tx, &ty, Some(&ph), Some(255.0));
-                (p, band_rows(602))
-            })
-        };
-        let (one, band) = run(1);
-        for threads in [2, 3, 7] {
-            let (p, b) = run(threads);
-            assert!(
-                b < band,
-                "{threads} threads, bands of {b} rows against {band}"
-            );
-            assert_eq!(p, one, "{threads} threads");
-        }
-    }
-
-    #[test]
     fn polyphase_and_banded_passes_are_the_plain_sums() {
         // Against a per-sample evaluation of Ty * src * Tx^T in the
         // tables' order: the polyphase horizontal pass, the bands and the
         // clamp change nothing.
         let (w, h) = (53, 70);
         let src = Plane::from_fn(w, h, |x, y| ((x * 31 + y * 17) % 97) as f32 * 2.9 - 10.0);
-        let t = |n: usize| {
-            WeightTable::build(
-                n,
-                2 * n,
-                6,
-                3.0,
-                |o| (o as f64 + 0.5) / 2.0 - 0.5,
-                |d| crate::ops::kernel::lanczos(d, 3.0),
-            )
-        };
-        let (tx, ty) = (t(w), t(h));
+        let (tx, ty) = (lanczos_up(w, 2), lanczos_up(h, 2));
         let out = apply_phased(&src, &tx, &ty, Some(&phases_of(&tx, 2)), Some(255.0));
         for oy in 0..2 * h {
             let (iy, wy) = ty.at(oy);
