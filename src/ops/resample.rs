@@ -336,7 +336,7 @@ fn apply_phased_into(
                 (Some(&(s, ref ph)), _) => {
                     horizontal_polyphase(line, s, ph, pad, split, acc, vector, m)
                 }
-                (None, Some(u)) => horizontal_uniform(line, tx, u, split, m),
+                (None, Some(u)) => horizontal_uniform(line, tx, u, split, vector, m),
                 (None, None) => horizontal(line, tx, m),
             }
         }
@@ -393,13 +393,15 @@ fn horizontal(line: &[f32], tx: &WeightTable, row: &mut [f32]) {
 
 /// The same sums as [`horizontal`] for a table of alike outputs: the
 /// clamped line is split into `stride` phases, so tap `k` of every output
-/// is one contiguous slice of a phase and each tap is one vectorised
-/// multiply-add over the row (per output, the taps in the same order).
+/// is one contiguous slice of a phase, and the row is the weighted sum of
+/// those slices ([`super::taps::weighted_sum`]; per output, the taps in
+/// the same order).
 fn horizontal_uniform(
     line: &[f32],
     tx: &WeightTable,
     u: Uniform,
     phases: &mut [f32],
+    vector: bool,
     row: &mut [f32],
 ) {
     let s = u.stride;
@@ -410,14 +412,8 @@ fn horizontal_uniform(
             *v = line[(u.first + (s * j + p) as i64).clamp(0, last) as usize];
         }
     }
-    row.fill(0.0);
-    for (k, &wk) in tx.weight[..tx.taps].iter().enumerate() {
-        let ph = &phases[(k % s) * len..(k % s + 1) * len];
-        let src = &ph[k / s..k / s + row.len()];
-        for (o, &v) in row.iter_mut().zip(src) {
-            *o += wk * v;
-        }
-    }
+    let src = |k: usize| &phases[(k % s) * len + k / s..(k % s + 1) * len];
+    super::taps::weighted_sum_with(row, &tx.weight[..tx.taps], src, None, vector);
 }
 
 /// The same sums as [`horizontal`], phase by phase over an edge-padded copy
@@ -459,14 +455,9 @@ fn horizontal_polyphase(
         // frame at x4) has no output at all in its last phases.
         let outs = row.len().saturating_sub(p).div_ceil(s).min(count);
         let acc = &mut acc[..outs];
-        acc[done..].fill(0.0);
         let base = (pad as isize + ph.offset) as usize;
-        for (k, &wk) in ph.weight.iter().enumerate() {
-            let src = &padded[base + k..base + k + outs];
-            for (a, &v) in acc.iter_mut().zip(src).skip(done) {
-                *a += wk * v;
-            }
-        }
+        let src = |k: usize| &padded[base + k + done..base + k + outs];
+        super::taps::weighted_sum_with(&mut acc[done..], &ph.weight, src, None, vector);
         for (i, &a) in acc.iter().enumerate().skip(done) {
             row[i * s + p] = a;
         }
