@@ -553,7 +553,9 @@ impl Sink for Y4mWriter {
                 self.out.write_all(&self.buf).map_err(failed)?;
             }
         }
-        Ok(())
+        // The frame's last run is still in the buffer: a live reader (a
+        // pipe to a player) gets each frame whole as soon as it is made.
+        self.out.flush().map_err(failed)
     }
 
     fn finish(&mut self) -> Result<()> {
