@@ -3,6 +3,7 @@
 use rayon::prelude::*;
 
 use super::kernel::gaussian;
+use super::taps::weighted_sum;
 use crate::frame::Plane;
 
 /// Separable Gaussian blur of standard deviation `sigma` (truncated at
@@ -38,7 +39,7 @@ pub fn separable(p: &Plane, k: &[f32]) -> Plane {
             // Interior: no clamps, each output's sum in the same order as
             // at the clamped borders.
             if w > 2 * ru {
-                taps_into(&mut row[ru..w - ru], k, |j| &src[j..]);
+                weighted_sum(&mut row[ru..w - ru], k, |j| &src[j..], None);
             }
             let borders = if w > 2 * ru {
                 (0..ru).chain(w - ru..w)
@@ -66,16 +67,9 @@ pub fn separable(p: &Plane, k: &[f32]) -> Plane {
                     tmp.row((y as isize + j as isize - r).clamp(0, h as isize - 1) as usize)
                 }),
             );
-            taps_into(row, k, |j| rows[j])
+            weighted_sum(row, k, |j| rows[j], None)
         });
     out
-}
-
-/// `out[x] = sum_j k[j] src(j)[x]`, the taps in order from a zero sum
-/// ([`super::taps::weighted_sum`]). `src(j)` is at least as long as `out`.
-#[inline]
-fn taps_into<'a>(out: &mut [f32], k: &[f32], src: impl Fn(usize) -> &'a [f32]) {
-    super::taps::weighted_sum(out, k, src, None)
 }
 
 #[cfg(test)]

@@ -341,8 +341,10 @@ fn apply_phased_into(
             }
         }
         for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+            // Output row `y0 + i`: its taps' horizontal rows, weighted.
             let (idx, w) = ty.at(y0 + i);
-            vertical(mid, out_w, lo, idx, w, clamp, vector, row);
+            let src = |j: usize| &mid[(idx[j] as usize - lo) * out_w..][..out_w];
+            super::taps::weighted_sum_with(row, w, src, clamp, vector);
         }
     };
     out.data_mut()
@@ -356,23 +358,6 @@ fn apply_phased_into(
                 Err(_) => each(job, &mut Scratch::default()),
             })
         });
-}
-
-/// `row[x] = sum_k w_k * mid[idx_k - lo][x]` (taps in order, from zero),
-/// clamped to `[0, max]` with `clamp`; in AVX2 with `vector`.
-#[allow(clippy::too_many_arguments)]
-fn vertical(
-    mid: &[f32],
-    width: usize,
-    lo: usize,
-    idx: &[u32],
-    w: &[f32],
-    clamp: Option<f32>,
-    vector: bool,
-    row: &mut [f32],
-) {
-    let src = |j: usize| &mid[(idx[j] as usize - lo) * width..][..width];
-    super::taps::weighted_sum_with(row, w, src, clamp, vector);
 }
 
 /// `row[o] = sum_k w_k * line[idx_k]` for every output column.
