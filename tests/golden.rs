@@ -112,3 +112,26 @@ fn lanczos_x3() {
         Config::new(3).with_interp(Some(Method::Lanczos3)),
     );
 }
+
+/// The learned single-frame path, x2 and x4 (built-in sets).
+#[test]
+fn learned_x2() {
+    check(
+        "learned_x2",
+        Config::new(2).with_interp(Some(Method::Learned)),
+    );
+}
+
+#[test]
+fn learned_x4() {
+    check(
+        "learned_x4",
+        Config::new(4).with_interp(Some(Method::Learned)),
+    );
+}
+
+/// The one-pass real-time tier.
+#[test]
+fn preset_realtime() {
+    check("realtime", Config::new(2).with_preset(Preset::Realtime));
+}
