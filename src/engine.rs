@@ -6,6 +6,7 @@
 //! [`Triple`](crate::window::Triple) is handed to a [`Reconstruct`] strategy, which may keep state
 //! between frames (the previous HR output, for dynamic SR).
 
+use std::collections::VecDeque;
 use std::sync::Arc;
 
 use crate::error::{ConfigError, Error, Result};
@@ -18,7 +19,7 @@ use crate::observe::Blur;
 pub use crate::presets::{FlowChoice, Preset, Tuning};
 use crate::reconstruct::{ChromaMode, MultiFrame, Params};
 pub use crate::strategy::{Reconstruct, SingleFrame, StageTimes};
-use crate::window::{Pop, Repeats, Window};
+use crate::window::{Pop, Repeats, Triple, Window};
 
 /// What to build an engine from: the scale and, optionally, a preset, a
 /// forced single-frame method, the observation model, overrides of single
@@ -321,6 +322,11 @@ pub struct Engine {
     limits: Limits,
     /// Size and format of the first frame pushed.
     stream: Option<(usize, usize, PixelFormat)>,
+    /// Complete windows held until the strategy's
+    /// [`batch`](Reconstruct::batch) of them is.
+    held: Vec<Triple>,
+    /// Outputs made in a batch and not yet popped, in order.
+    made: VecDeque<Result<Frame>>,
 }
 
 impl Engine {
@@ -342,6 +348,8 @@ impl Engine {
             strategy,
             limits: Limits::default(),
             stream: None,
+            held: Vec::new(),
+            made: VecDeque::new(),
         }
     }
 
@@ -388,12 +396,32 @@ impl Engine {
         self.window.flush();
     }
 
-    /// The next output frame, if its window is complete.
+    /// The next output frame, if its window is complete (and, for a
+    /// strategy that makes several at once, the windows of its batch or
+    /// the end of the input).
     pub fn pop(&mut self) -> Result<Pop<Frame>> {
-        Ok(match self.window.pop() {
-            Pop::Ready(t) => Pop::Ready(self.strategy.reconstruct(&t)?),
-            Pop::NotYet => Pop::NotYet,
-            Pop::Done => Pop::Done,
+        if let Some(made) = self.made.pop_front() {
+            return made.map(Pop::Ready);
+        }
+        let batch = self.strategy.batch().max(1);
+        while self.held.len() < batch {
+            match self.window.pop() {
+                Pop::Ready(t) => self.held.push(t),
+                Pop::NotYet => return Ok(Pop::NotYet),
+                Pop::Done => break,
+            }
+        }
+        Ok(match self.held.len() {
+            0 => Pop::Done,
+            1 => {
+                let t = self.held.pop().expect("one held");
+                Pop::Ready(self.strategy.reconstruct(&t)?)
+            }
+            _ => {
+                let held = std::mem::take(&mut self.held);
+                self.made = self.strategy.reconstruct_all(&held).into();
+                return self.pop();
+            }
         })
     }
 
@@ -564,6 +592,135 @@ mod tests {
             n += 1;
         }
         assert_eq!(n, 4);
+    }
+
+    /// Makes `batch` windows at once, recording the indices of each call;
+    /// the frame `fail` fails.
+    struct Batched {
+        batch: usize,
+        calls: Arc<std::sync::Mutex<Vec<Vec<u64>>>>,
+        fail: Option<u64>,
+    }
+
+    impl Batched {
+        fn new(batch: usize, fail: Option<u64>) -> (Self, Arc<std::sync::Mutex<Vec<Vec<u64>>>>) {
+            let calls = Arc::default();
+            let s = Batched {
+                batch,
+                calls: Arc::clone(&calls),
+                fail,
+            };
+            (s, calls)
+        }
+
+        fn make(&self, w: &Triple) -> Result<Frame> {
+            if Some(w.cur.meta.index) == self.fail {
+                return Err(Error::InvalidArgument("failed".into()));
+            }
+            Ok(interp::upscale_frame(
+                &w.cur,
+                2,
+                Method::Nearest,
+                interp::Grid::Centred,
+            ))
+        }
+    }
+
+    impl Reconstruct for Batched {
+        fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
+            self.calls.lock().unwrap().push(vec![w.cur.meta.index]);
+            self.make(w)
+        }
+        fn scale(&self) -> usize {
+            2
+        }
+        fn stage_times(&self) -> StageTimes {
+            StageTimes::default()
+        }
+        fn batch(&self) -> usize {
+            self.batch
+        }
+        fn reconstruct_all(&mut self, ws: &[Triple]) -> Vec<Result<Frame>> {
+            let indices = ws.iter().map(|w| w.cur.meta.index).collect();
+            self.calls.lock().unwrap().push(indices);
+            ws.iter().map(|w| self.make(w)).collect()
+        }
+    }
+
+    fn small(i: u64) -> Frame {
+        let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
+        let mut f = Frame::new(
+            fmt,
+            4,
+            4,
+            FrameMeta {
+                index: i,
+                pts: None,
+            },
+        );
+        f.planes[0].data_mut().fill(i as f32);
+        f
+    }
+
+    /// Pushes `n` frames to an engine making `batch` at once, popping
+    /// after each push and after the flush: the indices popped each time,
+    /// and the strategy's calls.
+    fn run_batched(batch: usize, n: u64) -> (Vec<Vec<u64>>, Vec<Vec<u64>>) {
+        let (strategy, calls) = Batched::new(batch, None);
+        let mut e = Engine::new(Box::new(strategy));
+        let drain = |e: &mut Engine| {
+            let mut got = Vec::new();
+            while let Pop::Ready(f) = e.pop().unwrap() {
+                assert_eq!(f.planes[0].get(1, 1), f.meta.index as f32);
+                got.push(f.meta.index);
+            }
+            got
+        };
+        let mut popped = Vec::new();
+        for i in 0..n {
+            e.push(small(i)).unwrap();
+            popped.push(drain(&mut e));
+        }
+        e.flush();
+        popped.push(drain(&mut e));
+        assert!(matches!(e.pop().unwrap(), Pop::Done));
+        let calls = calls.lock().unwrap().clone();
+        (popped, calls)
+    }
+
+    #[test]
+    fn batches_are_made_together_and_popped_in_order() {
+        // One at a time: frame i is out once frame i + 1 is in.
+        let (popped, calls) = run_batched(1, 5);
+        assert_eq!(
+            popped,
+            [vec![], vec![0], vec![1], vec![2], vec![3], vec![4]]
+        );
+        assert_eq!(calls, [[0], [1], [2], [3], [4]]);
+        // Two at a time: frames 0 and 1 wait for frame 2 (frame 1's next
+        // neighbour); the last frame, alone, comes at the flush.
+        let (popped, calls) = run_batched(2, 5);
+        assert_eq!(
+            popped,
+            [vec![], vec![], vec![0, 1], vec![], vec![2, 3], vec![4]]
+        );
+        assert_eq!(calls, [vec![0, 1], vec![2, 3], vec![4]]);
+        let (popped, calls) = run_batched(2, 4);
+        assert_eq!(popped, [vec![], vec![], vec![0, 1], vec![], vec![2, 3]]);
+        assert_eq!(calls, [[0, 1], [2, 3]]);
+        let (popped, calls) = run_batched(3, 2);
+        assert_eq!(popped, [vec![], vec![], vec![0, 1]]);
+        assert_eq!(calls, [[0, 1]]);
+    }
+
+    #[test]
+    fn a_failed_frame_of_a_batch_keeps_the_ones_before_it() {
+        let (strategy, _) = Batched::new(2, Some(1));
+        let frames = (0..4).map(|i| Ok(small(i)));
+        let got: Vec<Result<Frame>> = Engine::new(Box::new(strategy)).process(frames).collect();
+        assert_eq!(got.len(), 2, "the failure ends the stream");
+        assert_eq!(got[0].as_ref().unwrap().meta.index, 0);
+        assert!(got[1].is_err());
     }
 
     #[test]

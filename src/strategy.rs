@@ -6,6 +6,8 @@
 
 use std::time::Duration;
 
+use rayon::prelude::*;
+
 use crate::error::Result;
 use crate::frame::Frame;
 use crate::interp::{self, Grid, Method};
@@ -29,7 +31,30 @@ pub trait Reconstruct: Send {
     fn looks_ahead(&self) -> bool {
         false
     }
+
+    /// How many consecutive windows the strategy makes at once
+    /// ([`Reconstruct::reconstruct_all`]). More than one suits a strategy
+    /// whose output depends on its window alone (no state from frame to
+    /// frame): two frames at once keep both cores busy where one frame's
+    /// parallel loops wait for their slowest part. The engine then holds
+    /// windows back until it has this many (or the input ends): that many
+    /// frames less one of latency and memory.
+    fn batch(&self) -> usize {
+        1
+    }
+
+    /// The outputs of consecutive windows `ws` (at most
+    /// [`Reconstruct::batch`] of them), in order; by default one after the
+    /// other. Each is what [`Reconstruct::reconstruct`] gives for its
+    /// window.
+    fn reconstruct_all(&mut self, ws: &[Triple]) -> Vec<Result<Frame>> {
+        ws.iter().map(|w| self.reconstruct(w)).collect()
+    }
 }
+
+/// Two frames at once for a strategy without state between frames (see
+/// [`Reconstruct::batch`]).
+pub const INDEPENDENT_BATCH: usize = 2;
 
 /// Wall time a strategy spent in each of its stages, summed over frames.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -68,6 +93,28 @@ impl Reconstruct for SingleFrame {
         let out = interp::upscale_frame(&w.cur, self.scale, self.method, self.grid);
         self.time += t.elapsed();
         Ok(out)
+    }
+
+    fn batch(&self) -> usize {
+        INDEPENDENT_BATCH
+    }
+
+    fn reconstruct_all(&mut self, ws: &[Triple]) -> Vec<Result<Frame>> {
+        let t = std::time::Instant::now();
+        let this = &*self;
+        let out = ws
+            .par_iter()
+            .map(|w| {
+                Ok(interp::upscale_frame(
+                    &w.cur,
+                    this.scale,
+                    this.method,
+                    this.grid,
+                ))
+            })
+            .collect();
+        self.time += t.elapsed();
+        out
     }
 
     fn scale(&self) -> usize {

@@ -509,6 +509,18 @@ impl Reconstruct for Learned {
         Ok(out)
     }
 
+    fn batch(&self) -> usize {
+        crate::strategy::INDEPENDENT_BATCH
+    }
+
+    fn reconstruct_all(&mut self, ws: &[Triple]) -> Vec<Result<Frame>> {
+        let t = Instant::now();
+        let this = &*self;
+        let out = ws.par_iter().map(|w| Ok(this.upscale(&w.cur))).collect();
+        self.time += t.elapsed();
+        out
+    }
+
     fn scale(&self) -> usize {
         self.filters.scale
     }
