@@ -227,21 +227,31 @@ impl Filters {
         };
         let vector = has_fma();
         out.data_mut()
-            .par_chunks_mut(w)
+            .par_chunks_mut(w * ROWS)
             .enumerate()
-            .for_each(|(y, row)| {
+            .for_each(|(i, band)| {
+                let y0 = i * ROWS;
                 if vector {
-                    rows.row_fma(y, row)
-                } else if cfg!(target_arch = "x86_64") {
-                    // No fused multiply-add in hardware: `f32::mul_add`
-                    // would call the C library's, many times slower.
-                    rows.row_by(y, row, mul_add_f64)
+                    rows.rows_fma(y0, band)
                 } else {
-                    rows.row(y, row)
+                    for (y, row) in (y0..).zip(band.chunks_exact_mut(w)) {
+                        if cfg!(target_arch = "x86_64") {
+                            // No fused multiply-add in hardware:
+                            // `f32::mul_add` would call the C library's,
+                            // many times slower.
+                            rows.row_by(y, row, mul_add_f64)
+                        } else {
+                            rows.row(y, row)
+                        }
+                    }
                 }
             });
     }
 }
+
+/// How many rows [`Filters::apply_keys`]'s vector path makes at once: the
+/// padded rows their patches share are loaded once for all of them.
+const ROWS: usize = 4;
 
 /// What the rows of [`Filters::apply_keys`] read.
 struct Rows<'a> {
@@ -290,38 +300,67 @@ impl Rows<'_> {
         }
     }
 
-    /// [`Rows::row`] in AVX2 with fused multiply-adds: the same bits.
-    fn row_fma(&self, y: usize, out: &mut [f32]) {
+    /// Rows `y0..` into `out` (whole rows, at most [`ROWS`]): [`Rows::row`]
+    /// in AVX2 with fused multiply-adds, the same bits.
+    fn rows_fma(&self, y0: usize, out: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `row_fma` runs only where `has_fma` holds.
+        // SAFETY: `rows_fma` runs only where `has_fma` holds.
         unsafe {
             match self.f.patch {
-                3 => self.row_avx2::<3>(y, out),
-                5 => self.row_avx2::<5>(y, out),
-                7 => self.row_avx2::<7>(y, out),
-                9 => self.row_avx2::<9>(y, out),
-                11 => self.row_avx2::<11>(y, out),
-                13 => self.row_avx2::<13>(y, out),
-                _ => self.row_avx2::<15>(y, out),
+                3 => self.rows_avx2::<3>(y0, out),
+                5 => self.rows_avx2::<5>(y0, out),
+                7 => self.rows_avx2::<7>(y0, out),
+                9 => self.rows_avx2::<9>(y0, out),
+                11 => self.rows_avx2::<11>(y0, out),
+                13 => self.rows_avx2::<13>(y0, out),
+                _ => self.rows_avx2::<15>(y0, out),
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
-        self.row(y, out)
+        for (y, row) in (y0..).zip(out.chunks_exact_mut(self.columns.len())) {
+            self.row(y, row)
+        }
     }
 
-    /// [`Rows::row`] for patch side `K` (odd, at most 15): per row of the
-    /// patch, columns 0..8 in one register and 8..K in another (a single
-    /// lane when `K` is 9).
+    /// [`Rows::rows_fma`] for patch side `K`: [`ROWS`] rows at a time, one
+    /// at a time for the rest.
     ///
     /// # Safety
     /// The CPU must have AVX2 and FMA.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn row_avx2<const K: usize>(&self, y: usize, out: &mut [f32]) {
+    unsafe fn rows_avx2<const K: usize>(&self, y0: usize, out: &mut [f32]) {
+        let w = self.columns.len();
+        if out.len() == ROWS * w {
+            // SAFETY: as this function's.
+            unsafe { self.band_avx2::<K, ROWS>(y0, out) }
+        } else {
+            for (y, row) in (y0..).zip(out.chunks_exact_mut(w)) {
+                // SAFETY: as this function's.
+                unsafe { self.band_avx2::<K, 1>(y, row) }
+            }
+        }
+    }
+
+    /// Rows `y0..y0 + N` into `out` for patch side `K` (odd, at most 15).
+    /// A column's `N` pixels read `K + N - 1` padded rows: each is loaded
+    /// once, columns 0..8 in one register and 8..K in another (a single
+    /// lane when `K` is 9), and multiplied into every pixel whose patch
+    /// holds it, each pixel's sums down its own rows in order as in
+    /// [`dot`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn band_avx2<const K: usize, const N: usize>(&self, y0: usize, out: &mut [f32]) {
         use std::arch::x86_64::*;
         debug_assert_eq!(self.f.patch, K);
-        let (win, filter) = self.of(y);
+        let w = self.columns.len();
+        assert_eq!(out.len(), N * w);
         let pw = self.pw;
+        let win = &self.padded[y0 * pw..];
+        let filters: [_; N] = std::array::from_fn(|i| self.of(y0 + i).1);
         // Lane i of a mask of n lanes is set for i < n.
         let mask = |n: usize| {
             let i = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
@@ -329,46 +368,78 @@ impl Rows<'_> {
         };
         let (lo_mask, hi_mask) = (mask(K.min(8)), mask(K.saturating_sub(8)));
         let (zero, max) = (_mm_setzero_ps(), _mm_set_ss(self.max));
-        for (x, o) in out.iter_mut().enumerate() {
-            let f = filter(x);
-            assert!(f.len() == K * K && win.len() >= (K - 1) * pw + x + K);
-            let (mut lo, mut hi) = (_mm256_setzero_ps(), _mm256_setzero_ps());
-            let mut last = _mm_setzero_ps();
-            for r in 0..K {
-                // SAFETY: row r's K samples from x and the filter's row r
-                // are in bounds (the assertion); a masked load reads only
-                // its lanes.
-                unsafe {
-                    let (src, taps) = (win.as_ptr().add(r * pw + x), f.as_ptr().add(r * K));
+        for x in 0..w {
+            let mut f: [&[f32]; N] = [&[]; N];
+            for (f, filter) in f.iter_mut().zip(&filters) {
+                *f = filter(x);
+            }
+            assert!(f.iter().all(|f| f.len() == K * K));
+            assert!(win.len() >= (K + N - 2) * pw + x + K);
+            let mut lo = [_mm256_setzero_ps(); N];
+            let mut hi = [_mm256_setzero_ps(); N];
+            let mut last = [_mm_setzero_ps(); N];
+            // Columns 0..8, then 8..K: fewer registers live at once.
+            for r in 0..K + N - 1 {
+                // SAFETY: padded row r's K samples from x are in bounds
+                // (the assertion); a masked load reads only its lanes.
+                let a = unsafe {
+                    let src = win.as_ptr().add(r * pw + x);
                     if K >= 8 {
-                        lo = _mm256_fmadd_ps(_mm256_loadu_ps(src), _mm256_loadu_ps(taps), lo);
+                        _mm256_loadu_ps(src)
                     } else {
-                        lo = _mm256_fmadd_ps(
-                            _mm256_maskload_ps(src, lo_mask),
-                            _mm256_maskload_ps(taps, lo_mask),
-                            lo,
-                        );
+                        _mm256_maskload_ps(src, lo_mask)
                     }
-                    if K == 9 {
-                        last =
-                            _mm_fmadd_ss(_mm_load_ss(src.add(8)), _mm_load_ss(taps.add(8)), last);
-                    } else if K > 9 {
-                        hi = _mm256_fmadd_ps(
-                            _mm256_maskload_ps(src.add(8), hi_mask),
-                            _mm256_maskload_ps(taps.add(8), hi_mask),
-                            hi,
-                        );
+                };
+                for i in 0..N {
+                    // Padded row r is row r - i of pixel i's patch.
+                    if r < i || r - i >= K {
+                        continue;
+                    }
+                    // SAFETY: the filter's row r - i is in bounds (the
+                    // assertion); a masked load reads only its lanes.
+                    unsafe {
+                        let taps = f[i].as_ptr().add((r - i) * K);
+                        let t = if K >= 8 {
+                            _mm256_loadu_ps(taps)
+                        } else {
+                            _mm256_maskload_ps(taps, lo_mask)
+                        };
+                        lo[i] = _mm256_fmadd_ps(a, t, lo[i]);
                     }
                 }
             }
-            if K == 9 {
-                hi = _mm256_zextps128_ps256(last);
+            for r in 0..(K > 8) as usize * (K + N - 1) {
+                // SAFETY: as above, from column 8.
+                unsafe {
+                    let src = win.as_ptr().add(r * pw + x + 8);
+                    let (b, b1) = if K == 9 {
+                        (_mm256_setzero_ps(), _mm_load_ss(src))
+                    } else {
+                        (_mm256_maskload_ps(src, hi_mask), _mm_setzero_ps())
+                    };
+                    for i in 0..N {
+                        if r < i || r - i >= K {
+                            continue;
+                        }
+                        let taps = f[i].as_ptr().add((r - i) * K + 8);
+                        if K == 9 {
+                            last[i] = _mm_fmadd_ss(b1, _mm_load_ss(taps), last[i]);
+                        } else {
+                            hi[i] = _mm256_fmadd_ps(b, _mm256_maskload_ps(taps, hi_mask), hi[i]);
+                        }
+                    }
+                }
             }
-            let v = _mm256_add_ps(lo, hi);
-            let s4 = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-            let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
-            let s1 = _mm_add_ss(s2, _mm_shuffle_ps::<1>(s2, s2));
-            *o = _mm_cvtss_f32(_mm_min_ss(_mm_max_ss(s1, zero), max));
+            for i in 0..N {
+                if K == 9 {
+                    hi[i] = _mm256_zextps128_ps256(last[i]);
+                }
+                let v = _mm256_add_ps(lo[i], hi[i]);
+                let s4 = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+                let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+                let s1 = _mm_add_ss(s2, _mm_shuffle_ps::<1>(s2, s2));
+                out[i * w + x] = _mm_cvtss_f32(_mm_min_ss(_mm_max_ss(s1, zero), max));
+            }
         }
     }
 }
@@ -695,14 +766,19 @@ mod tests {
                     pw: w + 2 * r,
                     max: 255.0,
                 };
-                let (mut a, mut b, mut e) = (vec![0f32; w], vec![0f32; w], vec![0f32; w]);
+                // The vector rows in bands of ROWS and the rest one by one.
+                let mut vectored = vec![0f32; w * h];
+                if vector {
+                    for (i, band) in vectored.chunks_mut(w * ROWS).enumerate() {
+                        rows.rows_fma(i * ROWS, band);
+                    }
+                }
+                let (mut a, mut e) = (vec![0f32; w], vec![0f32; w]);
                 let mut inside = 0;
                 for y in 0..h {
                     rows.row(y, &mut a);
                     rows.row_by(y, &mut e, mul_add_f64);
-                    if vector {
-                        rows.row_fma(y, &mut b);
-                    }
+                    let b = &vectored[y * w..][..w];
                     for x in 0..w {
                         let at = format!("{patch} x{s} at ({x}, {y})");
                         if vector {
