@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use super::{Grid, Method};
 use crate::frame::Plane;
-use crate::ops::resample::{Phase, Phases, WeightTable, apply_phased};
+use crate::ops::resample::{Phase, Phases, WeightTable, apply_phased, apply_phased_strided};
 
 /// The weights for upscaling `n_in` samples to `n_out` by the factor
 /// `scale` with `method`, output centres placed by `grid`.
@@ -81,6 +81,30 @@ pub fn resize_clamped(
     }
     let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
     apply_phased(src, &t.tx, &t.ty, t.phases.as_ref(), max)
+}
+
+/// [`resize`] into rows `stride` apart in `out`, from column `x0` (see
+/// [`apply_phased_strided`]): the same samples, in a wider buffer.
+#[allow(clippy::too_many_arguments)]
+pub fn resize_strided(
+    src: &Plane,
+    scale: f64,
+    (out_w, out_h): (usize, usize),
+    method: Method,
+    grid: Grid,
+    out: &mut [f32],
+    stride: usize,
+    x0: usize,
+) {
+    let (in_w, in_h) = (src.width(), src.height());
+    if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
+        for row in out.chunks_mut(stride).take(out_h) {
+            row[x0..x0 + out_w].fill(0.0);
+        }
+        return;
+    }
+    let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
+    apply_phased_strided(src, &t.tx, &t.ty, t.phases.as_ref(), None, out, stride, x0)
 }
 
 /// The tables of one resize.

@@ -28,7 +28,7 @@ pub mod refine;
 pub mod shipped;
 pub mod train;
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
@@ -199,7 +199,25 @@ impl Filters {
     /// `key_width` wide, each key covering `c x c` pixels of `p`), rows in
     /// parallel; each pixel is [`dot`] of its patch and its filter.
     pub fn apply_keys(&self, p: &Plane, keys: &[u16], key_width: usize, max: f32, out: &mut Plane) {
-        let (w, h) = (p.width(), p.height());
+        if p.width() == 0 || p.height() == 0 {
+            return;
+        }
+        let padded = pad(p, self.patch / 2);
+        self.apply_keys_padded(&padded, keys, key_width, max, out);
+    }
+
+    /// [`Filters::apply_keys`] on the picture already padded (by
+    /// [`pad`] or in its layout: a border of `patch / 2` repeated edge
+    /// samples), `out`'s size.
+    pub fn apply_keys_padded(
+        &self,
+        padded: &[f32],
+        keys: &[u16],
+        key_width: usize,
+        max: f32,
+        out: &mut Plane,
+    ) {
+        let (w, h) = (out.width(), out.height());
         if w == 0 || h == 0 {
             return;
         }
@@ -210,8 +228,8 @@ impl Filters {
             keys.len()
         );
         let r = self.patch / 2;
-        let padded = pad(p, r);
         let pw = w + 2 * r;
+        assert_eq!(padded.len(), pw * (h + 2 * r), "a padded {w}x{h} picture");
         let columns: Vec<(u32, u32)> = (0..w)
             .map(|x| ((x / c) as u32, (x % self.scale) as u32))
             .collect();
@@ -221,7 +239,7 @@ impl Filters {
             keys,
             key_width,
             cell: c,
-            padded: &padded,
+            padded,
             pw,
             max,
         };
@@ -502,6 +520,56 @@ pub(crate) fn pad(p: &Plane, r: usize) -> Vec<f32> {
     out
 }
 
+/// [`pad`]'s layout (a border of `r` repeated edge samples) filled in
+/// around the `w x h` picture already in `buf`.
+fn fill_border(buf: &mut [f32], w: usize, h: usize, r: usize) {
+    let pw = w + 2 * r;
+    for row in buf.chunks_exact_mut(pw).skip(r).take(h) {
+        let (first, last) = (row[r], row[r + w - 1]);
+        row[..r].fill(first);
+        row[r + w..].fill(last);
+    }
+    let (top, rest) = buf.split_at_mut(r * pw);
+    let first = &rest[..pw];
+    top.chunks_exact_mut(pw)
+        .for_each(|t| t.copy_from_slice(first));
+    let (rest, bottom) = buf.split_at_mut((r + h) * pw);
+    let last = &rest[(r + h - 1) * pw..];
+    bottom
+        .chunks_exact_mut(pw)
+        .for_each(|b| b.copy_from_slice(last));
+}
+
+/// [`cheap_upscale`] of `p` in [`pad`]'s layout, border `r`, made in
+/// `buf` (its old contents all overwritten; a buffer reused from frame to
+/// frame is neither zeroed nor copied): the same samples as `pad` of the
+/// cheap upscale.
+pub(crate) fn cheap_upscale_padded(
+    p: &Plane,
+    scale: usize,
+    base: Method,
+    blur: Blur,
+    r: usize,
+    buf: &mut Vec<f32>,
+) {
+    let (w, h) = (p.width() * scale, p.height() * scale);
+    if w == 0 || h == 0 || base == Method::Nedi {
+        buf.clear();
+        if w > 0 && h > 0 {
+            buf.extend_from_slice(&pad(&cheap_upscale(p, scale, base, blur), r));
+        }
+        return;
+    }
+    let pw = w + 2 * r;
+    if buf.len() != pw * (h + 2 * r) {
+        buf.clear();
+        buf.resize(pw * (h + 2 * r), 0.0);
+    }
+    let inside = &mut buf[r * pw..(r + h) * pw];
+    interp::separable::resize_strided(p, scale as f64, (w, h), base, blur.grid(), inside, pw, r);
+    fill_border(buf, w, h, r);
+}
+
 /// The cheap upscale a set of `base` filters applies to: `base` on the
 /// grid of `blur`, not clamped (the filters see what the interpolant
 /// gives).
@@ -524,6 +592,8 @@ pub fn cheap_upscale(p: &Plane, scale: usize, base: Method, blur: Blur) -> Plane
 pub struct Learned {
     filters: Arc<Filters>,
     time: Duration,
+    /// Padded cheap upscales, one per frame in the making, reused.
+    padded: Mutex<Vec<Vec<f32>>>,
 }
 
 impl Learned {
@@ -531,6 +601,7 @@ impl Learned {
         Learned {
             filters,
             time: Duration::ZERO,
+            padded: Mutex::default(),
         }
     }
 
@@ -548,7 +619,18 @@ impl Learned {
             .enumerate()
             .map(|(k, (p, (pw, ph)))| {
                 if k == 0 {
-                    f.apply(&cheap_upscale(p, s, f.base, f.blur), p, max)
+                    // `f.apply(&cheap_upscale(..), p, max)`, the upscale
+                    // made straight into a reused padded buffer.
+                    let taken = self.padded.lock().map(|mut v| v.pop());
+                    let mut buf = taken.ok().flatten().unwrap_or_default();
+                    cheap_upscale_padded(p, s, f.base, f.blur, f.patch / 2, &mut buf);
+                    let keys = f.layout.keys_of(p, 1.0 / max);
+                    let mut out = Plane::new(pw, ph);
+                    f.apply_keys_padded(&buf, &keys, p.width(), max, &mut out);
+                    if let Ok(mut pool) = self.padded.lock() {
+                        pool.push(buf);
+                    }
+                    out
                 } else {
                     interp::separable::resize_clamped(
                         p,
@@ -638,6 +720,37 @@ mod tests {
             let (x, y) = (x as f32, y as f32);
             128.0 + 60.0 * (0.3 * x + 0.2 * y).sin() + 40.0 * (0.05 * x * y).cos()
         })
+    }
+
+    #[test]
+    fn the_padded_upscale_is_the_upscale_padded() {
+        // Made in a buffer of the wrong size and in one reused full of
+        // NaN: the same samples as padding the cheap upscale.
+        let mut buf = vec![f32::NAN; 7];
+        for (w, h, s, base) in [
+            (13, 9, 2, Method::Lanczos3),
+            (13, 9, 3, Method::Bicubic),
+            (1, 1, 2, Method::Lanczos3),
+            (5, 4, 4, Method::Bilinear),
+            (6, 5, 2, Method::Nedi),
+        ] {
+            for blur in [Blur::Bicubic, Blur::None] {
+                let p = texture(w, h);
+                let want = pad(&cheap_upscale(&p, s, base, blur), 4);
+                for _ in 0..2 {
+                    cheap_upscale_padded(&p, s, base, blur, 4, &mut buf);
+                    let same = buf
+                        .iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(
+                        buf.len() == want.len() && same,
+                        "{w}x{h} x{s} {base:?} {blur}"
+                    );
+                    buf.fill(f32::NAN);
+                }
+            }
+        }
     }
 
     #[test]

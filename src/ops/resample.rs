@@ -195,6 +195,35 @@ pub fn apply_phased(
     out
 }
 
+/// [`apply_phased`] into rows `stride` apart: output row `y` is
+/// `out[y * stride + x0..][..tx.len()]`, a plane inside a wider buffer
+/// (one with a border, say). Nothing else in `out` is written.
+#[allow(clippy::too_many_arguments)]
+pub fn apply_phased_strided(
+    src: &Plane,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    phases: Option<&Phases>,
+    clamp: Option<f32>,
+    out: &mut [f32],
+    stride: usize,
+    x0: usize,
+) {
+    let out = Out {
+        data: out,
+        stride,
+        x0,
+    };
+    apply_strided(Rows::Plane(src), tx, ty, phases, clamp, VECTOR, out);
+}
+
+/// Where the output rows go: row `y` at `data[y * stride + x0..]`.
+struct Out<'a> {
+    data: &'a mut [f32],
+    stride: usize,
+    x0: usize,
+}
+
 /// [`apply`] into `out` (`tx.len()` x `ty.len()`): the same result,
 /// without allocating (the solver's steady state).
 pub fn apply_into(src: &Plane, tx: &WeightTable, ty: &WeightTable, out: &mut Plane) {
@@ -288,18 +317,48 @@ fn apply_phased_into(
     vector: bool,
     out: &mut Plane,
 ) {
+    let (out_w, out_h) = (tx.len(), ty.len());
+    assert_eq!((out.width(), out.height()), (out_w, out_h), "output size");
+    let out = Out {
+        data: out.data_mut(),
+        stride: out_w,
+        x0: 0,
+    };
+    apply_strided(src, tx, ty, phases, clamp, vector, out);
+}
+
+/// [`apply_phased_into`] into the rows of `out`.
+fn apply_strided(
+    src: Rows,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    phases: Option<&Phases>,
+    clamp: Option<f32>,
+    vector: bool,
+    out: Out,
+) {
     let vector = vector && super::sample::has_avx2();
     let (in_w, in_h) = src.size();
     let (out_w, out_h) = (tx.len(), ty.len());
-    assert_eq!((out.width(), out.height()), (out_w, out_h), "output size");
-    if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
-        out.data_mut().fill(0.0);
+    let Out { data, stride, x0 } = out;
+    assert!(
+        x0 + out_w <= stride && data.len() >= out_h.saturating_sub(1) * stride + x0 + out_w,
+        "{out_w}x{out_h} outputs from {x0} in rows {stride} apart in {}",
+        data.len()
+    );
+    if out_w == 0 || out_h == 0 {
+        return;
+    }
+    if in_w == 0 || in_h == 0 {
+        for row in data.chunks_mut(stride).take(out_h) {
+            row[x0..x0 + out_w].fill(0.0);
+        }
         return;
     }
     let band = band_rows(out_h);
     let each = |(b, rows): (usize, &mut [f32]), s: &mut Scratch| {
         let y0 = b * band;
-        let n = rows.len() / out_w;
+        let n = (rows.len() + stride - x0 - out_w) / stride;
         let idx = &ty.index[y0 * ty.taps..(y0 + n) * ty.taps];
         let lo = idx.iter().copied().min().unwrap_or(0) as usize;
         let hi = idx.iter().copied().max().unwrap_or(0) as usize;
@@ -340,15 +399,16 @@ fn apply_phased_into(
                 (None, None) => horizontal(line, tx, m),
             }
         }
-        for (i, row) in rows.chunks_exact_mut(out_w).enumerate() {
+        for (i, row) in rows.chunks_mut(stride).take(n).enumerate() {
             // Output row `y0 + i`: its taps' horizontal rows, weighted.
+            let row = &mut row[x0..x0 + out_w];
             let (idx, w) = ty.at(y0 + i);
             let src = |j: usize| &mid[(idx[j] as usize - lo) * out_w..][..out_w];
             super::taps::weighted_sum_with(row, w, src, clamp, vector);
         }
     };
-    out.data_mut()
-        .par_chunks_mut(out_w * band)
+    let data = &mut data[..(out_h - 1) * stride + x0 + out_w];
+    data.par_chunks_mut(stride * band)
         .enumerate()
         .for_each(|job| {
             SCRATCH.with(|cell| match cell.try_borrow_mut() {
@@ -801,6 +861,46 @@ mod tests {
                     v.clamp(0.0, 255.0).to_bits(),
                     "{ox},{oy}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn strided_outputs_are_the_plane_in_place() {
+        // The plane's rows land `stride` apart from `x0`, the same bits,
+        // and nothing around them is touched.
+        let (w, h) = (29, 23);
+        let plane = |w, h| Plane::from_fn(w, h, |x, y| ((x * 13 + y * 7) % 41) as f32 * 5.5 - 20.0);
+        for (src, tx, ty, phases, clamp) in [
+            (plane(w, h), lanczos_up(w, 2), lanczos_up(h, 2), true, None),
+            (
+                plane(w, h),
+                lanczos_up(w, 3),
+                lanczos_up(h, 3),
+                false,
+                Some(255.0),
+            ),
+            // A downscale (the adjoint of an upscale).
+            (
+                plane(2 * w, 2 * h),
+                lanczos_up(w, 2).transpose(w),
+                lanczos_up(h, 2).transpose(h),
+                false,
+                None,
+            ),
+        ] {
+            let ph = phases.then(|| phases_of(&tx, 2));
+            let want = apply_phased(&src, &tx, &ty, ph.as_ref(), clamp);
+            let (ow, oh) = (tx.len(), ty.len());
+            let (stride, x0) = (ow + 7, 3);
+            let mut buf = vec![-1.5f32; stride * (oh + 2)];
+            let inside = &mut buf[stride..stride + (oh - 1) * stride + x0 + ow];
+            apply_phased_strided(&src, &tx, &ty, ph.as_ref(), clamp, inside, stride, x0);
+            for (i, &v) in buf.iter().enumerate() {
+                let (y, x) = (i / stride, i % stride);
+                let here = (1..=oh).contains(&y) && (x0..x0 + ow).contains(&x);
+                let expect = if here { want.get(x - x0, y - 1) } else { -1.5 };
+                assert_eq!(v.to_bits(), expect.to_bits(), "{ow}x{oh} at ({x}, {y})");
             }
         }
     }
