@@ -6,8 +6,6 @@
 
 use std::time::Duration;
 
-use rayon::prelude::*;
-
 use crate::error::Result;
 use crate::frame::Frame;
 use crate::interp::{self, Grid, Method};
@@ -68,6 +66,10 @@ pub struct StageTimes {
 }
 
 /// Single-frame interpolation of the current frame; neighbours unused.
+/// One frame at a time ([`Reconstruct::batch`] 1): these passes are bound
+/// by memory, and two frames at once measured slower (300 frames of
+/// 768x576 at x2, `--interp lanczos`, file to file, eight interleaved
+/// runs: 1.185 s median against 1.005 s one at a time).
 #[derive(Clone, Copy, Debug)]
 pub struct SingleFrame {
     pub scale: usize,
@@ -93,28 +95,6 @@ impl Reconstruct for SingleFrame {
         let out = interp::upscale_frame(&w.cur, self.scale, self.method, self.grid);
         self.time += t.elapsed();
         Ok(out)
-    }
-
-    fn batch(&self) -> usize {
-        INDEPENDENT_BATCH
-    }
-
-    fn reconstruct_all(&mut self, ws: &[Triple]) -> Vec<Result<Frame>> {
-        let t = std::time::Instant::now();
-        let this = &*self;
-        let out = ws
-            .par_iter()
-            .map(|w| {
-                Ok(interp::upscale_frame(
-                    &w.cur,
-                    this.scale,
-                    this.method,
-                    this.grid,
-                ))
-            })
-            .collect();
-        self.time += t.elapsed();
-        out
     }
 
     fn scale(&self) -> usize {
