@@ -427,7 +427,12 @@ impl Engine {
 
     /// Upscales a whole stream: pushes `frames` in order, flushes at their
     /// end, and yields one output per input, in order. The first error
-    /// (from the input or the engine) is yielded and ends the iteration.
+    /// (from the input or the engine) is yielded and ends the iteration;
+    /// frames not yet made by then (one whose window waits for the next
+    /// frame and, for a strategy that makes several at once, the rest of
+    /// its batch) are not made. To keep them, drive the engine with
+    /// [`push`](Engine::push), [`flush`](Engine::flush) and
+    /// [`pop`](Engine::pop), as [`crate::pipeline`] does.
     ///
     /// ```
     /// use flowsr::engine::Config;
