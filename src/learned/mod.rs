@@ -209,7 +209,7 @@ impl Filters {
     /// [`Filters::apply_keys`] on the picture already padded (by
     /// [`pad`] or in its layout: a border of `patch / 2` repeated edge
     /// samples), `out`'s size.
-    pub fn apply_keys_padded(
+    pub(crate) fn apply_keys_padded(
         &self,
         padded: &[f32],
         keys: &[u16],
