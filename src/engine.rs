@@ -3,7 +3,7 @@
 //!
 //! It knows nothing of threads or files: [`crate::pipeline`] drives it from
 //! a thread, tests drive it directly. Frames go through the [`Window`]; each
-//! [`Triple`](crate::window::Triple) is handed to a [`Reconstruct`] strategy, which may keep state
+//! [`Triple`] is handed to a [`Reconstruct`] strategy, which may keep state
 //! between frames (the previous HR output, for dynamic SR).
 
 use std::collections::VecDeque;

@@ -9,7 +9,7 @@
 //!   binned into keys;
 //! - [`train`]: pairs of (picture to filter, truth) accumulated per key and
 //!   phase into normal equations and solved, deterministic and parallel;
-//! - [`format`]: the versioned binary file a filter set is kept in;
+//! - [`format`](mod@format): the versioned binary file a filter set is kept in;
 //! - [`shipped`]: the sets built into the binary;
 //! - [`Learned`] (here): `--interp learned`, the filters applied to a
 //!   cheap upscale on the model's grid;
@@ -197,7 +197,7 @@ impl Filters {
 
     /// [`Filters::apply`] with the keys given (row-major on a grid
     /// `key_width` wide, each key covering `c x c` pixels of `p`), rows in
-    /// parallel; each pixel is [`dot`] of its patch and its filter.
+    /// parallel; each pixel is `dot` of its patch and its filter.
     pub fn apply_keys(&self, p: &Plane, keys: &[u16], key_width: usize, max: f32, out: &mut Plane) {
         if p.width() == 0 || p.height() == 0 {
             return;
