@@ -411,18 +411,12 @@ impl Engine {
                 Pop::Done => break,
             }
         }
-        Ok(match self.held.len() {
-            0 => Pop::Done,
-            1 => {
-                let t = self.held.pop().expect("one held");
-                Pop::Ready(self.strategy.reconstruct(&t)?)
-            }
-            _ => {
-                let held = std::mem::take(&mut self.held);
-                self.made = self.strategy.reconstruct_all(&held).into();
-                return self.pop();
-            }
-        })
+        if self.held.is_empty() {
+            return Ok(Pop::Done);
+        }
+        self.made = self.strategy.reconstruct_all(&self.held).into();
+        self.held.clear();
+        self.pop()
     }
 
     /// Upscales a whole stream: pushes `frames` in order, flushes at their

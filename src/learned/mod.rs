@@ -509,20 +509,39 @@ pub(crate) fn cell(w: usize, key_width: usize) -> usize {
 
 /// `p` with a border of `r` repeated edge samples, row-major.
 pub(crate) fn pad(p: &Plane, r: usize) -> Vec<f32> {
-    let (w, h) = (p.width(), p.height());
-    let mut out = Vec::with_capacity((w + 2 * r) * (h + 2 * r));
-    for y in 0..h + 2 * r {
-        let row = p.row(y.saturating_sub(r).min(h - 1));
-        out.extend(std::iter::repeat_n(row[0], r));
-        out.extend_from_slice(row);
-        out.extend(std::iter::repeat_n(row[w - 1], r));
-    }
+    let mut out = Vec::new();
+    pad_into(p, r, &mut out);
     out
 }
 
-/// [`pad`]'s layout (a border of `r` repeated edge samples) filled in
-/// around the `w x h` picture already in `buf`.
+/// [`pad`] made in `buf`.
+fn pad_into(p: &Plane, r: usize, buf: &mut Vec<f32>) {
+    let (w, h) = (p.width(), p.height());
+    let pw = w + 2 * r;
+    fit_padded(buf, w, h, r);
+    let rows = p.data().chunks_exact(w.max(1));
+    for (dst, src) in buf.chunks_exact_mut(pw).skip(r).zip(rows) {
+        dst[r..r + w].copy_from_slice(src);
+    }
+    fill_border(buf, w, h, r);
+}
+
+/// `buf` made the length of a padded `w x h` picture, border `r`; a
+/// buffer of that length already is left as it is (its samples are all
+/// written by whoever fills it).
+fn fit_padded(buf: &mut Vec<f32>, w: usize, h: usize, r: usize) {
+    let n = (w + 2 * r) * (h + 2 * r);
+    if buf.len() != n {
+        buf.clear();
+        buf.resize(n, 0.0);
+    }
+}
+
+/// [`pad`]'s border filled in around the `w x h` picture already in `buf`.
 fn fill_border(buf: &mut [f32], w: usize, h: usize, r: usize) {
+    if w == 0 || h == 0 {
+        return;
+    }
     let pw = w + 2 * r;
     for row in buf.chunks_exact_mut(pw).skip(r).take(h) {
         let (first, last) = (row[r], row[r + w - 1]);
@@ -552,19 +571,13 @@ pub(crate) fn cheap_upscale_padded(
     r: usize,
     buf: &mut Vec<f32>,
 ) {
+    if base == Method::Nedi {
+        // No strided form: upscaled, then copied.
+        return pad_into(&cheap_upscale(p, scale, base, blur), r, buf);
+    }
     let (w, h) = (p.width() * scale, p.height() * scale);
-    if w == 0 || h == 0 || base == Method::Nedi {
-        buf.clear();
-        if w > 0 && h > 0 {
-            buf.extend_from_slice(&pad(&cheap_upscale(p, scale, base, blur), r));
-        }
-        return;
-    }
     let pw = w + 2 * r;
-    if buf.len() != pw * (h + 2 * r) {
-        buf.clear();
-        buf.resize(pw * (h + 2 * r), 0.0);
-    }
+    fit_padded(buf, w, h, r);
     let inside = &mut buf[r * pw..(r + h) * pw];
     interp::separable::resize_strided(p, scale as f64, (w, h), base, blur.grid(), inside, pw, r);
     fill_border(buf, w, h, r);

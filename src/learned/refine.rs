@@ -11,8 +11,6 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use rayon::prelude::*;
-
 use super::Filters;
 use crate::error::Result;
 use crate::frame::Frame;
@@ -37,16 +35,11 @@ impl Refined {
     }
 
     /// `frame` (an output of the wrapped strategy for `lr`) refined.
-    pub fn refine(&self, frame: Frame, lr: &Frame) -> Frame {
-        refine(&self.filters, frame, lr)
+    pub fn refine(&self, mut frame: Frame, lr: &Frame) -> Frame {
+        let max = frame.format.max_value();
+        frame.planes[0] = self.filters.apply(frame.luma(), lr.luma(), max);
+        frame
     }
-}
-
-/// `frame`'s luma filtered by `filters`, hashed on `lr`'s.
-fn refine(filters: &Filters, mut frame: Frame, lr: &Frame) -> Frame {
-    let max = frame.format.max_value();
-    frame.planes[0] = filters.apply(frame.luma(), lr.luma(), max);
-    frame
 }
 
 impl Reconstruct for Refined {
@@ -71,23 +64,6 @@ impl Reconstruct for Refined {
 
     fn looks_ahead(&self) -> bool {
         self.inner.looks_ahead()
-    }
-
-    fn batch(&self) -> usize {
-        self.inner.batch()
-    }
-
-    fn reconstruct_all(&mut self, ws: &[Triple]) -> Vec<Result<Frame>> {
-        let made = self.inner.reconstruct_all(ws);
-        let t = Instant::now();
-        let filters = &*self.filters;
-        let out = made
-            .into_par_iter()
-            .zip(ws)
-            .map(|(out, w)| out.map(|out| refine(filters, out, &w.cur)))
-            .collect();
-        self.time += t.elapsed();
-        out
     }
 }
 

@@ -191,7 +191,15 @@ pub fn apply_phased(
     clamp: Option<f32>,
 ) -> Plane {
     let mut out = Plane::new(tx.len(), ty.len());
-    apply_phased_into(Rows::Plane(src), tx, ty, phases, clamp, VECTOR, &mut out);
+    apply_phased_into(
+        Rows::Plane(src),
+        tx,
+        ty,
+        phases,
+        clamp,
+        VECTOR,
+        Out::plane(&mut out, tx, ty),
+    );
     out
 }
 
@@ -214,7 +222,7 @@ pub fn apply_phased_strided(
         stride,
         x0,
     };
-    apply_strided(Rows::Plane(src), tx, ty, phases, clamp, VECTOR, out);
+    apply_phased_into(Rows::Plane(src), tx, ty, phases, clamp, VECTOR, out);
 }
 
 /// Where the output rows go: row `y` at `data[y * stride + x0..]`.
@@ -224,10 +232,30 @@ struct Out<'a> {
     x0: usize,
 }
 
+impl<'a> Out<'a> {
+    /// The rows of `p`, which must be the tables' output size.
+    fn plane(p: &'a mut Plane, tx: &WeightTable, ty: &WeightTable) -> Self {
+        assert_eq!((p.width(), p.height()), (tx.len(), ty.len()), "output size");
+        Out {
+            stride: p.width(),
+            data: p.data_mut(),
+            x0: 0,
+        }
+    }
+}
+
 /// [`apply`] into `out` (`tx.len()` x `ty.len()`): the same result,
 /// without allocating (the solver's steady state).
 pub fn apply_into(src: &Plane, tx: &WeightTable, ty: &WeightTable, out: &mut Plane) {
-    apply_phased_into(Rows::Plane(src), tx, ty, None, None, VECTOR, out);
+    apply_phased_into(
+        Rows::Plane(src),
+        tx,
+        ty,
+        None,
+        None,
+        VECTOR,
+        Out::plane(out, tx, ty),
+    );
 }
 
 /// Where the horizontal pass reads its input rows.
@@ -269,7 +297,7 @@ impl Rows<'_> {
 /// [`apply_into`] on rows from `src` ([`Rows::Made`] lets a row-wise
 /// operator feed the horizontal pass directly).
 pub fn apply_rows_into(src: Rows, tx: &WeightTable, ty: &WeightTable, out: &mut Plane) {
-    apply_phased_into(src, tx, ty, None, None, VECTOR, out);
+    apply_phased_into(src, tx, ty, None, None, VECTOR, Out::plane(out, tx, ty));
 }
 
 /// Whether the public entry points use the vector sums (where the CPU has
@@ -309,26 +337,6 @@ fn band_rows(out_h: usize) -> usize {
 /// (each sample is the same sums in the same order). With `vector` the
 /// sums run in AVX2 where the CPU has it (the same bits).
 fn apply_phased_into(
-    src: Rows,
-    tx: &WeightTable,
-    ty: &WeightTable,
-    phases: Option<&Phases>,
-    clamp: Option<f32>,
-    vector: bool,
-    out: &mut Plane,
-) {
-    let (out_w, out_h) = (tx.len(), ty.len());
-    assert_eq!((out.width(), out.height()), (out_w, out_h), "output size");
-    let out = Out {
-        data: out.data_mut(),
-        stride: out_w,
-        x0: 0,
-    };
-    apply_strided(src, tx, ty, phases, clamp, vector, out);
-}
-
-/// [`apply_phased_into`] into the rows of `out`.
-fn apply_strided(
     src: Rows,
     tx: &WeightTable,
     ty: &WeightTable,
@@ -825,7 +833,15 @@ mod tests {
                 for (i, &(rows, tx, ty, ph, clamp)) in cases.iter().enumerate() {
                     let run = |vector| {
                         let mut out = Plane::new(tx.len(), ty.len());
-                        apply_phased_into(rows, tx, ty, ph, clamp, vector, &mut out);
+                        apply_phased_into(
+                            rows,
+                            tx,
+                            ty,
+                            ph,
+                            clamp,
+                            vector,
+                            Out::plane(&mut out, tx, ty),
+                        );
                         out
                     };
                     let (v, p) = (run(true), run(false));
