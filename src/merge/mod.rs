@@ -117,6 +117,8 @@ pub struct Realtime {
     spare_z: Option<Plane>,
     restore: Restore,
     merger: Merger,
+    /// The current frame's footprints, their memory kept.
+    shapes: Shapes,
     times: StageTimes,
 }
 
@@ -133,6 +135,7 @@ impl Realtime {
             spare_z: None,
             restore: Restore::new(taps, p.dering),
             merger: Merger::default(),
+            shapes: Shapes::default(),
             times: StageTimes::default(),
         }
     }
@@ -241,7 +244,8 @@ impl Realtime {
 
         // 3. The merge.
         let g = Geometry { scale: s, grid };
-        let shapes = Shapes::of(&cur_unit, &p.shape);
+        self.shapes.update(&cur_unit, &p.shape);
+        let shapes = &self.shapes;
         let (lw, lh) = (cur.width, cur.height);
         let used: Vec<&Motion> = [&prev, &next]
             .into_iter()
@@ -279,7 +283,7 @@ impl Realtime {
             _ => Plane::new(hw, hh),
         };
         self.merger
-            .run(&base, &sources, prior.as_ref(), &shapes, g, p.floor, &mut z);
+            .run(&base, &sources, prior.as_ref(), shapes, g, p.floor, &mut z);
 
         // 4. The correction, then chroma.
         let t2 = Instant::now();

@@ -12,8 +12,9 @@
 use rayon::prelude::*;
 
 use crate::frame::Plane;
-use crate::ops::blur::gaussian_blur;
-use crate::ops::gradient::gradient;
+use crate::ops::blur::{column_pass, gaussian_taps, row_pass};
+use crate::ops::gradient::{dx_row, dy_row};
+use crate::ops::sample::has_avx2;
 
 /// How the footprint follows the structure.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -51,35 +52,52 @@ impl Shapes {
 
     /// The shapes of a unit-range luma plane.
     pub fn of(luma: &Plane, p: &ShapeParams) -> Self {
+        let mut s = Shapes::default();
+        s.update(luma, p);
+        s
+    }
+
+    /// [`Shapes::of`] in place, reusing the memory of the forms (a
+    /// video's frames have one size).
+    ///
+    /// The structure tensor (the products of the gradient, each blurred
+    /// by a Gaussian of one pixel) is made a band of rows at a time, its
+    /// rows blurred across in cache and then down into each form: the
+    /// same sums as blurring whole planes ([`gaussian_blur`], whose
+    /// passes these are), without the five planes it wrote and read
+    /// back (`the_bands_are_the_whole_plane_passes`). 640x480 on one
+    /// thread (`benches/merge.rs`, the 2-core AMD EPYC VM, fastest of
+    /// three interleaved runs): 7.26 -> 3.67 ms.
+    pub fn update(&mut self, luma: &Plane, p: &ShapeParams) {
         let (w, h) = (luma.width(), luma.height());
-        let (gx, gy) = gradient(luma);
-        // The structure tensor's three products in one pass, then each
-        // averaged over about a patch.
-        let n = w * h;
-        let (mut xx, mut xy, mut yy) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
+        self.width = w;
+        self.height = h;
+        self.q.resize(w * h, [0.0; 3]);
+        if w == 0 || h == 0 {
+            return;
+        }
+        let k = gaussian_taps(TENSOR_SIGMA);
+        let r = k.len() / 2;
+        self.q.par_chunks_mut(w * BAND).enumerate().for_each_init(
+            Band::default,
+            |band, (b, out)| {
+                let y0 = b * BAND;
+                let y1 = (y0 + BAND).min(h);
+                // The tensor rows the band's columns read, clamped.
+                let (t0, t1) = (y0.saturating_sub(r), (y1 + r).min(h));
+                band.across(luma, t0, t1, &k);
+                let tensor = &band.tensor;
+                let (mut rows, mut sums) =
+                    (Vec::new(), [vec![0f32; w], vec![0f32; w], vec![0f32; w]]);
+                for y in y0..y1 {
+                    for (c, sum) in sums.iter_mut().enumerate() {
+                        let at = |yy: usize| &tensor[c][(yy - t0) * w..(yy - t0 + 1) * w];
+                        column_pass(at, h, y, &k, &mut rows, sum);
+                    }
+                    forms(&sums, p, &mut out[(y - y0) * w..(y - y0 + 1) * w]);
+                }
+            },
         );
-        for (&a, &b) in gx.data().iter().zip(gy.data()) {
-            xx.push(a * a);
-            xy.push(a * b);
-            yy.push(b * b);
-        }
-        let blur = |v: Vec<f32>| gaussian_blur(&Plane::from_vec(w, h, v), 1.0);
-        let (jxx, jxy, jyy) = (blur(xx), blur(xy), blur(yy));
-        let mut q = vec![[0f32; 3]; w * h];
-        q.par_chunks_mut(w.max(1)).enumerate().for_each(|(y, row)| {
-            let (rxx, rxy, ryy) = (jxx.row(y), jxy.row(y), jyy.row(y));
-            for (x, o) in row.iter_mut().enumerate() {
-                *o = form(rxx[x], rxy[x], ryy[x], p);
-            }
-        });
-        Shapes {
-            width: w,
-            height: h,
-            q,
-        }
     }
 
     pub fn width(&self) -> usize {
@@ -103,25 +121,68 @@ impl Shapes {
     }
 }
 
+/// Standard deviation (LR pixels) of the structure tensor's averaging.
+const TENSOR_SIGMA: f32 = 1.0;
+
+/// Rows of forms made together: the tensor rows a band reads are its own
+/// and [`TENSOR_SIGMA`]'s three each side, so a band of 32 rows makes 38.
+const BAND: usize = 32;
+
+/// A band's tensor rows, blurred across.
+#[derive(Default)]
+struct Band {
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    product: Vec<f32>,
+    /// xx, xy, yy, `(t1 - t0) x width` each.
+    tensor: [Vec<f32>; 3],
+}
+
+impl Band {
+    /// Rows `t0..t1` of the tensor of `luma`, each product blurred across
+    /// by `k`.
+    fn across(&mut self, luma: &Plane, t0: usize, t1: usize, k: &[f32]) {
+        let w = luma.width();
+        for v in [&mut self.gx, &mut self.gy, &mut self.product] {
+            v.resize(w, 0.0);
+        }
+        for t in &mut self.tensor {
+            t.resize((t1 - t0) * w, 0.0);
+        }
+        for y in t0..t1 {
+            dx_row(luma, y, &mut self.gx);
+            dy_row(luma, y, &mut self.gy);
+            let o = (y - t0) * w;
+            let products: [fn(f32, f32) -> f32; 3] = [|a, _| a * a, |a, b| a * b, |_, b| b * b];
+            for (t, f) in self.tensor.iter_mut().zip(products) {
+                let (gx, gy) = (&self.gx, &self.gy);
+                for ((v, &a), &b) in self.product.iter_mut().zip(gx).zip(gy) {
+                    *v = f(a, b);
+                }
+                row_pass(&self.product, k, &mut t[o..o + w]);
+            }
+        }
+    }
+}
+
 /// The footprint's quadratic form for the tensor `[[xx, xy], [xy, yy]]`.
+/// Every case is computed and one selected, so that a row of forms
+/// vectorises (with branches it did not: they were 31% of
+/// [`Shapes::update`]).
+#[inline(always)]
 fn form(xx: f32, xy: f32, yy: f32, p: &ShapeParams) -> [f32; 3] {
     let half_tr = 0.5 * (xx + yy);
     let disc = (0.25 * (xx - yy) * (xx - yy) + xy * xy).sqrt();
     let (l1, l2) = (half_tr + disc, (half_tr - disc).max(0.0));
-    let coherence = if l1 > 0.0 { (l1 - l2) / (l1 + l2) } else { 0.0 };
+    let coherence = select(l1 > 0.0, (l1 - l2) / (l1 + l2), 0.0);
     let anisotropy = coherence * (l1.sqrt() / p.strength).min(1.0);
-    // The dominant gradient direction e1 (across the edge).
-    let (ex, ey) = if disc > 1e-12 {
-        let (a, b) = if xx >= yy {
-            (l1 - yy, xy)
-        } else {
-            (xy, l1 - xx)
-        };
-        let n = (a * a + b * b).sqrt();
-        (a / n, b / n)
-    } else {
-        (1.0, 0.0)
-    };
+    // The dominant gradient direction e1 (across the edge), from the
+    // tensor's column with the larger diagonal; (1, 0) without one.
+    let wide = xx >= yy;
+    let (a, b) = (select(wide, l1 - yy, xy), select(wide, xy, l1 - xx));
+    let n = (a * a + b * b).sqrt();
+    let edge = disc > 1e-12;
+    let (ex, ey) = (select(edge, a / n, 1.0), select(edge, b / n, 0.0));
     let across = p.radius / (1.0 + p.shrink * anisotropy);
     let along = p.radius * (1.0 + p.stretch * anisotropy);
     let (ka, kl) = (1.0 / (across * across), 1.0 / (along * along));
@@ -133,12 +194,96 @@ fn form(xx: f32, xy: f32, yy: f32, p: &ShapeParams) -> [f32; 3] {
     ]
 }
 
+/// The forms of a row of tensors `[xx, xy, yy]` into `out`, eight at a
+/// time where the CPU has AVX2: the same code compiled for it, so the
+/// same bits (Rust never fuses a multiply and an add on its own).
+fn forms([xx, xy, yy]: &[Vec<f32>; 3], p: &ShapeParams, out: &mut [[f32; 3]]) {
+    #[inline(always)]
+    fn run(xx: &[f32], xy: &[f32], yy: &[f32], p: &ShapeParams, out: &mut [[f32; 3]]) {
+        for (((o, &xx), &xy), &yy) in out.iter_mut().zip(xx).zip(xy).zip(yy) {
+            *o = form(xx, xy, yy, p);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_avx2(xx: &[f32], xy: &[f32], yy: &[f32], p: &ShapeParams, out: &mut [[f32; 3]]) {
+        run(xx, xy, yy, p, out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { run_avx2(xx, xy, yy, p, out) };
+    }
+    run(xx, xy, yy, p, out)
+}
+
+/// `if c { a } else { b }`, both already computed.
+#[inline(always)]
+fn select(c: bool, a: f32, b: f32) -> f32 {
+    if c { a } else { b }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn t(q: [f32; 3], dx: f32, dy: f32) -> f32 {
         q[0] * dx * dx + 2.0 * q[1] * dx * dy + q[2] * dy * dy
+    }
+
+    /// The shapes as whole-plane passes: the gradient, its three
+    /// products, each blurred, then a form per pixel.
+    fn whole_planes(luma: &Plane, p: &ShapeParams) -> Vec<[f32; 3]> {
+        use crate::ops::blur::gaussian_blur;
+        use crate::ops::gradient::gradient;
+        let (w, h) = (luma.width(), luma.height());
+        let (gx, gy) = gradient(luma);
+        let product = |f: fn(f32, f32) -> f32| {
+            let v = gx.data().iter().zip(gy.data()).map(|(&a, &b)| f(a, b));
+            gaussian_blur(&Plane::from_vec(w, h, v.collect()), TENSOR_SIGMA)
+        };
+        let (xx, xy, yy) = (
+            product(|a, _| a * a),
+            product(|a, b| a * b),
+            product(|_, b| b * b),
+        );
+        (0..w * h)
+            .map(|i| form(xx.data()[i], xy.data()[i], yy.data()[i], p))
+            .collect()
+    }
+
+    #[test]
+    fn the_bands_are_the_whole_plane_passes() {
+        // Real texture at sizes below, at and past a band (and one band
+        // and a row), narrower than the blur and the stencil; one Shapes
+        // reused across sizes.
+        let p = ShapeParams {
+            radius: 0.8,
+            stretch: 2.0,
+            shrink: 1.0,
+            strength: 0.05,
+        };
+        let real = crate::frame::sample_luma();
+        let mut shapes = Shapes::default();
+        for (w, h) in [
+            (176, 144),
+            (40, BAND),
+            (33, BAND + 1),
+            (3, 70),
+            (1, 5),
+            (7, 1),
+            (5, 2),
+        ] {
+            let luma = Plane::from_fn(w, h, |x, y| {
+                real.get(x * 3 % 176, (y * 2 + 7) % 144) / 255.0
+            });
+            shapes.update(&luma, &p);
+            let want = whole_planes(&luma, &p);
+            assert_eq!((shapes.width(), shapes.height()), (w, h));
+            for (i, (g, e)) in shapes.q.iter().zip(&want).enumerate() {
+                assert_eq!(g.map(f32::to_bits), e.map(f32::to_bits), "{w}x{h} at {i}");
+            }
+        }
     }
 
     #[test]

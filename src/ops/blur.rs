@@ -15,61 +15,84 @@ pub fn gaussian_blur(p: &Plane, sigma: f32) -> Plane {
     if sigma <= 0.0 {
         return p.clone();
     }
+    separable(p, &gaussian_taps(sigma))
+}
+
+/// The taps of [`gaussian_blur`] (`sigma > 0`): [`gaussian`] at the
+/// integers within `3 sigma` (at least one each side), normalised in `f32`.
+pub fn gaussian_taps(sigma: f32) -> Vec<f32> {
     let r = (3.0 * sigma).ceil().max(1.0) as isize;
     let mut k: Vec<f32> = (-r..=r).map(|i| gaussian(i as f32, sigma)).collect();
     let sum: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= sum);
-    separable(p, &k)
+    k
 }
 
 /// `p` filtered by the centred kernel `k` (odd length) along both axes,
-/// edges clamped: rows first, then columns, each output's sum taken over
-/// the taps in order.
+/// edges clamped: rows first ([`row_pass`]), then columns
+/// ([`column_pass`]), each output's sum taken over the taps in order.
 pub fn separable(p: &Plane, k: &[f32]) -> Plane {
     debug_assert!(k.len() % 2 == 1, "a centred kernel");
-    let r = (k.len() / 2) as isize;
     let (w, h) = (p.width(), p.height());
     let mut tmp = Plane::new(w, h);
     tmp.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
-        .for_each(|(y, row)| {
-            let src = p.row(y);
-            let ru = r as usize;
-            // Interior: no clamps, each output's sum in the same order as
-            // at the clamped borders.
-            if w > 2 * ru {
-                weighted_sum(&mut row[ru..w - ru], k, |j| &src[j..], None);
-            }
-            let borders = if w > 2 * ru {
-                (0..ru).chain(w - ru..w)
-            } else {
-                (0..w).chain(0..0)
-            };
-            for x in borders {
-                let mut acc = 0.0;
-                for (j, &kv) in k.iter().enumerate() {
-                    let xx = (x as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
-                    acc += kv * src[xx];
-                }
-                row[x] = acc;
-            }
-        });
+        .for_each(|(y, row)| row_pass(p.row(y), k, row));
     let mut out = Plane::new(w, h);
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each_init(Vec::new, |rows, (y, row)| {
-            // The tap rows, edges clamped, found once per output row.
-            rows.clear();
-            rows.extend(
-                (0..k.len()).map(|j| {
-                    tmp.row((y as isize + j as isize - r).clamp(0, h as isize - 1) as usize)
-                }),
-            );
-            weighted_sum(row, k, |j| rows[j], None)
+            column_pass(|yy| tmp.row(yy), h, y, k, rows, row)
         });
     out
+}
+
+/// One row of [`separable`]'s first pass: `src` filtered by the centred
+/// kernel `k` into `row` (as long), edges clamped.
+pub fn row_pass(src: &[f32], k: &[f32], row: &mut [f32]) {
+    let w = src.len();
+    let ru = k.len() / 2;
+    let r = ru as isize;
+    // Interior: no clamps, each output's sum in the same order as at the
+    // clamped borders.
+    if w > 2 * ru {
+        weighted_sum(&mut row[ru..w - ru], k, |j| &src[j..], None);
+    }
+    let borders = if w > 2 * ru {
+        (0..ru).chain(w - ru..w)
+    } else {
+        (0..w).chain(0..0)
+    };
+    for x in borders {
+        let mut acc = 0.0;
+        for (j, &kv) in k.iter().enumerate() {
+            let xx = (x as isize + j as isize - r).clamp(0, w as isize - 1) as usize;
+            acc += kv * src[xx];
+        }
+        row[x] = acc;
+    }
+}
+
+/// Output row `y` of [`separable`]'s second pass into `row`: the rows
+/// `src(y')` of a plane `h` rows high filtered down the columns by `k`,
+/// edges clamped; `rows` is scratch for the tap rows.
+pub fn column_pass<'a>(
+    src: impl Fn(usize) -> &'a [f32],
+    h: usize,
+    y: usize,
+    k: &[f32],
+    rows: &mut Vec<&'a [f32]>,
+    row: &mut [f32],
+) {
+    let r = (k.len() / 2) as isize;
+    // The tap rows, edges clamped, found once per output row.
+    rows.clear();
+    rows.extend(
+        (0..k.len()).map(|j| src((y as isize + j as isize - r).clamp(0, h as isize - 1) as usize)),
+    );
+    weighted_sum(row, k, |j| rows[j], None)
 }
 
 #[cfg(test)]

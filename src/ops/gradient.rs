@@ -13,33 +13,48 @@ pub fn gradient(p: &Plane) -> (Plane, Plane) {
     if w == 0 || h == 0 {
         return (dx, dy);
     }
-    const K: f32 = 1.0 / 12.0;
     dx.data_mut()
         .par_chunks_mut(w)
         .enumerate()
-        .for_each(|(y, o)| {
-            let r = p.row(y);
-            let at = |x: isize| r[x.clamp(0, w as isize - 1) as usize];
-            for (x, v) in o.iter_mut().enumerate() {
-                let xi = x as isize;
-                *v = if x >= 2 && x + 2 < w {
-                    (r[x - 2] - 8.0 * r[x - 1] + 8.0 * r[x + 1] - r[x + 2]) * K
-                } else {
-                    (at(xi - 2) - 8.0 * at(xi - 1) + 8.0 * at(xi + 1) - at(xi + 2)) * K
-                };
-            }
-        });
+        .for_each(|(y, o)| dx_row(p, y, o));
     dy.data_mut()
         .par_chunks_mut(w)
         .enumerate()
-        .for_each(|(y, o)| {
-            let row = |d: isize| p.row((y as isize + d).clamp(0, h as isize - 1) as usize);
-            let (a, b, c, e) = (row(-2), row(-1), row(1), row(2));
-            for (x, v) in o.iter_mut().enumerate() {
-                *v = (a[x] - 8.0 * b[x] + 8.0 * c[x] - e[x]) * K;
-            }
-        });
+        .for_each(|(y, o)| dy_row(p, y, o));
     (dx, dy)
+}
+
+const K: f32 = 1.0 / 12.0;
+
+/// Row `y` of [`gradient`]'s horizontal derivative into `o` (the
+/// plane's width).
+pub fn dx_row(p: &Plane, y: usize, o: &mut [f32]) {
+    let w = p.width();
+    let r = p.row(y);
+    // The interior as shifted slices (it vectorises), then the borders
+    // with their clamps.
+    if w > 4 {
+        let taps = r.iter().zip(&r[1..]).zip(&r[3..]).zip(&r[4..]);
+        for (v, (((&a, &b), &c), &e)) in o[2..w - 2].iter_mut().zip(taps) {
+            *v = (a - 8.0 * b + 8.0 * c - e) * K;
+        }
+    }
+    let at = |x: isize| r[x.clamp(0, w as isize - 1) as usize];
+    for x in (0..w).filter(|&x| x < 2 || x + 2 >= w) {
+        let xi = x as isize;
+        o[x] = (at(xi - 2) - 8.0 * at(xi - 1) + 8.0 * at(xi + 1) - at(xi + 2)) * K;
+    }
+}
+
+/// Row `y` of [`gradient`]'s vertical derivative into `o` (the plane's
+/// width).
+pub fn dy_row(p: &Plane, y: usize, o: &mut [f32]) {
+    let h = p.height();
+    let row = |d: isize| p.row((y as isize + d).clamp(0, h as isize - 1) as usize);
+    let (a, b, c, e) = (row(-2), row(-1), row(1), row(2));
+    for (x, v) in o.iter_mut().enumerate() {
+        *v = (a[x] - 8.0 * b[x] + 8.0 * c[x] - e[x]) * K;
+    }
 }
 
 #[cfg(test)]
