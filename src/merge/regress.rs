@@ -309,7 +309,12 @@ struct RowBuffers {
     own: Vec<f32>,
     /// The row's footprint coefficients, one array each.
     abc: [Vec<f32>; 3],
-    /// The sums of every phase, per cell (phase-major).
+    /// The sums of every phase, cell-major within each group of phases:
+    /// phase `groups[g].phases[l]` of cell `i` at `(g * width + i) *
+    /// LANES + l`, so that a cell's (and a pair's) lanes are added to it
+    /// as one vector (phase-major, each lane was added on its own: the
+    /// merge without the prior at 640x480 on one thread, fastest of three
+    /// interleaved runs, 40.5 -> 38.7 ms on the 2-core AMD EPYC VM).
     num: Vec<f32>,
     den: Vec<f32>,
     /// The prior's tap block per cell, if it reaches the cell.
@@ -364,67 +369,73 @@ impl Cells<'_> {
                 })
             }));
         }
-        // The sums of every phase, phase-major like `own`: the sources'
-        // samples first, all of a cell's phases at once.
+        // The sums of every phase (see `RowBuffers`): the floor and the
+        // own samples, then the sources' samples, all of a cell's phases
+        // at once.
+        let slots = self.groups.len() * lw * LANES;
         buf.num.clear();
-        buf.num.resize(s * s * lw, 0.0);
+        buf.num.resize(slots, 0.0);
         buf.den.clear();
-        buf.den.extend(buf.own.iter().map(|&o| self.floor + o));
+        buf.den.resize(slots, 0.0);
+        for (gi, g) in self.groups.iter().enumerate() {
+            let den = &mut buf.den[gi * lw * LANES..(gi + 1) * lw * LANES];
+            for (l, &ph) in g.phases.iter().enumerate() {
+                let own = &buf.own[ph * lw..(ph + 1) * lw];
+                for (d, &o) in den.iter_mut().skip(l).step_by(LANES).zip(own) {
+                    *d = self.floor + o;
+                }
+            }
+        }
         let frame = (lw as f32, lh as f32);
-        for g in self.groups {
+        for (gi, g) in self.groups.iter().enumerate() {
             let offsets = (&g.ox, &g.oy);
+            let num = &mut buf.num[gi * lw * LANES..(gi + 1) * lw * LANES];
+            let den = &mut buf.den[gi * lw * LANES..(gi + 1) * lw * LANES];
             for (src, table) in self.sources.iter().zip(self.tables) {
                 let (fu, fv) = (src.flow.u.row(j), src.flow.v.row(j));
                 let at = |i: usize| (i as f32 + fu[i], j as f32 + fv[i]);
-                let mut add = |i: usize, (n, d): (Lanes, Lanes)| {
-                    for (l, &ph) in g.phases.iter().enumerate() {
-                        buf.num[ph * lw + i] += n[l];
-                        buf.den[ph * lw + i] += d[l];
-                    }
-                };
                 // Two cells at a time where both blocks are inside.
                 let mut i = 0;
                 while i + 1 < lw {
                     let (a, b) = (at(i), at(i + 1));
-                    if let (Some(ba), Some(bb)) =
+                    let (n, d) = if let (Some(ba), Some(bb)) =
                         (block_of(a, g.span, frame), block_of(b, g.span, frame))
                     {
                         let q = [qrow[i], qrow[i + 1]];
                         let (blocks, at) = ([ba, bb], [a, b]);
-                        let (n, d) = match self.avx {
+                        match self.avx {
                             // SAFETY: the CPU has AVX.
                             #[cfg(target_arch = "x86_64")]
                             true => unsafe { gather_pair_avx(table, pw, q, at, blocks, offsets) },
                             _ => gather_pair(table, pw, q, at, blocks, offsets),
-                        };
-                        add(i, (lanes(&n, 0), lanes(&d, 0)));
-                        add(i + 1, (lanes(&n, 1), lanes(&d, 1)));
+                        }
                     } else {
-                        add(
-                            i,
-                            gather_lanes(table, pw, qrow[i], a, offsets, g.span, frame),
-                        );
-                        add(
-                            i + 1,
-                            gather_lanes(table, pw, qrow[i + 1], b, offsets, g.span, frame),
-                        );
-                    }
+                        let ca = gather_lanes(table, pw, qrow[i], a, offsets, g.span, frame);
+                        let cb = gather_lanes(table, pw, qrow[i + 1], b, offsets, g.span, frame);
+                        let join = |x: Lanes, y: Lanes| {
+                            std::array::from_fn(|l| if l < LANES { x[l] } else { y[l - LANES] })
+                        };
+                        (join(ca.0, cb.0), join(ca.1, cb.1))
+                    };
+                    let o = i * LANES;
+                    add(&mut num[o..o + PAIR], &n);
+                    add(&mut den[o..o + PAIR], &d);
                     i += 2;
                 }
                 if i < lw {
-                    add(
-                        i,
-                        gather_lanes(table, pw, qrow[i], at(i), offsets, g.span, frame),
-                    );
+                    let (n, d) = gather_lanes(table, pw, qrow[i], at(i), offsets, g.span, frame);
+                    let o = i * LANES;
+                    add(&mut num[o..o + LANES], &n);
+                    add(&mut den[o..o + LANES], &d);
                 }
             }
         }
-        for py in 0..s {
-            let yh = j * s + py;
-            let brow = self.base.row(yh);
-            let orow = &mut rows[py * hw..(py + 1) * hw];
-            for px in 0..s {
-                let ph = py * s + px;
+        for (gi, g) in self.groups.iter().enumerate() {
+            for (l, &ph) in g.phases.iter().enumerate() {
+                let (py, px) = (ph / s, ph % s);
+                let yh = j * s + py;
+                let brow = self.base.row(yh);
+                let orow = &mut rows[py * hw..(py + 1) * hw];
                 if ph == 0 && self.pin {
                     // The own sample itself (see `Merger`).
                     for i in 0..lw {
@@ -432,8 +443,7 @@ impl Cells<'_> {
                     }
                     continue;
                 }
-                let num = &mut buf.num[ph * lw..(ph + 1) * lw];
-                let den = &mut buf.den[ph * lw..(ph + 1) * lw];
+                let slot = |i: usize| (gi * lw + i) * LANES + l;
                 if let Some((_, z)) = self.prior {
                     for (i, cell) in buf.prior.iter().enumerate() {
                         let Some(c) = cell else { continue };
@@ -446,17 +456,25 @@ impl Cells<'_> {
                             let x0 = (xh as isize + c.fx - 1 + PRIOR_PAD as isize) as usize;
                             let y0 = (yh as isize + c.fy - 1 + PRIOR_PAD as isize) as usize;
                             let zp = taps16(z, phw, x0, y0, &c.wx, &c.wy);
-                            num[i] += c.weight * (zp - brow[xh]);
-                            den[i] += c.weight;
+                            buf.num[slot(i)] += c.weight * (zp - brow[xh]);
+                            buf.den[slot(i)] += c.weight;
                         }
                     }
                 }
-                for (i, (&n, &d)) in num.iter().zip(den.iter()).enumerate() {
+                for i in 0..lw {
                     let xh = i * s + px;
-                    orow[xh] = brow[xh] + n / d;
+                    orow[xh] = brow[xh] + buf.num[slot(i)] / buf.den[slot(i)];
                 }
             }
         }
+    }
+}
+
+/// `acc[l] += v[l]` for each lane.
+#[inline(always)]
+fn add(acc: &mut [f32], v: &[f32]) {
+    for (a, &v) in acc.iter_mut().zip(v) {
+        *a += v;
     }
 }
 
@@ -623,12 +641,6 @@ fn block_of(
 /// Lanes of two cells side by side (cell `c` in lanes `c * LANES..`).
 const PAIR: usize = 2 * LANES;
 
-/// Cell `c`'s lanes of a pair.
-#[inline(always)]
-fn lanes(v: &[f32; PAIR], c: usize) -> Lanes {
-    std::array::from_fn(|l| v[c * LANES + l])
-}
-
 /// Whether this CPU runs [`gather_pair_avx`] (x86-64 with AVX); both
 /// gathers give the same bits.
 fn has_avx() -> bool {
@@ -693,7 +705,10 @@ fn gather_pair(
 /// 640x480, x2, one thread (`benches/merge.rs`, fastest of three runs
 /// interleaved with the code before): without the prior 28.5 -> 23.3 ms,
 /// with it 44.7 -> 37.3 ms. (The portable pairs compiled for AVX2 stayed in
-/// four-lane operations: 28.8 -> 25.9 ms without the prior.)
+/// four-lane operations: 28.8 -> 25.9 ms without the prior.) What a
+/// column of the blocks gives every row is made once per pair: 30.6 ->
+/// 27.9 ms without the prior (AMD EPYC VM, fastest of three interleaved
+/// runs).
 ///
 /// # Safety
 /// The CPU must have AVX.
@@ -723,6 +738,20 @@ unsafe fn gather_pair_avx(
     let qb = cells(2.0 * q[0][1], 2.0 * q[1][1]);
     let qc = cells(q[0][2], q[1][2]);
     let (one, minus_one) = (_mm256_set1_ps(1.0), _mm256_set1_ps(-1.0));
+    // What a column of the blocks gives every row: the offset, its
+    // product with `qa` and its half of the window test (the portable
+    // code's `(t < 1) & (dx > -1) & (dx <= 1) & row_in`, the same bits in
+    // another order of `&`).
+    let column = |c: usize| {
+        let sx = cells((bx0 + c) as f32 - 1.0, (bx1 + c) as f32 - 1.0);
+        let dx = _mm256_sub_ps(sx, qx);
+        let inside = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
+            _mm256_cmp_ps::<_CMP_LE_OQ>(dx, one),
+        );
+        (dx, _mm256_mul_ps(qa, dx), inside)
+    };
+    let columns = [column(0), column(1), column(2)];
     let (mut num, mut den) = (_mm256_setzero_ps(), _mm256_setzero_ps());
     for r in 0..3 {
         let (row0, row1) = (
@@ -737,19 +766,11 @@ unsafe fn gather_pair_avx(
         );
         let qb_dy = _mm256_mul_ps(qb, dy);
         let qc_dy2 = _mm256_mul_ps(_mm256_mul_ps(qc, dy), dy);
-        for c in 0..3 {
-            let sx = cells((bx0 + c) as f32 - 1.0, (bx1 + c) as f32 - 1.0);
-            let dx = _mm256_sub_ps(sx, qx);
-            let t = _mm256_add_ps(
-                _mm256_mul_ps(_mm256_add_ps(_mm256_mul_ps(qa, dx), qb_dy), dx),
-                qc_dy2,
-            );
+        for (c, &(dx, qa_dx, inside)) in columns.iter().enumerate() {
+            let t = _mm256_add_ps(_mm256_mul_ps(_mm256_add_ps(qa_dx, qb_dy), dx), qc_dy2);
             let keep = _mm256_and_ps(
-                _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
-                    _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
-                ),
-                _mm256_and_ps(_mm256_cmp_ps::<_CMP_LE_OQ>(dx, one), row_in),
+                _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
+                _mm256_and_ps(inside, row_in),
             );
             let k = _mm256_sub_ps(one, t);
             // k^2 where kept, +0 elsewhere (as the portable select).
@@ -802,6 +823,12 @@ fn gather(table: &[[f32; 2]], pw: usize, q: [f32; 3], qx: f32, qy: f32) -> (f32,
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Cell `c`'s lanes of a pair.
+    #[inline(always)]
+    fn lanes(v: &[f32; PAIR], c: usize) -> Lanes {
+        std::array::from_fn(|l| v[c * LANES + l])
+    }
 
     /// The merge written out pixel by pixel from the module docs: every
     /// sample of every source within reach, the 3 x 3 own samples, and
