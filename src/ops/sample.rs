@@ -108,12 +108,40 @@ pub mod avx2 {
         unsafe { _mm256_loadu_ps(row.as_ptr().add(at)) }
     }
 
-    /// Eight bilinear cells of a `w` x `h` plane (`w * h < 2^31`).
+    /// The samples `d[i]` and `d[i + 1]` for each of eight indices `at`,
+    /// as two vectors (a macro so that it is inlined into
+    /// [`Cells::sample`], which a function built for AVX2 was not).
+    macro_rules! pairs {
+        ($d:expr, $at:expr) => {{
+            let (d, at): (&[f32], &[i32; 8]) = ($d, $at);
+            // [d[i], d[i + 1]] in the low half; each index is a cell's
+            // left sample, whose right one is in the plane (`Cells::new`).
+            let pair = |k: usize| {
+                let i = at[k] as usize;
+                assert!(i + 1 < d.len());
+                // SAFETY: the two samples are in `d`; the load is unaligned.
+                unsafe { _mm_loadl_epi64(d.as_ptr().add(i).cast()) }
+            };
+            // Lanes k and k + 1 side by side: [a_k b_k a_k+1 b_k+1].
+            let two = |k: usize| _mm_castsi128_ps(_mm_unpacklo_epi64(pair(k), pair(k + 1)));
+            let (lo, hi) = (
+                _mm256_setr_m128(two(0), two(4)),
+                _mm256_setr_m128(two(2), two(6)),
+            );
+            (
+                _mm256_shuffle_ps::<0b10_00_10_00>(lo, hi),
+                _mm256_shuffle_ps::<0b11_01_11_01>(lo, hi),
+            )
+        }};
+    }
+
+    /// Eight bilinear cells of a `w` x `h` plane (`w >= 2`, `w * h <
+    /// 2^31`): the index of each point's top-left and bottom-left samples
+    /// (with two columns or more the right ones follow them) and its
+    /// fractions.
     pub struct Cells {
-        i00: __m256i,
-        i01: __m256i,
-        i10: __m256i,
-        i11: __m256i,
+        top: [i32; 8],
+        bottom: [i32; 8],
         fx: __m256,
         fy: __m256,
         len: usize,
@@ -151,22 +179,28 @@ pub mod avx2 {
         /// unsafe).
         ///
         /// # Panics
-        /// If the plane is empty or has `2^31` samples or more.
+        /// If the plane has fewer than two columns, no rows, or `2^31`
+        /// samples or more.
         #[inline]
         #[target_feature(enable = "avx2")]
         pub fn new(w: usize, h: usize, x: __m256, y: __m256) -> Self {
-            assert!(w > 0 && h > 0 && w * h < i32::MAX as usize);
-            let (x0, fx, x1) = axis(x, w);
+            assert!(w >= 2 && h > 0 && w * h < i32::MAX as usize);
+            // With two columns or more the right sample is the left one's
+            // neighbour (`axis` keeps the left at most w - 2).
+            let (x0, fx, _) = axis(x, w);
             let (y0, fy, y1) = axis(y, h);
             let wv = _mm256_set1_epi32(w as i32);
-            let r0 = _mm256_mullo_epi32(y0, wv);
+            let top = _mm256_add_epi32(_mm256_mullo_epi32(y0, wv), x0);
             let step = _mm256_mullo_epi32(_mm256_sub_epi32(y1, y0), wv);
-            let (i00, i01) = (_mm256_add_epi32(r0, x0), _mm256_add_epi32(r0, x1));
+            let (mut t, mut b) = ([0i32; 8], [0i32; 8]);
+            // SAFETY: eight i32 each, written unaligned.
+            unsafe {
+                _mm256_storeu_si256(t.as_mut_ptr().cast(), top);
+                _mm256_storeu_si256(b.as_mut_ptr().cast(), _mm256_add_epi32(top, step));
+            }
             Cells {
-                i00,
-                i01,
-                i10: _mm256_add_epi32(i00, step),
-                i11: _mm256_add_epi32(i01, step),
+                top: t,
+                bottom: b,
                 fx,
                 fy,
                 len: w * h,
@@ -175,6 +209,13 @@ pub mod avx2 {
 
         /// The samples of `p` (of the cells' plane size) at the points,
         /// as [`super::BilinearCell::sample`].
+        ///
+        /// Each cell's two samples of a row are read as one 8-byte load
+        /// and the eight cells' pairs shuffled into left and right
+        /// samples. AVX2's gathers read the same values, but were slower
+        /// on the 2-core AMD EPYC VM (one thread, 640x480,
+        /// `benches/merge.rs`, fastest of two interleaved runs: the flow
+        /// confidence 5.20 -> 4.07 ms, the residuals 2.87 -> 1.74 ms).
         ///
         /// # Safety
         /// As [`Cells::new`].
@@ -185,10 +226,9 @@ pub mod avx2 {
         #[target_feature(enable = "avx2")]
         pub fn sample(&self, p: &Plane) -> __m256 {
             assert_eq!(p.data().len(), self.len, "a plane of the cells' size");
-            let d = p.data().as_ptr();
-            // SAFETY: every index is a cell of the plane (checked size).
-            let [d00, d01, d10, d11] = [self.i00, self.i01, self.i10, self.i11]
-                .map(|i| unsafe { _mm256_i32gather_ps::<4>(d, i) });
+            let d = p.data();
+            let (d00, d01) = pairs!(d, &self.top);
+            let (d10, d11) = pairs!(d, &self.bottom);
             let top = _mm256_add_ps(d00, _mm256_mul_ps(self.fx, _mm256_sub_ps(d01, d00)));
             let bottom = _mm256_add_ps(d10, _mm256_mul_ps(self.fx, _mm256_sub_ps(d11, d10)));
             _mm256_add_ps(top, _mm256_mul_ps(self.fy, _mm256_sub_ps(bottom, top)))
