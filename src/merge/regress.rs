@@ -245,6 +245,7 @@ impl Merger {
             floor,
             pin: g.grid == Grid::Dec,
             avx: has_avx(),
+            avx2: has_avx2(),
         };
         out.data_mut()
             .par_chunks_mut(hw * s)
@@ -269,6 +270,8 @@ struct Cells<'a> {
     pin: bool,
     /// Gather pairs of cells with [`gather_pair_avx`] ([`has_avx`]).
     avx: bool,
+    /// Run [`Cells::row`] compiled for AVX2 ([`has_avx2`]).
+    avx2: bool,
 }
 
 /// Up to [`LANES`] phases merged side by side: their indices
@@ -340,6 +343,25 @@ impl Cells<'_> {
     /// at a time); then per phase one pass for the prior and one for the
     /// quotient, so that each loop is short and its cells independent.
     fn row(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { self.row_avx2(j, rows, buf) };
+        }
+        self.row_with(j, rows, buf)
+    }
+
+    /// [`Cells::row`] compiled for AVX2: the same code, so the same bits
+    /// (Rust never fuses a multiply and an add on its own), its loops
+    /// eight lanes wide and [`gather_pair_avx`] inlined.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn row_avx2(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
+        self.row_with(j, rows, buf)
+    }
+
+    #[inline(always)]
+    fn row_with(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
         let (lw, lh) = (self.shapes.width(), self.shapes.height());
         let s = self.offs.len();
         let (hw, hh) = (lw * s, lh * s);
@@ -529,6 +551,7 @@ fn taps16(d: &[f32], w: usize, x0: usize, y0: usize, wx: &[f32; 4], wy: &[f32; 4
 /// (`(py * s + px) * width + i`): per phase and sample a fixed offset, so
 /// each is one pass over the row, over the forms split into one array per
 /// coefficient (`abc`, scratch) so that the passes vectorise.
+#[inline(always)]
 fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32], abc: &mut [Vec<f32>; 3]) {
     let (w, h, s) = (shapes.width(), shapes.height(), offs.len());
     for (k, coef) in abc.iter_mut().enumerate() {
