@@ -30,7 +30,7 @@ use super::{Flow, variational};
 use crate::frame::Plane;
 use crate::ops::gradient::gradient;
 use crate::ops::kernel::{keys4, linear2};
-use crate::ops::sample::sample_bilinear;
+use crate::ops::sample::{has_avx2, sample_bilinear};
 
 /// DIS parameters; intensities are in `[0, 1]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -228,27 +228,23 @@ fn level(a: &Plane, (ax, ay): (&Plane, &Plane), b: &Plane, prev: &Flow, p: &Para
     let rows: Vec<PatchRow> = ys
         .par_iter()
         .map(|&y0| {
-            let mut s = Scratch::new(pw, ph);
-            let mut disp = Vec::with_capacity(xs.len());
-            let mut wgt = vec![0f32; xs.len() * n];
-            for (k, &x0) in xs.iter().enumerate() {
-                let cx = x0 as f32 + (pw - 1) as f32 * 0.5;
-                let cy = y0 as f32 + (ph - 1) as f32 * 0.5;
-                let start = (
-                    sample_bilinear(&prev.u, cx, cy),
-                    sample_bilinear(&prev.v, cx, cy),
-                );
-                let patch = Patch::new(a, ax, ay, x0, y0, pw, ph, p.damping);
-                let d = patch.search(b, start, p, &mut s);
-                // Residual at the final displacement.
-                sample_patch(b, x0, y0, pw, ph, d, p.bicubic, &mut s);
-                for ((o, &sv), &tv) in wgt[k * n..(k + 1) * n].iter_mut().zip(&s.out).zip(&patch.t)
-                {
-                    *o = 1.0 / (sv - tv).abs().max(p.eps);
-                }
-                disp.push(d);
+            let row = PatchRowOf {
+                a,
+                ax,
+                ay,
+                b,
+                prev,
+                p,
+                xs: &xs,
+                pw,
+                ph,
+            };
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2() {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { row.make_avx2(y0) };
             }
-            (disp, wgt)
+            row.make(y0)
         })
         .collect();
     let mut out = prev.clone();
@@ -285,6 +281,68 @@ fn level(a: &Plane, (ax, ay): (&Plane, &Plane), b: &Plane, prev: &Flow, p: &Para
     out
 }
 
+/// What the search of one row of patches reads.
+struct PatchRowOf<'a> {
+    a: &'a Plane,
+    ax: &'a Plane,
+    ay: &'a Plane,
+    b: &'a Plane,
+    prev: &'a Flow,
+    p: &'a Params,
+    xs: &'a [usize],
+    pw: usize,
+    ph: usize,
+}
+
+impl PatchRowOf<'_> {
+    /// The row of patches from `y0`: each one's displacement and its
+    /// densification weights.
+    #[inline(always)]
+    fn make(&self, y0: usize) -> PatchRow {
+        let PatchRowOf {
+            a,
+            ax,
+            ay,
+            b,
+            prev,
+            p,
+            xs,
+            pw,
+            ph,
+        } = *self;
+        let n = pw * ph;
+        let mut s = Scratch::new(pw, ph);
+        let mut disp = Vec::with_capacity(xs.len());
+        let mut wgt = vec![0f32; xs.len() * n];
+        for (k, &x0) in xs.iter().enumerate() {
+            let cx = x0 as f32 + (pw - 1) as f32 * 0.5;
+            let cy = y0 as f32 + (ph - 1) as f32 * 0.5;
+            let start = (
+                sample_bilinear(&prev.u, cx, cy),
+                sample_bilinear(&prev.v, cx, cy),
+            );
+            let patch = Patch::new(a, ax, ay, x0, y0, pw, ph, p.damping);
+            let d = patch.search(b, start, p, &mut s);
+            // Residual at the final displacement.
+            sample_patch(b, x0, y0, pw, ph, d, p.bicubic, &mut s);
+            for ((o, &sv), &tv) in wgt[k * n..(k + 1) * n].iter_mut().zip(&s.out).zip(&patch.t) {
+                *o = 1.0 / (sv - tv).abs().max(p.eps);
+            }
+            disp.push(d);
+        }
+        (disp, wgt)
+    }
+
+    /// [`PatchRowOf::make`] compiled for AVX2: the same code, so the same
+    /// bits (Rust never fuses a multiply and an add on its own), a patch
+    /// row in one vector where SSE took two.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn make_avx2(&self, y0: usize) -> PatchRow {
+        self.make(y0)
+    }
+}
+
 /// Per-thread buffers of the patch sampler.
 struct Scratch {
     /// The sampled patch of B.
@@ -307,6 +365,7 @@ impl Scratch {
 /// a separable filter with one set of weights; taps outside the plane are
 /// clamped to the edge.
 #[allow(clippy::too_many_arguments)]
+#[inline]
 fn sample_patch(
     b: &Plane,
     x0: usize,
@@ -441,6 +500,7 @@ impl Patch {
     /// `b`, from `start`: Gauss-Newton steps while the patch's sum of
     /// squared differences keeps decreasing, returning the best
     /// displacement seen (`start` if the search leaves the trust region).
+    #[inline]
     fn search(&self, b: &Plane, start: (f32, f32), p: &Params, s: &mut Scratch) -> (f32, f32) {
         let (mut u, mut v) = start;
         let max = (self.pw.max(self.ph) as f32).powi(2);
