@@ -365,7 +365,7 @@ impl Scratch {
 /// a separable filter with one set of weights; taps outside the plane are
 /// clamped to the edge.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn sample_patch(
     b: &Plane,
     x0: usize,
@@ -450,6 +450,7 @@ struct Patch {
 
 impl Patch {
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn new(
         a: &Plane,
         ax: &Plane,
@@ -500,7 +501,7 @@ impl Patch {
     /// `b`, from `start`: Gauss-Newton steps while the patch's sum of
     /// squared differences keeps decreasing, returning the best
     /// displacement seen (`start` if the search leaves the trust region).
-    #[inline]
+    #[inline(always)]
     fn search(&self, b: &Plane, start: (f32, f32), p: &Params, s: &mut Scratch) -> (f32, f32) {
         let (mut u, mut v) = start;
         let max = (self.pw.max(self.ph) as f32).powi(2);
