@@ -63,7 +63,7 @@ impl Shapes {
     /// The structure tensor (the products of the gradient, each blurred
     /// by a Gaussian of one pixel) is made a band of rows at a time, its
     /// rows blurred across in cache and then down into each form: the
-    /// same sums as blurring whole planes ([`gaussian_blur`], whose
+    /// same sums as blurring whole planes ([`crate::ops::blur::gaussian_blur`], whose
     /// passes these are), without the five planes it wrote and read
     /// back (`the_bands_are_the_whole_plane_passes`). 640x480 on one
     /// thread (`benches/merge.rs`, the 2-core AMD EPYC VM, fastest of
