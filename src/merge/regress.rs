@@ -353,7 +353,7 @@ impl Cells<'_> {
 
     /// [`Cells::row`] compiled for AVX2: the same code, so the same bits
     /// (Rust never fuses a multiply and an add on its own), its loops
-    /// eight lanes wide and [`gather_pair_avx`] inlined.
+    /// eight lanes wide ([`gather_pair_avx`] stays a call).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn row_avx2(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
