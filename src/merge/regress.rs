@@ -187,6 +187,9 @@ unsafe fn residuals_avx2(
 pub struct Merger {
     samples: Vec<Vec<[f32; 2]>>,
     prior: Vec<f32>,
+    /// Run the portable code even where the CPU has AVX (tests).
+    #[cfg(test)]
+    portable: bool,
 }
 
 /// Border of the padded sample tables (LR pixels: one before, two after,
@@ -225,6 +228,10 @@ impl Merger {
         if let Some(p) = prior {
             pad_edges(p.z, PRIOR_PAD, &mut self.prior);
         }
+        #[cfg(test)]
+        let portable = self.portable;
+        #[cfg(not(test))]
+        let portable = false;
         let tables: Vec<&[[f32; 2]]> = self.samples.iter().map(|t| t.as_slice()).collect();
         let padded_prior = prior.map(|p| (p, self.prior.as_slice()));
         // The LR offset of each phase from its cell's LR pixel.
@@ -244,8 +251,8 @@ impl Merger {
             groups: &groups,
             floor,
             pin: g.grid == Grid::Dec,
-            avx: has_avx(),
-            avx2: has_avx2(),
+            avx: has_avx() && !portable,
+            avx2: has_avx2() && !portable,
         };
         out.data_mut()
             .par_chunks_mut(hw * s)
@@ -1044,6 +1051,66 @@ mod tests {
                         );
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn the_vector_rows_are_the_portable_ones() {
+        // The rows compiled for AVX2 and the AVX pair gathers against the
+        // portable code, to the bit: x2 and x3, both grids, with the prior
+        // and without, flows that leave the frame.
+        let (lw, lh) = (37, 19);
+        for (grid, s) in [(Grid::Centred, 2), (Grid::Dec, 2), (Grid::Centred, 3)] {
+            let g = Geometry { scale: s, grid };
+            let base = field(lw * s, lh * s, 0.3, 100.0);
+            let luma = field(lw, lh, 0.9, 0.3);
+            let params = super::super::shape::ShapeParams {
+                radius: 0.7,
+                stretch: 1.5,
+                shrink: 1.0,
+                strength: 0.05,
+            };
+            let shapes = Shapes::of(&luma, &params);
+            let flows: Vec<Flow> = (0..2)
+                .map(|k| Flow {
+                    u: field(lw, lh, 1.4 + k as f32, 3.0),
+                    v: field(lw, lh, 2.1 - k as f32, 3.0),
+                })
+                .collect();
+            let res: Vec<Plane> = (0..2).map(|k| field(lw, lh, 3.3 + k as f32, 9.0)).collect();
+            let wts: Vec<Plane> = (0..2)
+                .map(|k| {
+                    let f = field(lw, lh, 5.5 + k as f32, 1.0);
+                    Plane::from_fn(lw, lh, |x, y| f.get(x, y).abs())
+                })
+                .collect();
+            let sources: Vec<Source> = (0..2)
+                .map(|k| Source {
+                    residual: &res[k],
+                    weight: &wts[k],
+                    flow: &flows[k],
+                })
+                .collect();
+            let z = field(lw * s, lh * s, 4.6, 120.0);
+            let prior = Prior {
+                z: &z,
+                flow: &flows[1],
+                confidence: &wts[0],
+                weight: 0.5,
+            };
+            for with_prior in [false, true] {
+                let run = |portable| {
+                    let mut m = Merger {
+                        portable,
+                        ..Merger::default()
+                    };
+                    let mut out = Plane::new(lw * s, lh * s);
+                    let p = with_prior.then_some(&prior);
+                    m.run(&base, &sources, p, &shapes, g, 0.2, &mut out);
+                    out.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                };
+                assert_eq!(run(false), run(true), "{grid:?} x{s} prior {with_prior}");
             }
         }
     }
