@@ -1055,6 +1055,70 @@ mod tests {
         }
     }
 
+    /// A merge's inputs on an `lw` x `lh` grid at scale `s`: smooth fields
+    /// (seeds shifted by `d`), two sources whose flows of up to 3 px take
+    /// samples and prior taps out of the frame at the borders, and a
+    /// prior plane.
+    struct Case {
+        base: Plane,
+        shapes: Shapes,
+        flows: Vec<Flow>,
+        res: Vec<Plane>,
+        wts: Vec<Plane>,
+        z: Plane,
+    }
+
+    impl Case {
+        fn new(lw: usize, lh: usize, s: usize, d: f32) -> Self {
+            let params = super::super::shape::ShapeParams {
+                radius: 0.7,
+                stretch: 1.5,
+                shrink: 1.0,
+                strength: 0.05,
+            };
+            Case {
+                base: field(lw * s, lh * s, 0.1 + d, 100.0),
+                shapes: Shapes::of(&field(lw, lh, 0.7 + d, 0.3), &params),
+                flows: (0..2)
+                    .map(|k| Flow {
+                        u: field(lw, lh, 1.1 + d + k as f32, 3.0),
+                        v: field(lw, lh, 2.3 + d - k as f32, 3.0),
+                    })
+                    .collect(),
+                res: (0..2)
+                    .map(|k| field(lw, lh, 3.0 + d + k as f32, 9.0))
+                    .collect(),
+                wts: (0..2)
+                    .map(|k| {
+                        let f = field(lw, lh, 5.0 + d + k as f32, 1.0);
+                        Plane::from_fn(lw, lh, |x, y| f.get(x, y).abs())
+                    })
+                    .collect(),
+                z: field(lw * s, lh * s, 4.2 + d, 120.0),
+            }
+        }
+
+        fn sources(&self) -> Vec<Source<'_>> {
+            (0..2)
+                .map(|k| Source {
+                    residual: &self.res[k],
+                    weight: &self.wts[k],
+                    flow: &self.flows[k],
+                })
+                .collect()
+        }
+
+        /// The prior moved by flow `f`, weighted by `c`.
+        fn prior(&self, f: usize, c: usize) -> Prior<'_> {
+            Prior {
+                z: &self.z,
+                flow: &self.flows[f],
+                confidence: &self.wts[c],
+                weight: 0.5,
+            }
+        }
+    }
+
     #[test]
     fn the_vector_rows_are_the_portable_ones() {
         // The rows compiled for AVX2 and the AVX pair gathers against the
@@ -1063,42 +1127,8 @@ mod tests {
         let (lw, lh) = (37, 19);
         for (grid, s) in [(Grid::Centred, 2), (Grid::Dec, 2), (Grid::Centred, 3)] {
             let g = Geometry { scale: s, grid };
-            let base = field(lw * s, lh * s, 0.3, 100.0);
-            let luma = field(lw, lh, 0.9, 0.3);
-            let params = super::super::shape::ShapeParams {
-                radius: 0.7,
-                stretch: 1.5,
-                shrink: 1.0,
-                strength: 0.05,
-            };
-            let shapes = Shapes::of(&luma, &params);
-            let flows: Vec<Flow> = (0..2)
-                .map(|k| Flow {
-                    u: field(lw, lh, 1.4 + k as f32, 3.0),
-                    v: field(lw, lh, 2.1 - k as f32, 3.0),
-                })
-                .collect();
-            let res: Vec<Plane> = (0..2).map(|k| field(lw, lh, 3.3 + k as f32, 9.0)).collect();
-            let wts: Vec<Plane> = (0..2)
-                .map(|k| {
-                    let f = field(lw, lh, 5.5 + k as f32, 1.0);
-                    Plane::from_fn(lw, lh, |x, y| f.get(x, y).abs())
-                })
-                .collect();
-            let sources: Vec<Source> = (0..2)
-                .map(|k| Source {
-                    residual: &res[k],
-                    weight: &wts[k],
-                    flow: &flows[k],
-                })
-                .collect();
-            let z = field(lw * s, lh * s, 4.6, 120.0);
-            let prior = Prior {
-                z: &z,
-                flow: &flows[1],
-                confidence: &wts[0],
-                weight: 0.5,
-            };
+            let case = Case::new(lw, lh, s, 0.3);
+            let (sources, prior) = (case.sources(), case.prior(1, 0));
             for with_prior in [false, true] {
                 let run = |portable| {
                     let mut m = Merger {
@@ -1107,7 +1137,7 @@ mod tests {
                     };
                     let mut out = Plane::new(lw * s, lh * s);
                     let p = with_prior.then_some(&prior);
-                    m.run(&base, &sources, p, &shapes, g, 0.2, &mut out);
+                    m.run(&case.base, &sources, p, &case.shapes, g, 0.2, &mut out);
                     out.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>()
                 };
                 assert_eq!(run(false), run(true), "{grid:?} x{s} prior {with_prior}");
@@ -1120,58 +1150,21 @@ mod tests {
         let (lw, lh) = (23, 17);
         for (grid, s) in [(Grid::Centred, 2), (Grid::Dec, 2), (Grid::Centred, 3)] {
             let g = Geometry { scale: s, grid };
-            let base = field(lw * s, lh * s, 0.1, 100.0);
-            let luma = field(lw, lh, 0.7, 0.3);
-            let shapes = Shapes::of(
-                &luma,
-                &super::super::shape::ShapeParams {
-                    radius: 0.7,
-                    stretch: 1.5,
-                    shrink: 1.0,
-                    strength: 0.05,
-                },
-            );
-            // Flows of up to 3 px, so that samples and prior taps leave
-            // the frame at the borders.
-            let flows: Vec<Flow> = (0..2)
-                .map(|k| Flow {
-                    u: field(lw, lh, 1.1 + k as f32, 3.0),
-                    v: field(lw, lh, 2.3 - k as f32, 3.0),
-                })
-                .collect();
-            let res: Vec<Plane> = (0..2).map(|k| field(lw, lh, 3.0 + k as f32, 9.0)).collect();
-            let wts: Vec<Plane> = (0..2)
-                .map(|k| {
-                    let f = field(lw, lh, 5.0 + k as f32, 1.0);
-                    Plane::from_fn(lw, lh, |x, y| f.get(x, y).abs())
-                })
-                .collect();
-            let sources: Vec<Source> = (0..2)
-                .map(|k| Source {
-                    residual: &res[k],
-                    weight: &wts[k],
-                    flow: &flows[k],
-                })
-                .collect();
-            let z = field(lw * s, lh * s, 4.2, 120.0);
-            let prior = Prior {
-                z: &z,
-                flow: &flows[0],
-                confidence: &wts[1],
-                weight: 0.5,
-            };
-            let want = reference(&base, &sources, Some(&prior), &shapes, g, 0.2);
+            let case = Case::new(lw, lh, s, 0.0);
+            let (base, shapes) = (&case.base, &case.shapes);
+            let (sources, prior) = (case.sources(), case.prior(0, 1));
+            let want = reference(base, &sources, Some(&prior), shapes, g, 0.2);
             let mut got = Plane::new(lw * s, lh * s);
             let mut m = Merger::default();
             // Twice through the same buffers.
             for _ in 0..2 {
-                m.run(&base, &sources, Some(&prior), &shapes, g, 0.2, &mut got);
+                m.run(base, &sources, Some(&prior), shapes, g, 0.2, &mut got);
                 for (a, b) in got.data().iter().zip(want.data()) {
                     assert!((a - b).abs() < 1e-3, "{grid:?} x{s}: {a} against {b}");
                 }
             }
-            let want = reference(&base, &sources[..1], None, &shapes, g, 0.2);
-            m.run(&base, &sources[..1], None, &shapes, g, 0.2, &mut got);
+            let want = reference(base, &sources[..1], None, shapes, g, 0.2);
+            m.run(base, &sources[..1], None, shapes, g, 0.2, &mut got);
             for (a, b) in got.data().iter().zip(want.data()) {
                 assert!((a - b).abs() < 1e-3, "{grid:?} x{s}: {a} against {b}");
             }
