@@ -594,35 +594,125 @@ mod avx2 {
 
 /// Resamples to `width` x `height` bilinearly on the centred grid
 /// (`f32` coordinates, any size ratio, per axis): the same arithmetic as
-/// [`super::sample::sample_bilinear`] at each output centre, with each column's cell
-/// found once rather than per row.
+/// [`super::sample::sample_bilinear`] at each output centre. Each input
+/// row an output row reads is blended along x once, into a plane of
+/// `width` columns ([`blend_columns`]), and the output rows blend those
+/// rows along y, contiguous slices that vectorise: per pixel the same
+/// `a + fx (b - a)` for the two rows, then `a + fy (b - a)`, so the same
+/// bits as sampling pixel by pixel. (Pixel by pixel, each output row
+/// blended its two input rows along x again, through per-column indices
+/// that do not vectorise: the flow's x2 upsampling in the real-time tier
+/// took 5 to 6% of its CPU time.)
 pub fn resize_bilinear(p: &Plane, width: usize, height: usize) -> Plane {
     let (iw, ih) = (p.width(), p.height());
-    let sx = iw as f32 / width as f32;
-    let sy = ih as f32 / height as f32;
     let mut out = Plane::new(width, height);
-    if iw == 0 || ih == 0 {
+    if iw == 0 || ih == 0 || width == 0 || height == 0 {
         return out;
     }
-    let cols: Vec<(usize, usize, f32)> = (0..width)
-        .map(|x| {
-            let (x0, fx) = bilinear_cell((x as f32 + 0.5) * sx - 0.5, iw);
-            (x0, (x0 + 1).min(iw - 1), fx)
-        })
-        .collect();
-    out.data_mut()
-        .par_chunks_mut(width.max(1))
+    let (cols, rows) = (cells(iw, width), cells(ih, height));
+    let pattern = Pattern::of(&cols, iw);
+    let mut used = vec![false; ih];
+    for &(y0, y1, _) in &rows {
+        used[y0] = true;
+        used[y1] = true;
+    }
+    let mut across = vec![0f32; width * ih];
+    across
+        .par_chunks_mut(width)
         .enumerate()
-        .for_each(|(y, row)| {
-            let (y0, fy) = bilinear_cell((y as f32 + 0.5) * sy - 0.5, ih);
-            let (r0, r1) = (p.row(y0), p.row((y0 + 1).min(ih - 1)));
-            for (o, &(x0, x1, fx)) in row.iter_mut().zip(&cols) {
-                let a = r0[x0] + fx * (r0[x1] - r0[x0]);
-                let b = r1[x0] + fx * (r1[x1] - r1[x0]);
+        .filter(|(y, _)| used[*y])
+        .for_each(|(y, row)| blend_columns(p.row(y), &cols, pattern, row));
+    out.data_mut()
+        .par_chunks_mut(width)
+        .zip(&rows)
+        .for_each(|(row, &(y0, y1, fy))| {
+            let (a, b) = (
+                &across[y0 * width..(y0 + 1) * width],
+                &across[y1 * width..(y1 + 1) * width],
+            );
+            for ((o, &a), &b) in row.iter_mut().zip(a).zip(b) {
                 *o = a + fy * (b - a);
             }
         });
     out
+}
+
+/// Along one axis of `n_in` samples resampled to `n_out`: each output's
+/// two input samples and the fraction between them
+/// ([`bilinear_cell`] of its centre).
+fn cells(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
+    let s = n_in as f32 / n_out as f32;
+    (0..n_out)
+        .map(|o| {
+            let (i0, f) = bilinear_cell((o as f32 + 0.5) * s - 0.5, n_in);
+            (i0, (i0 + 1).min(n_in - 1), f)
+        })
+        .collect()
+}
+
+/// The column patterns [`blend_columns`] runs as contiguous loops that
+/// vectorise, the two factors the pyramids and flows use most: doubling
+/// (output `2k + 1` and `2k + 2` at a quarter and three quarters from
+/// input `k` to `k + 1`, the ends on the edge samples) and halving
+/// (output `k` halfway from `2k` to `2k + 1`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Pattern {
+    Doubling,
+    Halving,
+    Other,
+}
+
+impl Pattern {
+    /// The pattern of `cols` (of [`cells`]) over `n_in` inputs: each
+    /// column checked, so that the loops' bits are the general loop's.
+    fn of(cols: &[(usize, usize, f32)], n_in: usize) -> Self {
+        let w = cols.len();
+        let doubling = w == 2 * n_in
+            && n_in >= 2
+            && cols[1..w - 1]
+                .chunks_exact(2)
+                .enumerate()
+                .all(|(k, c)| c[0] == (k, k + 1, 0.25) && c[1] == (k, k + 1, 0.75));
+        let halving = n_in == 2 * w
+            && cols
+                .iter()
+                .enumerate()
+                .all(|(k, &c)| c == (2 * k, 2 * k + 1, 0.5));
+        match (doubling, halving) {
+            (true, _) => Pattern::Doubling,
+            (_, true) => Pattern::Halving,
+            _ => Pattern::Other,
+        }
+    }
+}
+
+/// `out[x] = r[x0] + fx (r[x1] - r[x0])` for each column's `(x0, x1, fx)`,
+/// the columns' [`Pattern`] in `pattern`.
+fn blend_columns(r: &[f32], cols: &[(usize, usize, f32)], pattern: Pattern, out: &mut [f32]) {
+    let width = out.len();
+    let at = |(x0, x1, fx): (usize, usize, f32)| r[x0] + fx * (r[x1] - r[x0]);
+    match pattern {
+        Pattern::Doubling => {
+            out[0] = at(cols[0]);
+            out[width - 1] = at(cols[width - 1]);
+            let pairs = out[1..width - 1].chunks_exact_mut(2);
+            for ((o, &a), &b) in pairs.zip(r).zip(&r[1..]) {
+                let d = b - a;
+                o[0] = a + 0.25 * d;
+                o[1] = a + 0.75 * d;
+            }
+        }
+        Pattern::Halving => {
+            for (o, pair) in out.iter_mut().zip(r.chunks_exact(2)) {
+                *o = pair[0] + 0.5 * (pair[1] - pair[0]);
+            }
+        }
+        Pattern::Other => {
+            for (o, &c) in out.iter_mut().zip(cols) {
+                *o = at(c);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -633,25 +723,53 @@ mod tests {
 
     #[test]
     fn resize_bilinear_is_sample_bilinear_at_each_centre() {
-        let p = Plane::from_fn(13, 7, |x, y| ((x * 31 + y * 17) % 23) as f32 * 0.37);
-        for (w, h) in [(26, 14), (5, 3), (13, 7), (40, 9), (1, 1)] {
-            let out = resize_bilinear(&p, w, h);
-            let (sx, sy) = (13.0 / w as f32, 7.0 / h as f32);
-            for y in 0..h {
-                for x in 0..w {
-                    let want = sample_bilinear(
-                        &p,
-                        (x as f32 + 0.5) * sx - 0.5,
-                        (y as f32 + 0.5) * sy - 0.5,
-                    );
-                    assert_eq!(
-                        out.get(x, y).to_bits(),
-                        want.to_bits(),
-                        "{w}x{h} at {x},{y}"
-                    );
-                }
+        // Doubling and halving (the contiguous loops), either axis alone,
+        // other ratios, and the degenerate sizes.
+        let sizes = [
+            (
+                (13, 7),
+                vec![(26, 14), (5, 3), (13, 7), (40, 9), (1, 1), (26, 7)],
+            ),
+            ((14, 8), vec![(7, 4), (7, 16), (28, 4), (2, 2)]),
+            ((2, 1), vec![(4, 2), (1, 1)]),
+            ((1, 3), vec![(2, 6)]),
+        ];
+        for ((iw, ih), outs) in sizes {
+            let p = Plane::from_fn(iw, ih, |x, y| ((x * 31 + y * 17) % 23) as f32 * 0.37);
+            for (w, h) in outs {
+                check_resize_bilinear(&p, w, h);
             }
         }
+    }
+
+    fn check_resize_bilinear(p: &Plane, w: usize, h: usize) {
+        let out = resize_bilinear(p, w, h);
+        let (sx, sy) = (p.width() as f32 / w as f32, p.height() as f32 / h as f32);
+        for y in 0..h {
+            for x in 0..w {
+                let want =
+                    sample_bilinear(p, (x as f32 + 0.5) * sx - 0.5, (y as f32 + 0.5) * sy - 0.5);
+                assert_eq!(
+                    out.get(x, y).to_bits(),
+                    want.to_bits(),
+                    "{w}x{h} at {x},{y}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn doubling_and_halving_take_the_contiguous_loops() {
+        for n in [2, 3, 13, 640] {
+            assert_eq!(Pattern::of(&cells(n, 2 * n), n), Pattern::Doubling, "{n}");
+            assert_eq!(
+                Pattern::of(&cells(2 * n, n), 2 * n),
+                Pattern::Halving,
+                "{n}"
+            );
+            assert_eq!(Pattern::of(&cells(2 * n + 1, n), 2 * n + 1), Pattern::Other);
+        }
+        assert_eq!(Pattern::of(&cells(1, 2), 1), Pattern::Other);
     }
 
     #[test]
