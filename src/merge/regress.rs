@@ -355,20 +355,21 @@ impl Cells<'_> {
             // SAFETY: the CPU has AVX2.
             return unsafe { self.row_avx2(j, rows, buf) };
         }
-        self.row_with(j, rows, buf)
+        self.row_with::<false>(j, rows, buf)
     }
 
     /// [`Cells::row`] compiled for AVX2: the same code, so the same bits
     /// (Rust never fuses a multiply and an add on its own), its loops
-    /// eight lanes wide ([`gather_pair_avx`] stays a call).
+    /// eight lanes wide, the pair gathers inlined ([`gather_pair_add`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn row_avx2(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
-        self.row_with(j, rows, buf)
+        self.row_with::<true>(j, rows, buf)
     }
 
+    /// The row; `WIDE` only in the AVX2 build.
     #[inline(always)]
-    fn row_with(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
+    fn row_with<const WIDE: bool>(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
         let (lw, lh) = (self.shapes.width(), self.shapes.height());
         let s = self.offs.len();
         let (hw, hh) = (lw * s, lh * s);
@@ -410,8 +411,8 @@ impl Cells<'_> {
             let den = &mut buf.den[gi * lw * LANES..(gi + 1) * lw * LANES];
             for (l, &ph) in g.phases.iter().enumerate() {
                 let own = &buf.own[ph * lw..(ph + 1) * lw];
-                for (d, &o) in den.iter_mut().skip(l).step_by(LANES).zip(own) {
-                    *d = self.floor + o;
+                for (d, &o) in den.chunks_exact_mut(LANES).zip(own) {
+                    d[l] = self.floor + o;
                 }
             }
         }
@@ -427,11 +428,20 @@ impl Cells<'_> {
                 let mut i = 0;
                 while i + 1 < lw {
                     let (a, b) = (at(i), at(i + 1));
+                    let o = i * LANES;
                     let (n, d) = if let (Some(ba), Some(bb)) =
                         (block_of(a, g.span, frame), block_of(b, g.span, frame))
                     {
                         let q = [qrow[i], qrow[i + 1]];
                         let (blocks, at) = ([ba, bb], [a, b]);
+                        #[cfg(target_arch = "x86_64")]
+                        if WIDE {
+                            let (num, den) = (&mut num[o..o + PAIR], &mut den[o..o + PAIR]);
+                            // SAFETY: the AVX2 build runs on a CPU with AVX2.
+                            unsafe { gather_pair_add(table, pw, q, at, blocks, offsets, num, den) };
+                            i += 2;
+                            continue;
+                        }
                         match self.avx {
                             // SAFETY: the CPU has AVX.
                             #[cfg(target_arch = "x86_64")]
@@ -446,7 +456,6 @@ impl Cells<'_> {
                         };
                         (join(ca.0, cb.0), join(ca.1, cb.1))
                     };
-                    let o = i * LANES;
                     add(&mut num[o..o + PAIR], &n);
                     add(&mut den[o..o + PAIR], &d);
                     i += 2;
@@ -459,21 +468,16 @@ impl Cells<'_> {
                 }
             }
         }
+        // The prior, phase by phase; then every quotient at once, and
+        // each phase's pixels.
+        let pinned = |ph: usize| ph == 0 && self.pin;
         for (gi, g) in self.groups.iter().enumerate() {
             for (l, &ph) in g.phases.iter().enumerate() {
                 let (py, px) = (ph / s, ph % s);
                 let yh = j * s + py;
                 let brow = self.base.row(yh);
-                let orow = &mut rows[py * hw..(py + 1) * hw];
-                if ph == 0 && self.pin {
-                    // The own sample itself (see `Merger`).
-                    for i in 0..lw {
-                        orow[i * s] = brow[i * s];
-                    }
-                    continue;
-                }
                 let slot = |i: usize| (gi * lw + i) * LANES + l;
-                if let Some((_, z)) = self.prior {
+                if let (Some((_, z)), false) = (self.prior, pinned(ph)) {
                     for (i, cell) in buf.prior.iter().enumerate() {
                         let Some(c) = cell else { continue };
                         let xh = i * s + px;
@@ -490,9 +494,28 @@ impl Cells<'_> {
                         }
                     }
                 }
-                for i in 0..lw {
+            }
+        }
+        // (The unused lanes of a group divide 0 by 0 and are never read.)
+        for (n, &d) in buf.num.iter_mut().zip(&buf.den) {
+            *n /= d;
+        }
+        for (gi, g) in self.groups.iter().enumerate() {
+            for (l, &ph) in g.phases.iter().enumerate() {
+                let (py, px) = (ph / s, ph % s);
+                let brow = self.base.row(j * s + py);
+                let orow = &mut rows[py * hw..(py + 1) * hw];
+                if pinned(ph) {
+                    // The own sample itself (see `Merger`).
+                    for i in 0..lw {
+                        orow[i * s] = brow[i * s];
+                    }
+                    continue;
+                }
+                let quotients = buf.num[gi * lw * LANES..(gi + 1) * lw * LANES].chunks_exact(LANES);
+                for (i, q) in quotients.enumerate() {
                     let xh = i * s + px;
-                    orow[xh] = brow[xh] + buf.num[slot(i)] / buf.den[slot(i)];
+                    orow[xh] = brow[xh] + q[l];
                 }
             }
         }
@@ -750,66 +773,11 @@ unsafe fn gather_pair_avx(
     q: [[f32; 3]; 2],
     at: [(f32, f32); 2],
     block: [(usize, usize); 2],
-    (ox, oy): (&Lanes, &Lanes),
+    offsets: (&Lanes, &Lanes),
 ) -> ([f32; PAIR], [f32; PAIR]) {
-    use std::arch::x86_64::*;
-    /// Cell 0's value in the low four lanes, cell 1's in the high four.
-    #[inline]
-    #[target_feature(enable = "avx")]
-    fn cells(a: f32, b: f32) -> __m256 {
-        _mm256_setr_m128(_mm_set1_ps(a), _mm_set1_ps(b))
-    }
-    let [(bx0, by0), (bx1, by1)] = block;
-    // SAFETY: `Lanes` is four f32, read unaligned.
-    let (ox, oy) = unsafe { (_mm_loadu_ps(ox.as_ptr()), _mm_loadu_ps(oy.as_ptr())) };
-    let qx = _mm256_add_ps(cells(at[0].0, at[1].0), _mm256_setr_m128(ox, ox));
-    let qy = _mm256_add_ps(cells(at[0].1, at[1].1), _mm256_setr_m128(oy, oy));
-    let qa = cells(q[0][0], q[1][0]);
-    let qb = cells(2.0 * q[0][1], 2.0 * q[1][1]);
-    let qc = cells(q[0][2], q[1][2]);
-    let (one, minus_one) = (_mm256_set1_ps(1.0), _mm256_set1_ps(-1.0));
-    // What a column of the blocks gives every row: the offset, its
-    // product with `qa` and its half of the window test (the portable
-    // code's `(t < 1) & (dx > -1) & (dx <= 1) & row_in`, the same bits in
-    // another order of `&`).
-    let column = |c: usize| {
-        let sx = cells((bx0 + c) as f32 - 1.0, (bx1 + c) as f32 - 1.0);
-        let dx = _mm256_sub_ps(sx, qx);
-        let inside = _mm256_and_ps(
-            _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
-            _mm256_cmp_ps::<_CMP_LE_OQ>(dx, one),
-        );
-        (dx, _mm256_mul_ps(qa, dx), inside)
-    };
-    let columns = [column(0), column(1), column(2)];
-    let (mut num, mut den) = (_mm256_setzero_ps(), _mm256_setzero_ps());
-    for r in 0..3 {
-        let (row0, row1) = (
-            &table[(by0 + r) * pw + bx0..][..3],
-            &table[(by1 + r) * pw + bx1..][..3],
-        );
-        let sy = cells((by0 + r) as f32 - 1.0, (by1 + r) as f32 - 1.0);
-        let dy = _mm256_sub_ps(sy, qy);
-        let row_in = _mm256_and_ps(
-            _mm256_cmp_ps::<_CMP_GT_OQ>(dy, minus_one),
-            _mm256_cmp_ps::<_CMP_LE_OQ>(dy, one),
-        );
-        let qb_dy = _mm256_mul_ps(qb, dy);
-        let qc_dy2 = _mm256_mul_ps(_mm256_mul_ps(qc, dy), dy);
-        for (c, &(dx, qa_dx, inside)) in columns.iter().enumerate() {
-            let t = _mm256_add_ps(_mm256_mul_ps(_mm256_add_ps(qa_dx, qb_dy), dx), qc_dy2);
-            let keep = _mm256_and_ps(
-                _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
-                _mm256_and_ps(inside, row_in),
-            );
-            let k = _mm256_sub_ps(one, t);
-            // k^2 where kept, +0 elsewhere (as the portable select).
-            let k2 = _mm256_and_ps(_mm256_mul_ps(k, k), keep);
-            let (s0, s1) = (row0[c], row1[c]);
-            num = _mm256_add_ps(num, _mm256_mul_ps(k2, cells(s0[0], s1[0])));
-            den = _mm256_add_ps(den, _mm256_mul_ps(k2, cells(s0[1], s1[1])));
-        }
-    }
+    use std::arch::x86_64::_mm256_storeu_ps;
+    // SAFETY: the CPU has AVX.
+    let (num, den) = unsafe { gather_pair_sums(table, pw, q, at, block, offsets) };
     let (mut n, mut d) = ([0f32; PAIR], [0f32; PAIR]);
     // SAFETY: eight f32 each, written unaligned.
     unsafe {
@@ -817,6 +785,116 @@ unsafe fn gather_pair_avx(
         _mm256_storeu_ps(d.as_mut_ptr(), den);
     }
     (n, d)
+}
+
+/// [`gather_pair_avx`] added to the lanes `num` and `den` (eight each) in
+/// place, for the AVX2 build of [`Cells::row`], into which it inlines (a
+/// function compiled for AVX is a call there: the pair's sums went
+/// through memory, and the call saved and restored registers). The same
+/// additions in the same order as adding the returned lanes.
+///
+/// # Safety
+/// The CPU must have AVX; `num` and `den` hold eight lanes.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn gather_pair_add(
+    table: &[[f32; 2]],
+    pw: usize,
+    q: [[f32; 3]; 2],
+    at: [(f32, f32); 2],
+    block: [(usize, usize); 2],
+    offsets: (&Lanes, &Lanes),
+    num: &mut [f32],
+    den: &mut [f32],
+) {
+    use std::arch::x86_64::*;
+    assert!(num.len() >= PAIR && den.len() >= PAIR);
+    // SAFETY: the caller's CPU has AVX; eight lanes each, unaligned.
+    unsafe {
+        let (n, d) = gather_pair_sums(table, pw, q, at, block, offsets);
+        let (pn, pd) = (num.as_mut_ptr(), den.as_mut_ptr());
+        _mm256_storeu_ps(pn, _mm256_add_ps(_mm256_loadu_ps(pn), n));
+        _mm256_storeu_ps(pd, _mm256_add_ps(_mm256_loadu_ps(pd), d));
+    }
+}
+
+/// The body of [`gather_pair_avx`]: the two cells' sums as vectors.
+///
+/// # Safety
+/// The CPU must have AVX.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn gather_pair_sums(
+    table: &[[f32; 2]],
+    pw: usize,
+    q: [[f32; 3]; 2],
+    at: [(f32, f32); 2],
+    block: [(usize, usize); 2],
+    (ox, oy): (&Lanes, &Lanes),
+) -> (std::arch::x86_64::__m256, std::arch::x86_64::__m256) {
+    use std::arch::x86_64::*;
+    /// Cell 0's value in the low four lanes, cell 1's in the high four.
+    #[inline(always)]
+    fn cells(a: f32, b: f32) -> __m256 {
+        // SAFETY: inlined only into code compiled for AVX (the caller's).
+        unsafe { _mm256_setr_m128(_mm_set1_ps(a), _mm_set1_ps(b)) }
+    }
+    // SAFETY: the caller's CPU has AVX (the table's reads are checked).
+    unsafe {
+        let [(bx0, by0), (bx1, by1)] = block;
+        // `Lanes` is four f32, read unaligned.
+        let (ox, oy) = (_mm_loadu_ps(ox.as_ptr()), _mm_loadu_ps(oy.as_ptr()));
+        let qx = _mm256_add_ps(cells(at[0].0, at[1].0), _mm256_setr_m128(ox, ox));
+        let qy = _mm256_add_ps(cells(at[0].1, at[1].1), _mm256_setr_m128(oy, oy));
+        let qa = cells(q[0][0], q[1][0]);
+        let qb = cells(2.0 * q[0][1], 2.0 * q[1][1]);
+        let qc = cells(q[0][2], q[1][2]);
+        let (one, minus_one) = (_mm256_set1_ps(1.0), _mm256_set1_ps(-1.0));
+        // What a column of the blocks gives every row: the offset, its
+        // product with `qa` and its half of the window test (the portable
+        // code's `(t < 1) & (dx > -1) & (dx <= 1) & row_in`, the same bits in
+        // another order of `&`).
+        let column = |c: usize| {
+            let sx = cells((bx0 + c) as f32 - 1.0, (bx1 + c) as f32 - 1.0);
+            let dx = _mm256_sub_ps(sx, qx);
+            let inside = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(dx, one),
+            );
+            (dx, _mm256_mul_ps(qa, dx), inside)
+        };
+        let columns = [column(0), column(1), column(2)];
+        let (mut num, mut den) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        for r in 0..3 {
+            let (row0, row1) = (
+                &table[(by0 + r) * pw + bx0..][..3],
+                &table[(by1 + r) * pw + bx1..][..3],
+            );
+            let sy = cells((by0 + r) as f32 - 1.0, (by1 + r) as f32 - 1.0);
+            let dy = _mm256_sub_ps(sy, qy);
+            let row_in = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(dy, minus_one),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(dy, one),
+            );
+            let qb_dy = _mm256_mul_ps(qb, dy);
+            let qc_dy2 = _mm256_mul_ps(_mm256_mul_ps(qc, dy), dy);
+            for (c, &(dx, qa_dx, inside)) in columns.iter().enumerate() {
+                let t = _mm256_add_ps(_mm256_mul_ps(_mm256_add_ps(qa_dx, qb_dy), dx), qc_dy2);
+                let keep = _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
+                    _mm256_and_ps(inside, row_in),
+                );
+                let k = _mm256_sub_ps(one, t);
+                // k^2 where kept, +0 elsewhere (as the portable select).
+                let k2 = _mm256_and_ps(_mm256_mul_ps(k, k), keep);
+                let (s0, s1) = (row0[c], row1[c]);
+                num = _mm256_add_ps(num, _mm256_mul_ps(k2, cells(s0[0], s1[0])));
+                den = _mm256_add_ps(den, _mm256_mul_ps(k2, cells(s0[1], s1[1])));
+            }
+        }
+        (num, den)
+    }
 }
 
 /// The weighted sums (residual, weight) of the 2 x 2 samples of a padded
