@@ -22,6 +22,7 @@ use rayon::prelude::*;
 
 use crate::frame::Plane;
 use crate::ops::blur::separable;
+use crate::ops::sample::has_avx2;
 
 /// The 1-D restoration taps for the PSF `h` (odd length, centred), `k`
 /// the noise-to-signal ratio; `[1.0]` when `h` is the identity.
@@ -102,37 +103,63 @@ pub fn clamp_to_local_range(out: &mut Plane, z: &Plane) {
     if w == 0 || h == 0 {
         return;
     }
+    let vector = has_avx2();
     out.data_mut().par_chunks_mut(w).enumerate().for_each_init(
         || (vec![0f32; w], vec![0f32; w]),
         |(lo, hi), (y, row)| {
-            // Column ranges over the rows around y, then along the row.
-            let rows = y.saturating_sub(1)..(y + 2).min(h);
-            lo.copy_from_slice(z.row(y));
-            hi.copy_from_slice(z.row(y));
-            for r in rows.map(|r| z.row(r)) {
-                for ((l, u), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(r) {
-                    *l = l.min(v);
-                    *u = u.max(v);
-                }
+            #[cfg(target_arch = "x86_64")]
+            if vector {
+                // SAFETY: the CPU has AVX2.
+                return unsafe { clamp_row_avx2(z, y, row, lo, hi) };
             }
-            // The columns' range over three columns: the ends over two,
-            // the interior from three shifted slices (so that it
-            // vectorises; `max` then `min` is the clamp, as lo <= hi).
-            if w == 1 {
-                row[0] = row[0].clamp(lo[0], hi[0]);
-                return;
-            }
-            row[0] = row[0].clamp(lo[0].min(lo[1]), hi[0].max(hi[1]));
-            row[w - 1] = row[w - 1].clamp(lo[w - 2].min(lo[w - 1]), hi[w - 2].max(hi[w - 1]));
-            let lows = lo.iter().zip(&lo[1..]).zip(&lo[2..]);
-            let highs = hi.iter().zip(&hi[1..]).zip(&hi[2..]);
-            for (o, (((&l0, &l1), &l2), ((&h0, &h1), &h2))) in
-                row[1..w - 1].iter_mut().zip(lows.zip(highs))
-            {
-                *o = o.max(l0.min(l1).min(l2)).min(h0.max(h1).max(h2));
-            }
+            clamp_row(z, y, row, lo, hi)
         },
     );
+}
+
+/// [`clamp_row`] compiled for AVX2: the same code, so the same bits, its
+/// `min` and `max` eight lanes at a time (SSE took four, each `min` and
+/// `max` three instructions for its NaN rule: the clamp was 3 to 4% of
+/// the real-time tier's CPU time).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn clamp_row_avx2(z: &Plane, y: usize, row: &mut [f32], lo: &mut [f32], hi: &mut [f32]) {
+    clamp_row(z, y, row, lo, hi)
+}
+
+/// Row `y` of [`clamp_to_local_range`] (`lo` and `hi` scratch of the
+/// row's length).
+#[inline(always)]
+fn clamp_row(z: &Plane, y: usize, row: &mut [f32], lo: &mut [f32], hi: &mut [f32]) {
+    let (w, h) = (z.width(), z.height());
+    // Column ranges over the rows around y, then along the row.
+    let rows = y.saturating_sub(1)..(y + 2).min(h);
+    lo.copy_from_slice(z.row(y));
+    hi.copy_from_slice(z.row(y));
+    for r in rows.map(|r| z.row(r)) {
+        for ((l, u), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(r) {
+            *l = l.min(v);
+            *u = u.max(v);
+        }
+    }
+    // The columns' range over three columns: the ends over two,
+    // the interior from three shifted slices (so that it
+    // vectorises; `max` then `min` is the clamp, as lo <= hi).
+    if w == 1 {
+        row[0] = row[0].clamp(lo[0], hi[0]);
+        return;
+    }
+    row[0] = row[0].clamp(lo[0].min(lo[1]), hi[0].max(hi[1]));
+    row[w - 1] = row[w - 1].clamp(lo[w - 2].min(lo[w - 1]), hi[w - 2].max(hi[w - 1]));
+    let lows = lo.iter().zip(&lo[1..]).zip(&lo[2..]);
+    let highs = hi.iter().zip(&hi[1..]).zip(&hi[2..]);
+    for (o, (((&l0, &l1), &l2), ((&h0, &h1), &h2))) in row[1..w - 1].iter_mut().zip(lows.zip(highs))
+    {
+        *o = o.max(l0.min(l1).min(l2)).min(h0.max(h1).max(h2));
+    }
 }
 
 #[cfg(test)]

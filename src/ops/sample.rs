@@ -120,7 +120,11 @@ pub mod avx2 {
                 let i = at[k] as usize;
                 assert!(i + 1 < d.len());
                 // SAFETY: the two samples are in `d`; the load is unaligned.
-                unsafe { _mm_loadl_epi64(d.as_ptr().add(i).cast()) }
+                // (The block is needed where the macro is used outside one.)
+                #[allow(unused_unsafe)]
+                unsafe {
+                    _mm_loadl_epi64(d.as_ptr().add(i).cast())
+                }
             };
             // Lanes k and k + 1 side by side: [a_k b_k a_k+1 b_k+1].
             let two = |k: usize| _mm_castsi128_ps(_mm_unpacklo_epi64(pair(k), pair(k + 1)));
@@ -217,21 +221,26 @@ pub mod avx2 {
         /// `benches/merge.rs`, fastest of two interleaved runs: the flow
         /// confidence 5.20 -> 4.07 ms, the residuals 2.87 -> 1.74 ms).
         ///
-        /// # Safety
-        /// As [`Cells::new`].
+        /// Not built for AVX2 itself but always inlined, into the AVX2
+        /// rows that call it: built for AVX2, it stayed a call there (4 to
+        /// 5% of the real-time tier's CPU time in the call and its
+        /// argument passing). Safe to call: cells exist only where the
+        /// CPU has AVX2 (their constructor is built for it).
         ///
         /// # Panics
         /// If `p` is not of the cells' plane size.
-        #[inline]
-        #[target_feature(enable = "avx2")]
+        #[inline(always)]
         pub fn sample(&self, p: &Plane) -> __m256 {
             assert_eq!(p.data().len(), self.len, "a plane of the cells' size");
             let d = p.data();
-            let (d00, d01) = pairs!(d, &self.top);
-            let (d10, d11) = pairs!(d, &self.bottom);
-            let top = _mm256_add_ps(d00, _mm256_mul_ps(self.fx, _mm256_sub_ps(d01, d00)));
-            let bottom = _mm256_add_ps(d10, _mm256_mul_ps(self.fx, _mm256_sub_ps(d11, d10)));
-            _mm256_add_ps(top, _mm256_mul_ps(self.fy, _mm256_sub_ps(bottom, top)))
+            // SAFETY: the CPU has AVX2 (above).
+            unsafe {
+                let (d00, d01) = pairs!(d, &self.top);
+                let (d10, d11) = pairs!(d, &self.bottom);
+                let top = _mm256_add_ps(d00, _mm256_mul_ps(self.fx, _mm256_sub_ps(d01, d00)));
+                let bottom = _mm256_add_ps(d10, _mm256_mul_ps(self.fx, _mm256_sub_ps(d11, d10)));
+                _mm256_add_ps(top, _mm256_mul_ps(self.fy, _mm256_sub_ps(bottom, top)))
+            }
         }
     }
 }
