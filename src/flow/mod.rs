@@ -45,6 +45,8 @@ pub mod pyramid;
 pub mod synth;
 pub mod variational;
 
+use rayon::prelude::*;
+
 use crate::frame::Plane;
 use crate::ops::resample::resize_bilinear;
 
@@ -180,13 +182,14 @@ impl Solver {
     }
 }
 
-/// Scales a plane of codes to the unit range.
+/// Scales a plane of codes to the unit range (in parallel: the real-time
+/// tier scales three frames a frame, on the path each frame waits for).
 pub fn unit(p: &Plane, max: f32) -> Plane {
     let k = 1.0 / max;
     Plane::from_vec(
         p.width(),
         p.height(),
-        p.data().iter().map(|&v| v * k).collect(),
+        p.data().par_iter().map(|&v| v * k).collect(),
     )
 }
 

@@ -538,13 +538,14 @@ fn pad_samples(src: &Source, table: &mut Vec<[f32; 2]>) {
     let pw = w + SAMPLE_PAD + SAMPLE_PAD_AFTER;
     table.clear();
     table.resize(pw * (h + SAMPLE_PAD + SAMPLE_PAD_AFTER), [0.0; 2]);
-    for y in 0..h {
-        let o = (y + SAMPLE_PAD) * pw + SAMPLE_PAD;
+    // Row by row in parallel (the merge's rows wait for the tables).
+    let inside = &mut table[SAMPLE_PAD * pw..(SAMPLE_PAD + h) * pw];
+    inside.par_chunks_mut(pw).enumerate().for_each(|(y, row)| {
         let (r, c) = (src.residual.row(y), src.weight.row(y));
-        for ((t, &r), &c) in table[o..o + w].iter_mut().zip(r).zip(c) {
+        for ((t, &r), &c) in row[SAMPLE_PAD..SAMPLE_PAD + w].iter_mut().zip(r).zip(c) {
             *t = [r * c, c];
         }
-    }
+    });
 }
 
 /// `p` with a border of `pad` repeated edge samples, into `out`.
@@ -589,6 +590,50 @@ fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32], abc: &mut [
         coef.extend(shapes.row(j).iter().map(|q| q[k]));
     }
     let [qa, qb, qc] = &*abc;
+    // One sample's weight under the footprint (a, b, c), from its
+    // offset's products (dx^2, 2 dx dy, dy^2).
+    let weight = |(a, b, c): (f32, f32, f32), (xx, xy, yy): (f32, f32, f32)| {
+        let k = (1.0 - (a * xx + b * xy + c * yy)).max(0.0);
+        k * k
+    };
+    if j >= 1 && j + 1 < h && w >= 2 {
+        // All nine samples exist but at the row's ends: each pixel's nine
+        // weights summed in registers, in the order of the passes below
+        // (so the same sums), in one pass per phase.
+        for (py, &oy) in offs.iter().enumerate() {
+            for (px, &ox) in offs.iter().enumerate() {
+                let acc = &mut own[(py * s + px) * w..(py * s + px + 1) * w];
+                let terms: [((f32, f32, f32), i64); 9] = std::array::from_fn(|t| {
+                    let (m, n) = (t as i64 / 3 - 1, t as i64 % 3 - 1);
+                    let (dx, dy) = (n as f32 - ox, m as f32 - oy);
+                    ((dx * dx, 2.0 * dx * dy, dy * dy), n)
+                });
+                let inner = 1..w - 1;
+                let coefs = qa[inner.clone()]
+                    .iter()
+                    .zip(&qb[inner.clone()])
+                    .zip(&qc[inner.clone()]);
+                for (o, ((&a, &b), &c)) in acc[inner].iter_mut().zip(coefs) {
+                    let mut sum = 0.0;
+                    for &(p, _) in &terms {
+                        sum += weight((a, b, c), p);
+                    }
+                    *o = sum;
+                }
+                // The ends without the samples past them.
+                for (i, gone) in [(0, -1), (w - 1, 1)] {
+                    let mut sum = 0.0;
+                    for &(p, n) in &terms {
+                        if n != gone {
+                            sum += weight((qa[i], qb[i], qc[i]), p);
+                        }
+                    }
+                    acc[i] = sum;
+                }
+            }
+        }
+        return;
+    }
     own.fill(0.0);
     for (py, &oy) in offs.iter().enumerate() {
         for (px, &ox) in offs.iter().enumerate() {
@@ -606,9 +651,8 @@ fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32], abc: &mut [
                     let lo = (-n).max(0) as usize;
                     let hi = (w as i64 - n.max(0)).max(0) as usize;
                     let coefs = qa[lo..hi].iter().zip(&qb[lo..hi]).zip(&qc[lo..hi]);
-                    for (o, ((a, b), c)) in acc[lo..hi].iter_mut().zip(coefs) {
-                        let k = (1.0 - (a * xx + b * xy + c * yy)).max(0.0);
-                        *o += k * k;
+                    for (o, ((&a, &b), &c)) in acc[lo..hi].iter_mut().zip(coefs) {
+                        *o += weight((a, b, c), (xx, xy, yy));
                     }
                 }
             }
