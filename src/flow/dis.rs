@@ -325,8 +325,11 @@ impl PatchRowOf<'_> {
             let d = patch.search(b, start, p, &mut s);
             // Residual at the final displacement.
             sample_patch(b, x0, y0, pw, ph, d, p.bicubic, &mut s);
-            for ((o, &sv), &tv) in wgt[k * n..(k + 1) * n].iter_mut().zip(&s.out).zip(&patch.t) {
-                *o = 1.0 / (sv - tv).abs().max(p.eps);
+            let rows = wgt[k * n..(k + 1) * n].chunks_exact_mut(pw);
+            for (j, (o, out)) in rows.zip(s.out.chunks_exact(pw)).enumerate() {
+                for ((o, &sv), &tv) in o.iter_mut().zip(out).zip(patch.row(j).0) {
+                    *o = 1.0 / (sv - tv).abs().max(p.eps);
+                }
             }
             disp.push(d);
         }
@@ -434,27 +437,28 @@ fn sample_patch(
     }
 }
 
-/// A template patch of A with its gradients and inverse Hessian.
-struct Patch {
+/// A template patch of A with its gradients and inverse Hessian. The
+/// template and gradients are read in place, row by row (copied out, 24
+/// short copies a patch were 5 to 9% of the DIS pair's time).
+struct Patch<'a> {
+    a: &'a Plane,
+    ax: &'a Plane,
+    ay: &'a Plane,
     x0: usize,
     y0: usize,
     pw: usize,
     ph: usize,
-    /// Template intensities, row-major.
-    t: Vec<f32>,
-    gx: Vec<f32>,
-    gy: Vec<f32>,
     /// Inverse of the damped Gauss-Newton Hessian `sum g g^T + lambda I`.
     hinv: [f32; 3],
 }
 
-impl Patch {
+impl<'a> Patch<'a> {
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn new(
-        a: &Plane,
-        ax: &Plane,
-        ay: &Plane,
+        a: &'a Plane,
+        ax: &'a Plane,
+        ay: &'a Plane,
         x0: usize,
         y0: usize,
         pw: usize,
@@ -462,39 +466,44 @@ impl Patch {
         damping: f32,
     ) -> Self {
         let n = pw * ph;
-        let (mut t, mut gx, mut gy) = (
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-            Vec::with_capacity(n),
-        );
-        for y in y0..y0 + ph {
-            t.extend_from_slice(&a.row(y)[x0..x0 + pw]);
-            gx.extend_from_slice(&ax.row(y)[x0..x0 + pw]);
-            gy.extend_from_slice(&ay.row(y)[x0..x0 + pw]);
-        }
+        let mut patch = Patch {
+            a,
+            ax,
+            ay,
+            x0,
+            y0,
+            pw,
+            ph,
+            hinv: [0.0; 3],
+        };
         let (mut hxx, mut hxy, mut hyy) = (0f64, 0f64, 0f64);
-        for (&x, &y) in gx.iter().zip(&gy) {
-            let (x, y) = (x as f64, y as f64);
-            hxx += x * x;
-            hxy += x * y;
-            hyy += y * y;
+        for j in 0..ph {
+            let (_, gx, gy) = patch.row(j);
+            for (&x, &y) in gx.iter().zip(gy) {
+                let (x, y) = (x as f64, y as f64);
+                hxx += x * x;
+                hxy += x * y;
+                hyy += y * y;
+            }
         }
         // Strictly positive damping so flat patches stay finite.
         let lambda = (damping as f64 * n as f64).max(1e-12);
         hxx += lambda;
         hyy += lambda;
         let det = hxx * hyy - hxy * hxy;
-        let hinv = [(hyy / det) as f32, (-hxy / det) as f32, (hxx / det) as f32];
-        Patch {
-            x0,
-            y0,
-            pw,
-            ph,
-            t,
-            gx,
-            gy,
-            hinv,
-        }
+        patch.hinv = [(hyy / det) as f32, (-hxy / det) as f32, (hxx / det) as f32];
+        patch
+    }
+
+    /// Row `j` of the template and of its two gradients.
+    #[inline(always)]
+    fn row(&self, j: usize) -> (&'a [f32], &'a [f32], &'a [f32]) {
+        let (y, xs) = (self.y0 + j, self.x0..self.x0 + self.pw);
+        (
+            &self.a.row(y)[xs.clone()],
+            &self.ax.row(y)[xs.clone()],
+            &self.ay.row(y)[xs],
+        )
     }
 
     /// Inverse-compositional search for the displacement of the patch in
@@ -510,11 +519,14 @@ impl Patch {
         for it in 0..=p.iters {
             sample_patch(b, self.x0, self.y0, self.pw, self.ph, (u, v), p.bicubic, s);
             let (mut bx, mut by, mut ssd) = (0f32, 0f32, 0f32);
-            for (((&sv, &tv), &gx), &gy) in s.out.iter().zip(&self.t).zip(&self.gx).zip(&self.gy) {
-                let r = sv - tv;
-                bx += gx * r;
-                by += gy * r;
-                ssd += r * r;
+            for (j, out) in s.out.chunks_exact(self.pw).enumerate() {
+                let (t, gx, gy) = self.row(j);
+                for (((&sv, &tv), &gx), &gy) in out.iter().zip(t).zip(gx).zip(gy) {
+                    let r = sv - tv;
+                    bx += gx * r;
+                    by += gy * r;
+                    ssd += r * r;
+                }
             }
             if ssd >= best.1 {
                 break;
