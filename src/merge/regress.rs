@@ -835,10 +835,11 @@ unsafe fn gather_pair_avx(
 /// place, for the AVX2 build of [`Cells::row`], into which it inlines (a
 /// function compiled for AVX is a call there: the pair's sums went
 /// through memory, and the call saved and restored registers). The same
-/// additions in the same order as adding the returned lanes.
+/// additions in the same order as adding the returned lanes. The sums
+/// are [`gather_pair_windows`]' where it applies.
 ///
 /// # Safety
-/// The CPU must have AVX; `num` and `den` hold eight lanes.
+/// The CPU must have AVX2; `num` and `den` hold eight lanes.
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -856,11 +857,190 @@ unsafe fn gather_pair_add(
     assert!(num.len() >= PAIR && den.len() >= PAIR);
     // SAFETY: the caller's CPU has AVX; eight lanes each, unaligned.
     unsafe {
-        let (n, d) = gather_pair_sums(table, pw, q, at, block, offsets);
+        let (n, d) = gather_pair_windows(table, pw, q, at, block, offsets)
+            .unwrap_or_else(|| gather_pair_sums(table, pw, q, at, block, offsets));
         let (pn, pd) = (num.as_mut_ptr(), den.as_mut_ptr());
         _mm256_storeu_ps(pn, _mm256_add_ps(_mm256_loadu_ps(pn), n));
         _mm256_storeu_ps(pd, _mm256_add_ps(_mm256_loadu_ps(pd), d));
     }
+}
+
+/// [`gather_pair_sums`] from each lane's own 2 x 2 window instead of the
+/// cells' 3 x 3 blocks: four terms a lane where the block took nine (at
+/// zero motion every lane's window is four of its block's nine samples,
+/// and the rest only add zeros), each lane's samples loaded and
+/// transposed into place.
+///
+/// The same sums to the bit, where it applies: a lane's window is the
+/// samples at the floor of its position and one past it, on each axis;
+/// the block's other samples are outside the lane's (-1, 1] (those
+/// before the window by their offset, those after it checked, as the
+/// offset is rounded), so their terms are +0, and adding +0 changes no
+/// sum (a sum that starts at +0 is never -0: the table's values are
+/// finite). The window's terms come in the block's order, and each is
+/// computed from the same integer sample coordinate by the same
+/// operations. `None` (take the blocks) where a window is not inside its
+/// cell's block or a sample after it is within reach (positions within
+/// an ulp of an integer below one).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn gather_pair_windows(
+    table: &[[f32; 2]],
+    pw: usize,
+    q: [[f32; 3]; 2],
+    at: [(f32, f32); 2],
+    block: [(usize, usize); 2],
+    (ox, oy): (&Lanes, &Lanes),
+) -> Option<(std::arch::x86_64::__m256, std::arch::x86_64::__m256)> {
+    use std::arch::x86_64::*;
+    /// Cell 0's value in the low four lanes, cell 1's in the high four.
+    #[inline(always)]
+    fn cells(a: f32, b: f32) -> __m256 {
+        // SAFETY: inlined only into code compiled for AVX (the caller's).
+        unsafe { _mm256_setr_m128(_mm_set1_ps(a), _mm_set1_ps(b)) }
+    }
+    let [(bx0, by0), (bx1, by1)] = block;
+    let base = [by0 * pw + bx0, by1 * pw + bx1];
+    if base[1].max(base[0]) + pw + 2 > table.len() || table.len() > i32::MAX as usize {
+        return None;
+    }
+    // SAFETY: the caller's CPU has AVX2; the table's reads are checked.
+    unsafe {
+        let (ox, oy) = (_mm_loadu_ps(ox.as_ptr()), _mm_loadu_ps(oy.as_ptr()));
+        let qx = _mm256_add_ps(cells(at[0].0, at[1].0), _mm256_setr_m128(ox, ox));
+        let qy = _mm256_add_ps(cells(at[0].1, at[1].1), _mm256_setr_m128(oy, oy));
+        let (fx, fy) = (_mm256_floor_ps(qx), _mm256_floor_ps(qy));
+        // The blocks' first samples (unpadded) and where each window
+        // starts in its block (0 or 1).
+        let (bx, by) = (
+            cells(bx0 as f32 - 1.0, bx1 as f32 - 1.0),
+            cells(by0 as f32 - 1.0, by1 as f32 - 1.0),
+        );
+        let (wx, wy) = (_mm256_sub_ps(fx, bx), _mm256_sub_ps(fy, by));
+        let (zero, one, two) = (
+            _mm256_setzero_ps(),
+            _mm256_set1_ps(1.0),
+            _mm256_set1_ps(2.0),
+        );
+        let minus_one = _mm256_set1_ps(-1.0);
+        let (x1, y1) = (
+            _mm256_cmp_ps::<_CMP_EQ_OQ>(wx, one),
+            _mm256_cmp_ps::<_CMP_EQ_OQ>(wy, one),
+        );
+        // Inside the block, and the block's third sample (that of the
+        // blocks' code) out of reach where the window starts at its first.
+        let axis = |w: __m256, w1: __m256, b: __m256, q: __m256| {
+            let inside = _mm256_or_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(w, zero), w1);
+            let third = _mm256_sub_ps(_mm256_add_ps(b, two), q);
+            let far = _mm256_or_ps(w1, _mm256_cmp_ps::<_CMP_GT_OQ>(third, one));
+            _mm256_and_ps(inside, far)
+        };
+        let ok = _mm256_and_ps(axis(wx, x1, bx, qx), axis(wy, y1, by, qy));
+        if _mm256_movemask_ps(ok) != 0xff {
+            return None;
+        }
+        // Each lane's window: its padded index, from its cell's block.
+        let index = _mm256_add_epi32(
+            _mm256_setr_epi32(
+                base[0] as i32,
+                base[0] as i32,
+                base[0] as i32,
+                base[0] as i32,
+                base[1] as i32,
+                base[1] as i32,
+                base[1] as i32,
+                base[1] as i32,
+            ),
+            _mm256_add_epi32(
+                _mm256_and_si256(_mm256_castps_si256(y1), _mm256_set1_epi32(pw as i32)),
+                _mm256_and_si256(_mm256_castps_si256(x1), _mm256_set1_epi32(1)),
+            ),
+        );
+        let mut at_lane = [0i32; PAIR];
+        _mm256_storeu_si256(at_lane.as_mut_ptr().cast(), index);
+        // Row `r` of every window: (residual, weight) of its left samples
+        // and of its right ones, lane by lane.
+        let row = |r: usize| {
+            let pair = |l: usize| {
+                let samples = &table[at_lane[l] as usize + r * pw..][..2];
+                _mm_loadu_ps(samples.as_ptr().cast())
+            };
+            // Lanes k and k + 4: [r_left w_left r_right w_right] each.
+            let y = |k: usize| _mm256_setr_m128(pair(k), pair(k + LANES));
+            let (y0, y1, y2, y3) = (y(0), y(1), y(2), y(3));
+            let (t0, t1) = (_mm256_unpacklo_ps(y0, y1), _mm256_unpackhi_ps(y0, y1));
+            let (t2, t3) = (_mm256_unpacklo_ps(y2, y3), _mm256_unpackhi_ps(y2, y3));
+            [
+                (
+                    _mm256_shuffle_ps::<0b01_00_01_00>(t0, t2),
+                    _mm256_shuffle_ps::<0b11_10_11_10>(t0, t2),
+                ),
+                (
+                    _mm256_shuffle_ps::<0b01_00_01_00>(t1, t3),
+                    _mm256_shuffle_ps::<0b11_10_11_10>(t1, t3),
+                ),
+            ]
+        };
+        let qa = cells(q[0][0], q[1][0]);
+        let qb = cells(2.0 * q[0][1], 2.0 * q[1][1]);
+        let qc = cells(q[0][2], q[1][2]);
+        // As the blocks' columns, from the window's samples.
+        let column = |c: f32| {
+            let dx = _mm256_sub_ps(_mm256_add_ps(fx, _mm256_set1_ps(c)), qx);
+            let inside = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(dx, one),
+            );
+            (dx, _mm256_mul_ps(qa, dx), inside)
+        };
+        let columns = [column(0.0), column(1.0)];
+        let (mut num, mut den) = (zero, zero);
+        for r in 0..2 {
+            let dy = _mm256_sub_ps(_mm256_add_ps(fy, _mm256_set1_ps(r as f32)), qy);
+            let row_in = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(dy, minus_one),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(dy, one),
+            );
+            let qb_dy = _mm256_mul_ps(qb, dy);
+            let qc_dy2 = _mm256_mul_ps(_mm256_mul_ps(qc, dy), dy);
+            let samples = row(r);
+            for (&(dx, qa_dx, inside), &(rv, wv)) in columns.iter().zip(&samples) {
+                let t = _mm256_add_ps(_mm256_mul_ps(_mm256_add_ps(qa_dx, qb_dy), dx), qc_dy2);
+                let keep = _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
+                    _mm256_and_ps(inside, row_in),
+                );
+                let k = _mm256_sub_ps(one, t);
+                let k2 = _mm256_and_ps(_mm256_mul_ps(k, k), keep);
+                num = _mm256_add_ps(num, _mm256_mul_ps(k2, rv));
+                den = _mm256_add_ps(den, _mm256_mul_ps(k2, wv));
+            }
+        }
+        Some((num, den))
+    }
+}
+
+/// [`gather_pair_add`]'s sums as lanes (tests).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(all(test, target_arch = "x86_64"))]
+#[target_feature(enable = "avx2")]
+unsafe fn gather_pair_avx2(
+    table: &[[f32; 2]],
+    pw: usize,
+    q: [[f32; 3]; 2],
+    at: [(f32, f32); 2],
+    block: [(usize, usize); 2],
+    offsets: (&Lanes, &Lanes),
+) -> ([f32; PAIR], [f32; PAIR]) {
+    let (mut n, mut d) = ([0f32; PAIR], [0f32; PAIR]);
+    // SAFETY: the CPU has AVX2.
+    unsafe { gather_pair_add(table, pw, q, at, block, offsets, &mut n, &mut d) };
+    (n, d)
 }
 
 /// The body of [`gather_pair_avx`]: the two cells' sums as vectors.
@@ -1129,6 +1309,13 @@ mod tests {
                     let bits = |v: &[f32; PAIR]| v.map(f32::to_bits);
                     assert_eq!(bits(&got.0), bits(&want.0), "x{s} {qs:?} {ats:?}");
                     assert_eq!(bits(&got.1), bits(&want.1), "x{s} {qs:?} {ats:?}");
+                    if std::arch::is_x86_feature_detected!("avx2") {
+                        // SAFETY: the CPU has AVX2.
+                        let got =
+                            unsafe { gather_pair_avx2(&table, pw, qs, ats, [b0, b1], offsets) };
+                        assert_eq!(bits(&got.0), bits(&want.0), "x{s} {qs:?} {ats:?}");
+                        assert_eq!(bits(&got.1), bits(&want.1), "x{s} {qs:?} {ats:?}");
+                    }
                     // And the portable pair is the single-cell gather.
                     for c in 0..2 {
                         let one = gather_lanes(&table, pw, qs[c], ats[c], offsets, pg.span, frame);
