@@ -1023,7 +1023,8 @@ unsafe fn gather_pair_windows(
     }
 }
 
-/// [`gather_pair_add`]'s sums as lanes (tests).
+/// [`gather_pair_add`]'s sums as lanes, and whether they came from the
+/// windows (tests).
 ///
 /// # Safety
 /// The CPU must have AVX2.
@@ -1036,11 +1037,14 @@ unsafe fn gather_pair_avx2(
     at: [(f32, f32); 2],
     block: [(usize, usize); 2],
     offsets: (&Lanes, &Lanes),
-) -> ([f32; PAIR], [f32; PAIR]) {
+) -> (([f32; PAIR], [f32; PAIR]), bool) {
     let (mut n, mut d) = ([0f32; PAIR], [0f32; PAIR]);
     // SAFETY: the CPU has AVX2.
-    unsafe { gather_pair_add(table, pw, q, at, block, offsets, &mut n, &mut d) };
-    (n, d)
+    let windowed = unsafe {
+        gather_pair_add(table, pw, q, at, block, offsets, &mut n, &mut d);
+        gather_pair_windows(table, pw, q, at, block, offsets).is_some()
+    };
+    ((n, d), windowed)
 }
 
 /// The body of [`gather_pair_avx`]: the two cells' sums as vectors.
@@ -1266,11 +1270,14 @@ mod tests {
             .map(|_| [lcg(&mut seed) * 2.0 - 1.0, lcg(&mut seed)])
             .collect();
         let frame = (w as f32, h as f32);
-        for s in [2usize, 3, 4] {
-            let g = Geometry {
-                scale: s,
-                grid: Grid::Centred,
-            };
+        // How often the AVX2 gather read the lanes' windows, and fell back.
+        let (mut windows, mut blocks) = (0, 0);
+        let grids = [Grid::Centred, Grid::Dec];
+        for (s, grid) in [2usize, 3, 4]
+            .into_iter()
+            .flat_map(|s| grids.map(|g| (s, g)))
+        {
+            let g = Geometry { scale: s, grid };
             let offs: Vec<f32> = (0..s).map(|p| g.lr_of_hr(p)).collect();
             let phases: Vec<usize> = (0..s * s).collect();
             for group in phases.chunks(LANES) {
@@ -1284,13 +1291,21 @@ mod tests {
                         [a, (lcg(&mut seed) - 0.5) * (a * c).sqrt(), c]
                     };
                     let qs = [q(), q()];
-                    // Half of them on quarter pixels, where samples fall
-                    // exactly on the windows' edges.
-                    let snap = tried % 2 == 0;
+                    // A third of them on quarter pixels, where samples
+                    // fall exactly on the windows' edges, and a third an
+                    // ulp below an integer (or just below zero), where
+                    // rounding brings a third sample within reach.
+                    let mode = tried % 3;
                     let mut at = || {
                         let mut v = [lcg(&mut seed) * w as f32, lcg(&mut seed) * h as f32];
-                        if snap {
+                        if mode == 1 {
                             v = v.map(|x| (x * 4.0).floor() / 4.0);
+                        } else if mode == 2 {
+                            let below = |x: f32| match x.ceil() {
+                                0.0 => -1e-8,
+                                c => f32::from_bits(c.to_bits() - 1),
+                            };
+                            v = v.map(|x| if x < 1.5 { below(x - 1.0) } else { below(x) });
                         }
                         (v[0], v[1])
                     };
@@ -1311,8 +1326,9 @@ mod tests {
                     assert_eq!(bits(&got.1), bits(&want.1), "x{s} {qs:?} {ats:?}");
                     if std::arch::is_x86_feature_detected!("avx2") {
                         // SAFETY: the CPU has AVX2.
-                        let got =
+                        let (got, windowed) =
                             unsafe { gather_pair_avx2(&table, pw, qs, ats, [b0, b1], offsets) };
+                        *if windowed { &mut windows } else { &mut blocks } += 1;
                         assert_eq!(bits(&got.0), bits(&want.0), "x{s} {qs:?} {ats:?}");
                         assert_eq!(bits(&got.1), bits(&want.1), "x{s} {qs:?} {ats:?}");
                     }
@@ -1324,6 +1340,12 @@ mod tests {
                     }
                 }
             }
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            assert!(
+                windows > 1000 && blocks > 10,
+                "{windows} windows, {blocks} blocks"
+            );
         }
     }
 
