@@ -596,7 +596,7 @@ mod avx2 {
 /// (`f32` coordinates, any size ratio, per axis): the same arithmetic as
 /// [`super::sample::sample_bilinear`] at each output centre. Each input
 /// row an output row reads is blended along x once, into a plane of
-/// `width` columns ([`blend_columns`]), and the output rows blend those
+/// `width` columns (`blend_columns`), and the output rows blend those
 /// rows along y, contiguous slices that vectorise: per pixel the same
 /// `a + fx (b - a)` for the two rows, then `a + fy (b - a)`, so the same
 /// bits as sampling pixel by pixel. (Pixel by pixel, each output row
