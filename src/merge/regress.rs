@@ -893,15 +893,10 @@ unsafe fn gather_pair_windows(
     q: [[f32; 3]; 2],
     at: [(f32, f32); 2],
     block: [(usize, usize); 2],
-    (ox, oy): (&Lanes, &Lanes),
+    offsets: (&Lanes, &Lanes),
 ) -> Option<(std::arch::x86_64::__m256, std::arch::x86_64::__m256)> {
+    use avx_pair::{Pair, add, cells};
     use std::arch::x86_64::*;
-    /// Cell 0's value in the low four lanes, cell 1's in the high four.
-    #[inline(always)]
-    fn cells(a: f32, b: f32) -> __m256 {
-        // SAFETY: inlined only into code compiled for AVX (the caller's).
-        unsafe { _mm256_setr_m128(_mm_set1_ps(a), _mm_set1_ps(b)) }
-    }
     let [(bx0, by0), (bx1, by1)] = block;
     let base = [by0 * pw + bx0, by1 * pw + bx1];
     if base[1].max(base[0]) + pw + 2 > table.len() || table.len() > i32::MAX as usize {
@@ -909,9 +904,8 @@ unsafe fn gather_pair_windows(
     }
     // SAFETY: the caller's CPU has AVX2; the table's reads are checked.
     unsafe {
-        let (ox, oy) = (_mm_loadu_ps(ox.as_ptr()), _mm_loadu_ps(oy.as_ptr()));
-        let qx = _mm256_add_ps(cells(at[0].0, at[1].0), _mm256_setr_m128(ox, ox));
-        let qy = _mm256_add_ps(cells(at[0].1, at[1].1), _mm256_setr_m128(oy, oy));
+        let pair = Pair::new(q, at, offsets);
+        let (qx, qy) = (pair.qx, pair.qy);
         let (fx, fy) = (_mm256_floor_ps(qx), _mm256_floor_ps(qy));
         // The blocks' first samples (unpadded) and where each window
         // starts in its block (0 or 1).
@@ -925,7 +919,6 @@ unsafe fn gather_pair_windows(
             _mm256_set1_ps(1.0),
             _mm256_set1_ps(2.0),
         );
-        let minus_one = _mm256_set1_ps(-1.0);
         let (x1, y1) = (
             _mm256_cmp_ps::<_CMP_EQ_OQ>(wx, one),
             _mm256_cmp_ps::<_CMP_EQ_OQ>(wy, one),
@@ -963,13 +956,13 @@ unsafe fn gather_pair_windows(
         _mm256_storeu_si256(at_lane.as_mut_ptr().cast(), index);
         // Row `r` of every window: (residual, weight) of its left samples
         // and of its right ones, lane by lane.
-        let row = |r: usize| {
-            let pair = |l: usize| {
-                let samples = &table[at_lane[l] as usize + r * pw..][..2];
-                _mm_loadu_ps(samples.as_ptr().cast())
+        let samples = |r: usize| {
+            let lane = |l: usize| {
+                let window = &table[at_lane[l] as usize + r * pw..][..2];
+                _mm_loadu_ps(window.as_ptr().cast())
             };
             // Lanes k and k + 4: [r_left w_left r_right w_right] each.
-            let y = |k: usize| _mm256_setr_m128(pair(k), pair(k + LANES));
+            let y = |k: usize| _mm256_setr_m128(lane(k), lane(k + LANES));
             let (y0, y1, y2, y3) = (y(0), y(1), y(2), y(3));
             let (t0, t1) = (_mm256_unpacklo_ps(y0, y1), _mm256_unpackhi_ps(y0, y1));
             let (t2, t3) = (_mm256_unpacklo_ps(y2, y3), _mm256_unpackhi_ps(y2, y3));
@@ -984,42 +977,17 @@ unsafe fn gather_pair_windows(
                 ),
             ]
         };
-        let qa = cells(q[0][0], q[1][0]);
-        let qb = cells(2.0 * q[0][1], 2.0 * q[1][1]);
-        let qc = cells(q[0][2], q[1][2]);
-        // As the blocks' columns, from the window's samples.
-        let column = |c: f32| {
-            let dx = _mm256_sub_ps(_mm256_add_ps(fx, _mm256_set1_ps(c)), qx);
-            let inside = _mm256_and_ps(
-                _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(dx, one),
-            );
-            (dx, _mm256_mul_ps(qa, dx), inside)
-        };
+        // As the blocks' columns and rows, from the window's samples.
+        let column = |c: f32| pair.column(_mm256_add_ps(fx, _mm256_set1_ps(c)));
         let columns = [column(0.0), column(1.0)];
-        let (mut num, mut den) = (zero, zero);
+        let mut sums = (zero, zero);
         for r in 0..2 {
-            let dy = _mm256_sub_ps(_mm256_add_ps(fy, _mm256_set1_ps(r as f32)), qy);
-            let row_in = _mm256_and_ps(
-                _mm256_cmp_ps::<_CMP_GT_OQ>(dy, minus_one),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(dy, one),
-            );
-            let qb_dy = _mm256_mul_ps(qb, dy);
-            let qc_dy2 = _mm256_mul_ps(_mm256_mul_ps(qc, dy), dy);
-            let samples = row(r);
-            for (&(dx, qa_dx, inside), &(rv, wv)) in columns.iter().zip(&samples) {
-                let t = _mm256_add_ps(_mm256_mul_ps(_mm256_add_ps(qa_dx, qb_dy), dx), qc_dy2);
-                let keep = _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
-                    _mm256_and_ps(inside, row_in),
-                );
-                let k = _mm256_sub_ps(one, t);
-                let k2 = _mm256_and_ps(_mm256_mul_ps(k, k), keep);
-                num = _mm256_add_ps(num, _mm256_mul_ps(k2, rv));
-                den = _mm256_add_ps(den, _mm256_mul_ps(k2, wv));
+            let row = pair.row(_mm256_add_ps(fy, _mm256_set1_ps(r as f32)));
+            for (column, &sample) in columns.iter().zip(&samples(r)) {
+                add(column, &row, sample, &mut sums);
             }
         }
-        Some((num, den))
+        Some(sums)
     }
 }
 
@@ -1059,69 +1027,187 @@ unsafe fn gather_pair_sums(
     q: [[f32; 3]; 2],
     at: [(f32, f32); 2],
     block: [(usize, usize); 2],
-    (ox, oy): (&Lanes, &Lanes),
+    offsets: (&Lanes, &Lanes),
 ) -> (std::arch::x86_64::__m256, std::arch::x86_64::__m256) {
-    use std::arch::x86_64::*;
-    /// Cell 0's value in the low four lanes, cell 1's in the high four.
-    #[inline(always)]
-    fn cells(a: f32, b: f32) -> __m256 {
-        // SAFETY: inlined only into code compiled for AVX (the caller's).
-        unsafe { _mm256_setr_m128(_mm_set1_ps(a), _mm_set1_ps(b)) }
-    }
+    use avx_pair::{Pair, add, cells};
     // SAFETY: the caller's CPU has AVX (the table's reads are checked).
     unsafe {
         let [(bx0, by0), (bx1, by1)] = block;
-        // `Lanes` is four f32, read unaligned.
-        let (ox, oy) = (_mm_loadu_ps(ox.as_ptr()), _mm_loadu_ps(oy.as_ptr()));
-        let qx = _mm256_add_ps(cells(at[0].0, at[1].0), _mm256_setr_m128(ox, ox));
-        let qy = _mm256_add_ps(cells(at[0].1, at[1].1), _mm256_setr_m128(oy, oy));
-        let qa = cells(q[0][0], q[1][0]);
-        let qb = cells(2.0 * q[0][1], 2.0 * q[1][1]);
-        let qc = cells(q[0][2], q[1][2]);
-        let (one, minus_one) = (_mm256_set1_ps(1.0), _mm256_set1_ps(-1.0));
-        // What a column of the blocks gives every row: the offset, its
-        // product with `qa` and its half of the window test (the portable
-        // code's `(t < 1) & (dx > -1) & (dx <= 1) & row_in`, the same bits in
-        // another order of `&`).
-        let column = |c: usize| {
-            let sx = cells((bx0 + c) as f32 - 1.0, (bx1 + c) as f32 - 1.0);
-            let dx = _mm256_sub_ps(sx, qx);
-            let inside = _mm256_and_ps(
-                _mm256_cmp_ps::<_CMP_GT_OQ>(dx, minus_one),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(dx, one),
-            );
-            (dx, _mm256_mul_ps(qa, dx), inside)
-        };
+        let pair = Pair::new(q, at, offsets);
+        // What a column of the blocks gives every row.
+        let column = |c: usize| pair.column(cells((bx0 + c) as f32 - 1.0, (bx1 + c) as f32 - 1.0));
         let columns = [column(0), column(1), column(2)];
-        let (mut num, mut den) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        let mut sums = (
+            std::arch::x86_64::_mm256_setzero_ps(),
+            std::arch::x86_64::_mm256_setzero_ps(),
+        );
         for r in 0..3 {
             let (row0, row1) = (
                 &table[(by0 + r) * pw + bx0..][..3],
                 &table[(by1 + r) * pw + bx1..][..3],
             );
-            let sy = cells((by0 + r) as f32 - 1.0, (by1 + r) as f32 - 1.0);
-            let dy = _mm256_sub_ps(sy, qy);
-            let row_in = _mm256_and_ps(
-                _mm256_cmp_ps::<_CMP_GT_OQ>(dy, minus_one),
-                _mm256_cmp_ps::<_CMP_LE_OQ>(dy, one),
-            );
-            let qb_dy = _mm256_mul_ps(qb, dy);
-            let qc_dy2 = _mm256_mul_ps(_mm256_mul_ps(qc, dy), dy);
-            for (c, &(dx, qa_dx, inside)) in columns.iter().enumerate() {
-                let t = _mm256_add_ps(_mm256_mul_ps(_mm256_add_ps(qa_dx, qb_dy), dx), qc_dy2);
-                let keep = _mm256_and_ps(
-                    _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
-                    _mm256_and_ps(inside, row_in),
-                );
-                let k = _mm256_sub_ps(one, t);
-                // k^2 where kept, +0 elsewhere (as the portable select).
-                let k2 = _mm256_and_ps(_mm256_mul_ps(k, k), keep);
+            let row = pair.row(cells((by0 + r) as f32 - 1.0, (by1 + r) as f32 - 1.0));
+            for (c, column) in columns.iter().enumerate() {
                 let (s0, s1) = (row0[c], row1[c]);
-                num = _mm256_add_ps(num, _mm256_mul_ps(k2, cells(s0[0], s1[0])));
-                den = _mm256_add_ps(den, _mm256_mul_ps(k2, cells(s0[1], s1[1])));
+                let sample = (cells(s0[0], s1[0]), cells(s0[1], s1[1]));
+                add(column, &row, sample, &mut sums);
             }
         }
-        (num, den)
+        sums
+    }
+}
+
+/// What the AVX pair gathers ([`gather_pair_sums`],
+/// [`gather_pair_windows`]) are made of: two cells' lanes side by side,
+/// cell 0's in the low four. Each function must be inlined into code
+/// built for AVX.
+#[cfg(target_arch = "x86_64")]
+mod avx_pair {
+    use super::Lanes;
+    use std::arch::x86_64::*;
+
+    /// Cell 0's value in the low four lanes, cell 1's in the high four.
+    ///
+    /// # Safety
+    /// The CPU must have AVX.
+    #[inline(always)]
+    pub unsafe fn cells(a: f32, b: f32) -> __m256 {
+        // SAFETY: as the function's.
+        unsafe { _mm256_setr_m128(_mm_set1_ps(a), _mm_set1_ps(b)) }
+    }
+
+    /// The lanes' positions and their cells' footprints `(a, 2 b, c)`.
+    pub struct Pair {
+        pub qx: __m256,
+        pub qy: __m256,
+        qa: __m256,
+        qb: __m256,
+        qc: __m256,
+    }
+
+    /// A sample column as every row uses it: its offset from the lanes,
+    /// the offset times `a`, and its half of the window test (the portable
+    /// code's `(t < 1) & (dx > -1) & (dx <= 1) & row_in`, the same bits in
+    /// another order of `&`).
+    #[derive(Clone, Copy)]
+    pub struct Column {
+        dx: __m256,
+        qa_dx: __m256,
+        inside: __m256,
+    }
+
+    /// A sample row: `b dy`, `c dy^2` and its half of the window test.
+    #[derive(Clone, Copy)]
+    pub struct Row {
+        qb_dy: __m256,
+        qc_dy2: __m256,
+        inside: __m256,
+    }
+
+    /// Whether each lane's offset is in (-1, 1].
+    ///
+    /// # Safety
+    /// The CPU must have AVX.
+    #[inline(always)]
+    unsafe fn within_one(d: __m256) -> __m256 {
+        // SAFETY: as the function's.
+        unsafe {
+            _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_GT_OQ>(d, _mm256_set1_ps(-1.0)),
+                _mm256_cmp_ps::<_CMP_LE_OQ>(d, _mm256_set1_ps(1.0)),
+            )
+        }
+    }
+
+    impl Pair {
+        /// The lanes of two cells whose LR pixels land at `at`, with
+        /// footprints `q` and the phases' offsets.
+        ///
+        /// # Safety
+        /// The CPU must have AVX.
+        #[inline(always)]
+        pub unsafe fn new(
+            q: [[f32; 3]; 2],
+            at: [(f32, f32); 2],
+            (ox, oy): (&Lanes, &Lanes),
+        ) -> Self {
+            // SAFETY: as the function's; `Lanes` is four f32, read unaligned.
+            unsafe {
+                let (ox, oy) = (_mm_loadu_ps(ox.as_ptr()), _mm_loadu_ps(oy.as_ptr()));
+                Pair {
+                    qx: _mm256_add_ps(cells(at[0].0, at[1].0), _mm256_setr_m128(ox, ox)),
+                    qy: _mm256_add_ps(cells(at[0].1, at[1].1), _mm256_setr_m128(oy, oy)),
+                    qa: cells(q[0][0], q[1][0]),
+                    qb: cells(2.0 * q[0][1], 2.0 * q[1][1]),
+                    qc: cells(q[0][2], q[1][2]),
+                }
+            }
+        }
+
+        /// The column of samples at `sx` (each lane's).
+        ///
+        /// # Safety
+        /// The CPU must have AVX.
+        #[inline(always)]
+        pub unsafe fn column(&self, sx: __m256) -> Column {
+            // SAFETY: as the function's.
+            unsafe {
+                let dx = _mm256_sub_ps(sx, self.qx);
+                Column {
+                    dx,
+                    qa_dx: _mm256_mul_ps(self.qa, dx),
+                    inside: within_one(dx),
+                }
+            }
+        }
+
+        /// The row of samples at `sy` (each lane's).
+        ///
+        /// # Safety
+        /// The CPU must have AVX.
+        #[inline(always)]
+        pub unsafe fn row(&self, sy: __m256) -> Row {
+            // SAFETY: as the function's.
+            unsafe {
+                let dy = _mm256_sub_ps(sy, self.qy);
+                Row {
+                    qb_dy: _mm256_mul_ps(self.qb, dy),
+                    qc_dy2: _mm256_mul_ps(_mm256_mul_ps(self.qc, dy), dy),
+                    inside: within_one(dy),
+                }
+            }
+        }
+    }
+
+    /// The term of the sample `(r, w)` (each lane's) at `column` and `row`
+    /// added to the sums: `k^2 r` and `k^2 w`, `k = 1 - t` where kept and
+    /// +0 elsewhere (as the portable select).
+    ///
+    /// # Safety
+    /// The CPU must have AVX.
+    #[inline(always)]
+    pub unsafe fn add(
+        c: &Column,
+        r: &Row,
+        (rv, wv): (__m256, __m256),
+        sums: &mut (__m256, __m256),
+    ) {
+        // SAFETY: as the function's.
+        unsafe {
+            let one = _mm256_set1_ps(1.0);
+            let t = _mm256_add_ps(
+                _mm256_mul_ps(_mm256_add_ps(c.qa_dx, r.qb_dy), c.dx),
+                r.qc_dy2,
+            );
+            let keep = _mm256_and_ps(
+                _mm256_cmp_ps::<_CMP_LT_OQ>(t, one),
+                _mm256_and_ps(c.inside, r.inside),
+            );
+            let k = _mm256_sub_ps(one, t);
+            let k2 = _mm256_and_ps(_mm256_mul_ps(k, k), keep);
+            sums.0 = _mm256_add_ps(sums.0, _mm256_mul_ps(k2, rv));
+            sums.1 = _mm256_add_ps(sums.1, _mm256_mul_ps(k2, wv));
+        }
     }
 }
 
