@@ -347,8 +347,9 @@ struct PriorCell {
 impl Cells<'_> {
     /// The `scale` HR rows of LR row `j` into `rows`: for each source one
     /// pass over the row's cells, every phase of a cell at once ([`LANES`]
-    /// at a time); then per phase one pass for the prior and one for the
-    /// quotient, so that each loop is short and its cells independent.
+    /// at a time); then per phase one pass for the prior, every quotient
+    /// in one pass, and per phase one pass writing its pixels, so that
+    /// each loop is short and its cells independent.
     fn row(&self, j: usize, rows: &mut [f32], buf: &mut RowBuffers) {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
