@@ -579,83 +579,61 @@ fn taps16(d: &[f32], w: usize, x0: usize, y0: usize, wx: &[f32; 4], wy: &[f32; 4
 }
 
 /// The kernel weight of the current frame's own samples (the 3 x 3
-/// around each LR pixel of row `j`) at each phase's offset, into `own`
-/// (`(py * s + px) * width + i`): per phase and sample a fixed offset, so
-/// each is one pass over the row, over the forms split into one array per
-/// coefficient (`abc`, scratch) so that the passes vectorise.
+/// around each LR pixel of row `j`, those inside the frame) at each
+/// phase's offset, into `own` (`(py * s + px) * width + i`). Per phase
+/// each pixel's nine weights are summed in registers in one pass over the
+/// row, over the forms split into one array per coefficient (`abc`,
+/// scratch) so that the pass vectorises; a sample outside the frame adds
+/// +0, which changes no sum (they start at +0 and only add squares).
 #[inline(always)]
 fn own_row(shapes: &Shapes, j: usize, offs: &[f32], own: &mut [f32], abc: &mut [Vec<f32>; 3]) {
     let (w, h, s) = (shapes.width(), shapes.height(), offs.len());
+    if w == 0 {
+        return;
+    }
     for (k, coef) in abc.iter_mut().enumerate() {
         coef.clear();
         coef.extend(shapes.row(j).iter().map(|q| q[k]));
     }
     let [qa, qb, qc] = &*abc;
     // One sample's weight under the footprint (a, b, c), from its
-    // offset's products (dx^2, 2 dx dy, dy^2).
-    let weight = |(a, b, c): (f32, f32, f32), (xx, xy, yy): (f32, f32, f32)| {
+    // offset's products (dx^2, 2 dx dy, dy^2); +0 where it is not there.
+    let weight = |(a, b, c): (f32, f32, f32), (xx, xy, yy): (f32, f32, f32), there: bool| {
         let k = (1.0 - (a * xx + b * xy + c * yy)).max(0.0);
-        k * k
+        if there { k * k } else { 0.0 }
     };
-    if j >= 1 && j + 1 < h && w >= 2 {
-        // All nine samples exist but at the row's ends: each pixel's nine
-        // weights summed in registers, in the order of the passes below
-        // (so the same sums), in one pass per phase.
-        for (py, &oy) in offs.iter().enumerate() {
-            for (px, &ox) in offs.iter().enumerate() {
-                let acc = &mut own[(py * s + px) * w..(py * s + px + 1) * w];
-                let terms: [((f32, f32, f32), i64); 9] = std::array::from_fn(|t| {
-                    let (m, n) = (t as i64 / 3 - 1, t as i64 % 3 - 1);
-                    let (dx, dy) = (n as f32 - ox, m as f32 - oy);
-                    ((dx * dx, 2.0 * dx * dy, dy * dy), n)
-                });
-                let inner = 1..w - 1;
-                let coefs = qa[inner.clone()]
-                    .iter()
-                    .zip(&qb[inner.clone()])
-                    .zip(&qc[inner.clone()]);
-                for (o, ((&a, &b), &c)) in acc[inner].iter_mut().zip(coefs) {
-                    let mut sum = 0.0;
-                    for &(p, _) in &terms {
-                        sum += weight((a, b, c), p);
-                    }
-                    *o = sum;
-                }
-                // The ends without the samples past them.
-                for (i, gone) in [(0, -1), (w - 1, 1)] {
-                    let mut sum = 0.0;
-                    for &(p, n) in &terms {
-                        if n != gone {
-                            sum += weight((qa[i], qb[i], qc[i]), p);
-                        }
-                    }
-                    acc[i] = sum;
-                }
-            }
-        }
-        return;
-    }
-    own.fill(0.0);
+    let row_there = |m: i64| (0..h as i64).contains(&(j as i64 + m));
     for (py, &oy) in offs.iter().enumerate() {
         for (px, &ox) in offs.iter().enumerate() {
             let acc = &mut own[(py * s + px) * w..(py * s + px + 1) * w];
-            for m in -1i64..=1 {
-                let jj = j as i64 + m;
-                if jj < 0 || jj >= h as i64 {
-                    continue;
+            // The nine samples row by row: offset products, whether the
+            // row is in the frame, the column offset.
+            let terms: [((f32, f32, f32), bool, i64); 9] = std::array::from_fn(|t| {
+                let (m, n) = (t as i64 / 3 - 1, t as i64 % 3 - 1);
+                let (dx, dy) = (n as f32 - ox, m as f32 - oy);
+                ((dx * dx, 2.0 * dx * dy, dy * dy), row_there(m), n)
+            });
+            // Every column of the inner pixels exists.
+            let inner = 1..w.saturating_sub(1).max(1);
+            let coefs = qa[inner.clone()]
+                .iter()
+                .zip(&qb[inner.clone()])
+                .zip(&qc[inner.clone()]);
+            for (o, ((&a, &b), &c)) in acc[inner].iter_mut().zip(coefs) {
+                let mut sum = 0.0;
+                for &(p, there, _) in &terms {
+                    sum += weight((a, b, c), p, there);
                 }
-                let dy = m as f32 - oy;
-                for n in -1i64..=1 {
-                    let dx = n as f32 - ox;
-                    let (xx, xy, yy) = (dx * dx, 2.0 * dx * dy, dy * dy);
-                    // The pixels whose sample i + n exists.
-                    let lo = (-n).max(0) as usize;
-                    let hi = (w as i64 - n.max(0)).max(0) as usize;
-                    let coefs = qa[lo..hi].iter().zip(&qb[lo..hi]).zip(&qc[lo..hi]);
-                    for (o, ((&a, &b), &c)) in acc[lo..hi].iter_mut().zip(coefs) {
-                        *o += weight((a, b, c), (xx, xy, yy));
-                    }
+                *o = sum;
+            }
+            // The ends, without the samples past them.
+            for i in [0, w - 1] {
+                let mut sum = 0.0;
+                for &(p, there, n) in &terms {
+                    let column = (0..w as i64).contains(&(i as i64 + n));
+                    sum += weight((qa[i], qb[i], qc[i]), p, there && column);
                 }
+                acc[i] = sum;
             }
         }
     }
@@ -900,7 +878,8 @@ unsafe fn gather_pair_windows(
     use std::arch::x86_64::*;
     let [(bx0, by0), (bx1, by1)] = block;
     let base = [by0 * pw + bx0, by1 * pw + bx1];
-    if base[1].max(base[0]) + pw + 2 > table.len() || table.len() > i32::MAX as usize {
+    // The lanes' indices are i32 (the reads are checked).
+    if table.len() > i32::MAX as usize {
         return None;
     }
     // SAFETY: the caller's CPU has AVX2; the table's reads are checked.
