@@ -132,9 +132,10 @@ fn realtime(c: &mut Criterion) {
         })
     });
     let taps = inverse_taps(&psf(p.blur, 2), p.restore_radius, p.restore_k as f64);
-    let restore = Restore::new(taps, p.dering);
+    let mut restore = Restore::new(taps, p.dering);
+    let mut out = Plane::default();
     g.bench_function("restore", |b| {
-        b.iter(|| pool.install(|| restore.apply(black_box(&z))))
+        b.iter(|| pool.install(|| restore.apply_into(black_box(&z), &mut out)))
     });
     g.finish();
 }

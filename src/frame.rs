@@ -259,6 +259,18 @@ pub struct Plane<T = f32> {
     data: Vec<T>,
 }
 
+/// The empty plane (0 x 0), which holds no memory: a buffer before its
+/// first use.
+impl<T> Default for Plane<T> {
+    fn default() -> Self {
+        Plane {
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        }
+    }
+}
+
 impl<T: Copy + Default> Plane<T> {
     /// A plane filled with `T::default()`.
     pub fn new(width: usize, height: usize) -> Self {
@@ -301,6 +313,16 @@ impl<T: Copy + Default> Plane<T> {
             height,
             data,
         }
+    }
+
+    /// Makes this a `width` x `height` plane in the memory it holds: a
+    /// buffer kept from frame to frame. Samples are left as they are (the
+    /// caller overwrites them all); a plane that grows is filled past its
+    /// old samples with `T::default()`.
+    pub fn reshape(&mut self, width: usize, height: usize) {
+        self.data.resize(width * height, T::default());
+        self.width = width;
+        self.height = height;
     }
 
     pub fn width(&self) -> usize {

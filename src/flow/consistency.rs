@@ -13,7 +13,9 @@ use crate::ops::sample::{BilinearCell, has_avx2};
 /// `exp(-e^2 / (2 sigma^2))` with `e = |fwd(x) + bwd(x + fwd(x))|`, and 0
 /// where `x + fwd(x)` leaves the frame.
 pub fn confidence(fwd: &Flow, bwd: &Flow, sigma: f32) -> Plane {
-    confidence_with(fwd, bwd, sigma, None)
+    let mut c = Plane::new(0, 0);
+    confidence_with(fwd, bwd, sigma, None, &mut c);
+    c
 }
 
 /// [`confidence`] times a photometric check: `exp(-r^2 / (2 sigma_ph^2))`
@@ -27,7 +29,20 @@ pub fn confidence_photometric(
     sigma: f32,
     sigma_ph: f32,
 ) -> Plane {
-    confidence_with(fwd, bwd, sigma, Some((a, b, sigma_ph)))
+    let mut c = Plane::new(0, 0);
+    confidence_with(fwd, bwd, sigma, Some((a, b, sigma_ph)), &mut c);
+    c
+}
+
+/// [`confidence_photometric`] into `c`: a plane kept from frame to frame.
+pub fn confidence_photometric_into(
+    fwd: &Flow,
+    bwd: &Flow,
+    (a, b): (&Plane, &Plane),
+    (sigma, sigma_ph): (f32, f32),
+    c: &mut Plane,
+) {
+    confidence_with(fwd, bwd, sigma, Some((a, b, sigma_ph)), c)
 }
 
 /// Both confidences in one pass over the rows, in parallel, their product
@@ -39,7 +54,8 @@ fn confidence_with(
     bwd: &Flow,
     sigma: f32,
     photo: Option<(&Plane, &Plane, f32)>,
-) -> Plane {
+    c: &mut Plane,
+) {
     let (w, h) = (fwd.width(), fwd.height());
     // The vector rows gather from these planes by the index of `fwd`'s.
     assert!(
@@ -52,7 +68,7 @@ fn confidence_with(
     let k = 1.0 / (2.0 * sigma * sigma);
     let photo = photo.map(|(a, b, sigma_ph)| (a, b, 1.0 / (2.0 * sigma_ph * sigma_ph)));
     let vector = photo.is_some() && w * h < i32::MAX as usize && has_avx2();
-    let mut c = Plane::new(w, h);
+    c.reshape(w, h);
     c.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
@@ -69,7 +85,6 @@ fn confidence_with(
             }
             exp_in_place(row);
         });
-    c
 }
 
 /// The confidence's exponent at (x, y): minus the summed exponents, or

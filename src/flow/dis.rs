@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use super::pyramid;
 use super::{Flow, variational};
 use crate::frame::Plane;
-use crate::ops::gradient::gradient;
+use crate::ops::gradient::gradient_into;
 use crate::ops::kernel::{keys4, linear2};
 use crate::ops::sample::{has_avx2, sample_bilinear};
 
@@ -105,7 +105,17 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
     if width == 0 || height == 0 {
         return Flow::zero(width, height);
     }
-    flow_on(&Analysis::new(a, p), &pyramid_of(b, p), p, init)
+    let mut out = Flow::default();
+    let pb = pyramid_of(b, p);
+    flow_on(
+        &Analysis::new(a, p),
+        &pb,
+        p,
+        init,
+        &mut Search::default(),
+        &mut out,
+    );
+    out
 }
 
 /// Flows `a -> b` and `b -> a` (as two calls of [`flow`] without `init`),
@@ -123,37 +133,82 @@ pub fn pair(a: &Plane, b: &Plane, p: &Params) -> (Flow, Flow) {
 /// video's frame is in two pairs, the one from its previous frame and the
 /// one to its next, and is analysed once for both.
 pub fn pair_of(a: &Analysis, b: &Analysis, p: &Params) -> (Flow, Flow) {
+    let mut out = (Flow::default(), Flow::default());
+    pair_into(
+        a,
+        b,
+        p,
+        &mut PairSearch::default(),
+        (&mut out.0, &mut out.1),
+    );
+    out
+}
+
+/// [`pair_of`] into `ab` and `ba`, in the buffers `s`: flows and buffers
+/// kept from frame to frame (a video's pairs have one size, so its steady
+/// state allocates nothing).
+pub fn pair_into(
+    a: &Analysis,
+    b: &Analysis,
+    p: &Params,
+    s: &mut PairSearch,
+    (ab, ba): (&mut Flow, &mut Flow),
+) {
     let (width, height) = (a.levels[0].width(), a.levels[0].height());
     if width == 0 || height == 0 {
-        return (Flow::zero(width, height), Flow::zero(width, height));
+        for f in [ab, ba] {
+            f.reshape(width, height);
+        }
+        return;
     }
     debug_assert_eq!(a.levels.len(), b.levels.len(), "frames of one size");
+    let PairSearch(sab, sba) = s;
     rayon::join(
-        || flow_on(a, &b.levels, p, None),
-        || flow_on(b, &a.levels, p, None),
-    )
+        || flow_on(a, &b.levels, p, None, sab, ab),
+        || flow_on(b, &a.levels, p, None, sba, ba),
+    );
 }
 
 /// A frame as DIS searches from and in it: its pyramid (ratio 0.5) and,
 /// on the levels searched, each level's gradients (the template side of
 /// a search).
+#[derive(Default)]
 pub struct Analysis {
     levels: Vec<Plane>,
     /// Per level, `None` below the finest level searched.
     gradients: Vec<Option<(Plane, Plane)>>,
+    /// The pyramid's buffers.
+    pyramid: pyramid::Buffers,
 }
 
 impl Analysis {
     /// The analysis of a unit-range plane for searches with `p`.
     pub fn new(a: &Plane, p: &Params) -> Self {
-        let levels = pyramid_of(a, p);
-        let finest = p.finest.min(levels.len() - 1);
-        let gradients = levels
-            .iter()
-            .enumerate()
-            .map(|(l, level)| (l >= finest).then(|| gradient(level)))
-            .collect();
-        Analysis { levels, gradients }
+        let mut an = Analysis::default();
+        an.update(a, p);
+        an
+    }
+
+    /// Makes this the analysis of `a` in the memory it holds: a video's
+    /// frames, analysed one after another, share two analyses' memory.
+    pub fn update(&mut self, a: &Plane, p: &Params) {
+        pyramid::build_into(
+            a,
+            (0.5, p.min_size.max(1), 64),
+            &mut self.levels,
+            &mut self.pyramid,
+        );
+        let finest = p.finest.min(self.levels.len() - 1);
+        let n = self.levels.len();
+        self.gradients.resize_with(n, || None);
+        for (l, (level, g)) in self.levels.iter().zip(&mut self.gradients).enumerate() {
+            if l < finest {
+                *g = None;
+                continue;
+            }
+            let (dx, dy) = g.get_or_insert_with(Default::default);
+            gradient_into(level, dx, dy);
+        }
     }
 }
 
@@ -162,16 +217,40 @@ fn pyramid_of(a: &Plane, p: &Params) -> Vec<Plane> {
     pyramid::build(a, 0.5, p.min_size.max(1), 64)
 }
 
-/// [`flow`] from the analysed frame `a` to the pyramid `pb`.
-fn flow_on(a: &Analysis, pb: &[Plane], p: &Params, init: Option<&Flow>) -> Flow {
+/// The buffers of the two searches of a pair ([`pair_into`]).
+#[derive(Default)]
+pub struct PairSearch(Search, Search);
+
+/// The buffers of one search ([`flow_on`]), per level of the pyramid.
+#[derive(Default)]
+struct Search {
+    levels: Vec<LevelSearch>,
+}
+
+/// One level's buffers: the flow its search starts from and its result,
+/// the patch origins along each axis, the patch rows' results.
+#[derive(Default)]
+struct LevelSearch {
+    start: Flow,
+    out: Flow,
+    xs: Vec<usize>,
+    ys: Vec<usize>,
+    rows: Vec<PatchRow>,
+}
+
+/// [`flow`] from the analysed frame `a` to the pyramid `pb`, into `out`,
+/// in the buffers `s`.
+fn flow_on(
+    a: &Analysis,
+    pb: &[Plane],
+    p: &Params,
+    init: Option<&Flow>,
+    s: &mut Search,
+    out: &mut Flow,
+) {
     let pa = &a.levels;
     let (width, height) = (pa[0].width(), pa[0].height());
     let finest = p.finest.min(pa.len() - 1);
-    let coarsest = pa.last().expect("a pyramid has a level");
-    let mut w = match init {
-        Some(f) => f.resized(coarsest.width(), coarsest.height()),
-        None => Flow::zero(coarsest.width(), coarsest.height()),
-    };
     let vp = variational::Params {
         alpha: p.refine_alpha,
         gamma: p.refine_gamma,
@@ -181,104 +260,136 @@ fn flow_on(a: &Analysis, pb: &[Plane], p: &Params, init: Option<&Flow>) -> Flow 
         median: p.refine_median,
         ..variational::Params::default()
     };
-    let levels = pa.iter().zip(&a.gradients).zip(pb);
-    for ((la, grad), lb) in levels.skip(finest).rev() {
-        if (w.width(), w.height()) != (la.width(), la.height()) {
-            w = w.resized(la.width(), la.height());
+    s.levels.resize_with(pa.len(), Default::default);
+    let coarsest = pa.len() - 1;
+    for l in (finest..=coarsest).rev() {
+        let (la, lb) = (&pa[l], &pb[l]);
+        let (lw, lh) = (la.width(), la.height());
+        let (this, coarser) = s.levels.split_at_mut(l + 1);
+        let this = &mut this[l];
+        // The start: the coarser level's result at this level's size, or
+        // `init` at the coarsest, or zero.
+        match coarser.first().filter(|_| l < coarsest) {
+            Some(c) if (c.out.width(), c.out.height()) == (lw, lh) => this.start.copy_from(&c.out),
+            Some(c) => c.out.resized_into(lw, lh, &mut this.start),
+            None => match init {
+                Some(f) => f.resized_into(lw, lh, &mut this.start),
+                None => {
+                    this.start.reshape(lw, lh);
+                    this.start.u.data_mut().fill(0.0);
+                    this.start.v.data_mut().fill(0.0);
+                }
+            },
         }
-        let (ax, ay) = grad
+        let (ax, ay) = a.gradients[l]
             .as_ref()
             .expect("the analysis has the searched levels' gradients");
-        w = level(la, (ax, ay), lb, &w, p);
+        level(la, (ax, ay), lb, p, this);
         if p.refine_outer > 0 {
-            variational::refine(la, lb, &mut w, &vp);
+            variational::refine(la, lb, &mut this.out, &vp);
         }
     }
+    let w = &s.levels[finest].out;
     if (w.width(), w.height()) != (width, height) {
-        w = w.resized(width, height);
+        w.resized_into(width, height, out);
+    } else {
+        out.copy_from(w);
     }
-    w
 }
 
 /// Patch origins along one axis of length `len`: every `stride` from 0,
-/// the last flush with the end; and the patch side (`patch` clipped).
-fn grid(len: usize, patch: usize, stride: usize) -> (Vec<usize>, usize) {
+/// the last flush with the end, into `v`; and the patch side (`patch`
+/// clipped).
+fn grid_into(len: usize, patch: usize, stride: usize, v: &mut Vec<usize>) -> usize {
     let side = patch.clamp(1, len);
     let stride = stride.max(1);
-    let mut v: Vec<usize> = (0..=len - side).step_by(stride).collect();
+    v.clear();
+    v.extend((0..=len - side).step_by(stride));
     if *v.last().expect("0 is in the grid") != len - side {
         v.push(len - side);
     }
-    (v, side)
+    side
 }
 
 /// One row of patches: each one's displacement, and its densification
 /// weights at its pixels (patch after patch, row-major).
 type PatchRow = (Vec<(f32, f32)>, Vec<f32>);
 
-/// One level: patch search initialised from `prev`, then densification
-/// (`a`'s gradients `(ax, ay)`).
-fn level(a: &Plane, (ax, ay): (&Plane, &Plane), b: &Plane, prev: &Flow, p: &Params) -> Flow {
+/// One level: patch search initialised from `s.start`, then
+/// densification (`a`'s gradients `(ax, ay)`), into `s.out`.
+fn level(a: &Plane, (ax, ay): (&Plane, &Plane), b: &Plane, p: &Params, s: &mut LevelSearch) {
     let (width, height) = (a.width(), a.height());
-    let (xs, pw) = grid(width, p.patch, p.stride);
-    let (ys, ph) = grid(height, p.patch, p.stride);
+    let LevelSearch {
+        start: prev,
+        out,
+        xs,
+        ys,
+        rows,
+    } = s;
+    let pw = grid_into(width, p.patch, p.stride, xs);
+    let ph = grid_into(height, p.patch, p.stride, ys);
+    let (xs, ys, prev) = (&*xs, &*ys, &*prev);
     let n = pw * ph;
     // Per patch row: the displacement of each patch and its densification
     // weight at each of its pixels.
-    let rows: Vec<PatchRow> = ys
-        .par_iter()
-        .map(|&y0| {
-            let row = PatchRowOf {
-                a,
-                ax,
-                ay,
-                b,
-                prev,
-                p,
-                xs: &xs,
-                pw,
-                ph,
-            };
+    rows.resize_with(ys.len(), Default::default);
+    rows.par_iter_mut().zip(ys).for_each(|(row, &y0)| {
+        let of = PatchRowOf {
+            a,
+            ax,
+            ay,
+            b,
+            prev,
+            p,
+            xs,
+            pw,
+            ph,
+        };
+        with_scratch(|s| {
             #[cfg(target_arch = "x86_64")]
             if has_avx2() {
                 // SAFETY: the CPU has AVX2.
-                return unsafe { row.make_avx2(y0) };
+                return unsafe { of.make_avx2(y0, s, row) };
             }
-            row.make(y0)
+            of.make(y0, s, row)
         })
-        .collect();
-    let mut out = prev.clone();
+    });
+    let rows = &*rows;
+    out.copy_from(prev);
     out.u
         .data_mut()
         .par_chunks_mut(width)
         .zip(out.v.data_mut().par_chunks_mut(width))
         .enumerate()
         .for_each(|(y, (ur, vr))| {
-            let mut su = vec![0f32; width];
-            let mut sv = vec![0f32; width];
-            let mut sw = vec![0f32; width];
-            for (&y0, (disp, wgt)) in ys.iter().zip(&rows) {
-                if y < y0 || y >= y0 + ph {
-                    continue;
+            with_scratch(|s| {
+                let Scratch { su, sv, sw, .. } = s;
+                for v in [&mut *su, &mut *sv, &mut *sw] {
+                    v.clear();
+                    v.resize(width, 0.0);
                 }
-                let j = y - y0;
-                for (k, (&x0, &(du, dv))) in xs.iter().zip(disp).enumerate() {
-                    let wr = &wgt[k * n + j * pw..k * n + (j + 1) * pw];
-                    for (i, &wv) in wr.iter().enumerate() {
-                        su[x0 + i] += wv * du;
-                        sv[x0 + i] += wv * dv;
-                        sw[x0 + i] += wv;
+                for (&y0, (disp, wgt)) in ys.iter().zip(rows) {
+                    if y < y0 || y >= y0 + ph {
+                        continue;
+                    }
+                    let j = y - y0;
+                    for (k, (&x0, &(du, dv))) in xs.iter().zip(disp).enumerate() {
+                        let wr = &wgt[k * n + j * pw..k * n + (j + 1) * pw];
+                        for (i, &wv) in wr.iter().enumerate() {
+                            su[x0 + i] += wv * du;
+                            sv[x0 + i] += wv * dv;
+                            sw[x0 + i] += wv;
+                        }
                     }
                 }
-            }
-            for x in 0..width {
-                if sw[x] > 0.0 {
-                    ur[x] = su[x] / sw[x];
-                    vr[x] = sv[x] / sw[x];
+                for x in 0..width {
+                    if sw[x] > 0.0 {
+                        ur[x] = su[x] / sw[x];
+                        vr[x] = sv[x] / sw[x];
+                    }
                 }
-            }
+            })
         });
-    out
 }
 
 /// What the search of one row of patches reads.
@@ -295,10 +406,10 @@ struct PatchRowOf<'a> {
 }
 
 impl PatchRowOf<'_> {
-    /// The row of patches from `y0`: each one's displacement and its
-    /// densification weights.
+    /// The row of patches from `y0` into `row`: each one's displacement
+    /// and its densification weights (`s` the sampler's buffers).
     #[inline(always)]
-    fn make(&self, y0: usize) -> PatchRow {
+    fn make(&self, y0: usize, s: &mut Scratch, row: &mut PatchRow) {
         let PatchRowOf {
             a,
             ax,
@@ -311,9 +422,11 @@ impl PatchRowOf<'_> {
             ph,
         } = *self;
         let n = pw * ph;
-        let mut s = Scratch::new(pw, ph);
-        let mut disp = Vec::with_capacity(xs.len());
-        let mut wgt = vec![0f32; xs.len() * n];
+        s.fit(pw, ph);
+        let (disp, wgt) = row;
+        disp.clear();
+        // Every weight is written below.
+        wgt.resize(xs.len() * n, 0.0);
         for (k, &x0) in xs.iter().enumerate() {
             let cx = x0 as f32 + (pw - 1) as f32 * 0.5;
             let cy = y0 as f32 + (ph - 1) as f32 * 0.5;
@@ -322,9 +435,9 @@ impl PatchRowOf<'_> {
                 sample_bilinear(&prev.v, cx, cy),
             );
             let patch = Patch::new(a, ax, ay, x0, y0, pw, ph, p.damping);
-            let d = patch.search(b, start, p, &mut s);
+            let d = patch.search(b, start, p, s);
             // Residual at the final displacement.
-            sample_patch(b, x0, y0, pw, ph, d, p.bicubic, &mut s);
+            sample_patch(b, x0, y0, pw, ph, d, p.bicubic, s);
             let rows = wgt[k * n..(k + 1) * n].chunks_exact_mut(pw);
             for (j, (o, out)) in rows.zip(s.out.chunks_exact(pw)).enumerate() {
                 for ((o, &sv), &tv) in o.iter_mut().zip(out).zip(patch.row(j).0) {
@@ -333,7 +446,6 @@ impl PatchRowOf<'_> {
             }
             disp.push(d);
         }
-        (disp, wgt)
     }
 
     /// [`PatchRowOf::make`] compiled for AVX2: the same code, so the same
@@ -341,26 +453,50 @@ impl PatchRowOf<'_> {
     /// row in one vector where SSE took two.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn make_avx2(&self, y0: usize) -> PatchRow {
-        self.make(y0)
+    fn make_avx2(&self, y0: usize, s: &mut Scratch, row: &mut PatchRow) {
+        self.make(y0, s, row)
     }
 }
 
-/// Per-thread buffers of the patch sampler.
+/// Per-thread buffers: the patch sampler's, and a densified row's sums.
+#[derive(Default)]
 struct Scratch {
     /// The sampled patch of B.
     out: Vec<f32>,
     /// Horizontally filtered rows.
     tmp: Vec<f32>,
+    /// A row's weighted displacements and weights.
+    su: Vec<f32>,
+    sv: Vec<f32>,
+    sw: Vec<f32>,
 }
 
 impl Scratch {
+    #[cfg(test)]
     fn new(pw: usize, ph: usize) -> Self {
-        Scratch {
-            out: vec![0.0; pw * ph],
-            tmp: vec![0.0; pw * (ph + 3)],
-        }
+        let mut s = Scratch::default();
+        s.fit(pw, ph);
+        s
     }
+
+    /// Sizes the sampler's buffers for `pw` x `ph` patches.
+    fn fit(&mut self, pw: usize, ph: usize) {
+        self.out.resize(pw * ph, 0.0);
+        self.tmp.resize(pw * (ph + 3), 0.0);
+    }
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+}
+
+/// `f` with this thread's [`Scratch`] (or fresh buffers, should a
+/// parallel loop inside a row's work run another row on this thread).
+fn with_scratch<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut s) => f(&mut s),
+        Err(_) => f(&mut Scratch::default()),
+    })
 }
 
 /// `B(x + d)` for the `pw` x `ph` patch at (x0, y0), into `s.out`. The
@@ -555,6 +691,7 @@ impl<'a> Patch<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ops::gradient::gradient;
 
     /// Smooth texture: a few Gaussian blobs on a gentle ramp, shifted by
     /// (dx, dy).
@@ -601,6 +738,11 @@ mod tests {
 
     #[test]
     fn grid_covers_the_axis() {
+        let grid = |len, patch, stride| {
+            let mut v = vec![99];
+            let side = grid_into(len, patch, stride, &mut v);
+            (v, side)
+        };
         assert_eq!(grid(20, 8, 4), (vec![0, 4, 8, 12], 8));
         assert_eq!(grid(21, 8, 4), (vec![0, 4, 8, 12, 13], 8));
         assert_eq!(grid(5, 8, 4), (vec![0], 5));

@@ -48,10 +48,11 @@ pub mod variational;
 use rayon::prelude::*;
 
 use crate::frame::Plane;
-use crate::ops::resample::resize_bilinear;
+use crate::ops::resample::resize_bilinear_into;
 
 /// A dense flow field: horizontal and vertical displacement in pixels.
-#[derive(Clone, Debug, PartialEq)]
+/// (The default is the empty field, a buffer before its first use.)
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct Flow {
     pub u: Plane,
     pub v: Plane,
@@ -86,13 +87,33 @@ impl Flow {
     /// and scales the vectors by the size ratio, so it is a flow of the
     /// resized frames.
     pub fn resized(&self, width: usize, height: usize) -> Flow {
+        let mut out = Flow::zero(0, 0);
+        self.resized_into(width, height, &mut out);
+        out
+    }
+
+    /// [`Flow::resized`] into `out`: planes kept from frame to frame.
+    pub fn resized_into(&self, width: usize, height: usize, out: &mut Flow) {
         let sx = width as f32 / self.width() as f32;
         let sy = height as f32 / self.height() as f32;
-        let mut u = resize_bilinear(&self.u, width, height);
-        let mut v = resize_bilinear(&self.v, width, height);
-        u.data_mut().iter_mut().for_each(|x| *x *= sx);
-        v.data_mut().iter_mut().for_each(|x| *x *= sy);
-        Flow { u, v }
+        resize_bilinear_into(&self.u, width, height, &mut out.u);
+        resize_bilinear_into(&self.v, width, height, &mut out.v);
+        out.u.data_mut().iter_mut().for_each(|x| *x *= sx);
+        out.v.data_mut().iter_mut().for_each(|x| *x *= sy);
+    }
+
+    /// Makes this flow `width` x `height` in the memory it holds (see
+    /// [`Plane::reshape`]).
+    pub fn reshape(&mut self, width: usize, height: usize) {
+        self.u.reshape(width, height);
+        self.v.reshape(width, height);
+    }
+
+    /// Makes this flow a copy of `other` in the memory it holds.
+    pub fn copy_from(&mut self, other: &Flow) {
+        self.reshape(other.width(), other.height());
+        self.u.data_mut().copy_from_slice(other.u.data());
+        self.v.data_mut().copy_from_slice(other.v.data());
     }
 
     /// Mean end-point error against `truth` over the pixels at least
@@ -185,12 +206,19 @@ impl Solver {
 /// Scales a plane of codes to the unit range (in parallel: the real-time
 /// tier scales three frames a frame, on the path each frame waits for).
 pub fn unit(p: &Plane, max: f32) -> Plane {
+    let mut out = Plane::new(0, 0);
+    unit_into(p, max, &mut out);
+    out
+}
+
+/// [`unit`] into `out`: a plane kept from frame to frame.
+pub fn unit_into(p: &Plane, max: f32, out: &mut Plane) {
     let k = 1.0 / max;
-    Plane::from_vec(
-        p.width(),
-        p.height(),
-        p.data().par_iter().map(|&v| v * k).collect(),
-    )
+    out.reshape(p.width(), p.height());
+    out.data_mut()
+        .par_chunks_mut(1 << 14)
+        .zip(p.data().par_chunks(1 << 14))
+        .for_each(|(o, i)| o.iter_mut().zip(i).for_each(|(o, &v)| *o = v * k));
 }
 
 #[cfg(test)]

@@ -78,9 +78,25 @@ pub fn resize_plane(
     method: Method,
     grid: Grid,
 ) -> Plane {
+    let mut out = Plane::new(0, 0);
+    resize_plane_into(plane, scale, (out_w, out_h), method, grid, &mut out);
+    out
+}
+
+/// [`resize_plane`] into `out` (reshaped to `out_w` x `out_h`): a plane
+/// kept from frame to frame. NEDI, which builds its result in stages,
+/// still makes a new plane.
+pub fn resize_plane_into(
+    plane: &Plane,
+    scale: usize,
+    (out_w, out_h): (usize, usize),
+    method: Method,
+    grid: Grid,
+    out: &mut Plane,
+) {
     match method {
-        Method::Nedi => nedi::upscale(plane, scale, out_w, out_h, grid, None),
-        _ => separable::resize(plane, scale as f64, out_w, out_h, method, grid),
+        Method::Nedi => *out = nedi::upscale(plane, scale, out_w, out_h, grid, None),
+        _ => separable::resize_into(plane, scale as f64, (out_w, out_h), method, grid, None, out),
     }
 }
 

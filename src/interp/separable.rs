@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use super::{Grid, Method};
 use crate::frame::Plane;
-use crate::ops::resample::{Phase, Phases, WeightTable, apply_phased, apply_phased_strided};
+use crate::ops::resample::{Phase, Phases, WeightTable, apply_phased_strided, apply_phased_to};
 
 /// The weights for upscaling `n_in` samples to `n_out` by the factor
 /// `scale` with `method`, output centres placed by `grid`.
@@ -75,12 +75,30 @@ pub fn resize_clamped(
     grid: Grid,
     max: Option<f32>,
 ) -> Plane {
+    let mut out = Plane::new(0, 0);
+    resize_into(src, scale, (out_w, out_h), method, grid, max, &mut out);
+    out
+}
+
+/// [`resize_clamped`] into `out`, reshaped to `out_w` x `out_h`: a plane
+/// kept from frame to frame, every sample written.
+pub fn resize_into(
+    src: &Plane,
+    scale: f64,
+    (out_w, out_h): (usize, usize),
+    method: Method,
+    grid: Grid,
+    max: Option<f32>,
+    out: &mut Plane,
+) {
     let (in_w, in_h) = (src.width(), src.height());
     if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
-        return Plane::new(out_w, out_h);
+        out.reshape(out_w, out_h);
+        out.data_mut().fill(0.0);
+        return;
     }
     let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
-    apply_phased(src, &t.tx, &t.ty, t.phases.as_ref(), max)
+    apply_phased_to(src, &t.tx, &t.ty, t.phases.as_ref(), max, out)
 }
 
 /// [`resize`] into rows `stride` apart in `out`, from column `x0` (see

@@ -257,10 +257,18 @@ impl Merger {
         out.data_mut()
             .par_chunks_mut(hw * s)
             .enumerate()
-            .for_each_init(RowBuffers::default, |buf, (j, rows)| {
-                cells.row(j, rows, buf)
+            .for_each(|(j, rows)| {
+                ROW_BUFFERS.with(|cell| match cell.try_borrow_mut() {
+                    Ok(mut buf) => cells.row(j, rows, &mut buf),
+                    Err(_) => cells.row(j, rows, &mut RowBuffers::default()),
+                })
             });
     }
+}
+
+thread_local! {
+    /// Each worker's [`RowBuffers`], kept from frame to frame.
+    static ROW_BUFFERS: std::cell::RefCell<RowBuffers> = std::cell::RefCell::default();
 }
 
 /// What one row of cells reads.
@@ -537,13 +545,21 @@ fn add(acc: &mut [f32], v: &[f32]) {
 fn pad_samples(src: &Source, table: &mut Vec<[f32; 2]>) {
     let (w, h) = (src.residual.width(), src.residual.height());
     let pw = w + SAMPLE_PAD + SAMPLE_PAD_AFTER;
-    table.clear();
+    // Every entry is written below: the table's memory is kept from frame
+    // to frame without zeroing it first.
     table.resize(pw * (h + SAMPLE_PAD + SAMPLE_PAD_AFTER), [0.0; 2]);
+    let (top, rest) = table.split_at_mut(SAMPLE_PAD * pw);
+    let (inside, bottom) = rest.split_at_mut(h * pw);
+    top.fill([0.0; 2]);
+    bottom.fill([0.0; 2]);
     // Row by row in parallel (the merge's rows wait for the tables).
-    let inside = &mut table[SAMPLE_PAD * pw..(SAMPLE_PAD + h) * pw];
     inside.par_chunks_mut(pw).enumerate().for_each(|(y, row)| {
         let (r, c) = (src.residual.row(y), src.weight.row(y));
-        for ((t, &r), &c) in row[SAMPLE_PAD..SAMPLE_PAD + w].iter_mut().zip(r).zip(c) {
+        let (before, row) = row.split_at_mut(SAMPLE_PAD);
+        let (row, after) = row.split_at_mut(w);
+        before.fill([0.0; 2]);
+        after.fill([0.0; 2]);
+        for ((t, &r), &c) in row.iter_mut().zip(r).zip(c) {
             *t = [r * c, c];
         }
     });

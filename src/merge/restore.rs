@@ -21,7 +21,7 @@ use std::f64::consts::PI;
 use rayon::prelude::*;
 
 use crate::frame::Plane;
-use crate::ops::blur::separable;
+use crate::ops::blur::separable_into;
 use crate::ops::sample::has_avx2;
 
 /// The 1-D restoration taps for the PSF `h` (odd length, centred), `k`
@@ -69,11 +69,17 @@ pub fn inverse_taps(h: &[f32], radius: usize, k: f64) -> Vec<f32> {
 pub struct Restore {
     taps: Vec<f32>,
     dering: bool,
+    /// The row pass's plane, kept from frame to frame.
+    tmp: Plane,
 }
 
 impl Restore {
     pub fn new(taps: Vec<f32>, dering: bool) -> Self {
-        Restore { taps, dering }
+        Restore {
+            taps,
+            dering,
+            tmp: Plane::default(),
+        }
     }
 
     /// True if the filter is the identity.
@@ -81,16 +87,24 @@ impl Restore {
         self.taps.len() <= 1
     }
 
-    pub fn apply(&self, p: &Plane) -> Plane {
+    pub fn apply(&mut self, p: &Plane) -> Plane {
+        let mut out = Plane::default();
+        self.apply_into(p, &mut out);
+        out
+    }
+
+    /// [`Restore::apply`] into `out`: a plane kept from frame to frame.
+    pub fn apply_into(&mut self, p: &Plane, out: &mut Plane) {
         if self.is_identity() {
             // (De-ringing the identity changes nothing.)
-            return p.clone();
+            out.reshape(p.width(), p.height());
+            out.data_mut().copy_from_slice(p.data());
+            return;
         }
-        let mut out = separable(p, &self.taps);
+        separable_into(p, &self.taps, &mut self.tmp, out);
         if self.dering {
-            clamp_to_local_range(&mut out, p);
+            clamp_to_local_range(out, p);
         }
-        out
     }
 }
 
@@ -104,17 +118,31 @@ pub fn clamp_to_local_range(out: &mut Plane, z: &Plane) {
         return;
     }
     let vector = has_avx2();
-    out.data_mut().par_chunks_mut(w).enumerate().for_each_init(
-        || (vec![0f32; w], vec![0f32; w]),
-        |(lo, hi), (y, row)| {
-            #[cfg(target_arch = "x86_64")]
-            if vector {
-                // SAFETY: the CPU has AVX2.
-                return unsafe { clamp_row_avx2(z, y, row, lo, hi) };
-            }
-            clamp_row(z, y, row, lo, hi)
-        },
-    );
+    let each = |y: usize, row: &mut [f32], (lo, hi): &mut (Vec<f32>, Vec<f32>)| {
+        lo.resize(w, 0.0);
+        hi.resize(w, 0.0);
+        #[cfg(target_arch = "x86_64")]
+        if vector {
+            // SAFETY: the CPU has AVX2.
+            return unsafe { clamp_row_avx2(z, y, row, lo, hi) };
+        }
+        clamp_row(z, y, row, lo, hi)
+    };
+    out.data_mut()
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(y, row)| {
+            RANGES.with(|cell| match cell.try_borrow_mut() {
+                Ok(mut b) => each(y, row, &mut b),
+                Err(_) => each(y, row, &mut Default::default()),
+            })
+        });
+}
+
+thread_local! {
+    /// Each worker's row of least and greatest values, kept from frame to
+    /// frame.
+    static RANGES: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = std::cell::RefCell::default();
 }
 
 /// [`clamp_row`] compiled for AVX2: the same code, so the same bits, its
@@ -166,6 +194,7 @@ fn clamp_row(z: &Plane, y: usize, row: &mut [f32], lo: &mut [f32], hi: &mut [f32
 mod tests {
     use super::*;
     use crate::observe::{Blur, psf};
+    use crate::ops::blur::separable;
 
     fn convolve(a: &[f32], b: &[f32]) -> Vec<f32> {
         let mut out = vec![0f32; a.len() + b.len() - 1];
@@ -201,7 +230,7 @@ mod tests {
     fn no_blur_is_the_identity_and_constants_stay() {
         assert_eq!(inverse_taps(&psf(Blur::None, 2), 4, 0.01), vec![1.0]);
         for dering in [false, true] {
-            let r = Restore::new(inverse_taps(&psf(Blur::Bicubic, 2), 4, 0.01), dering);
+            let mut r = Restore::new(inverse_taps(&psf(Blur::Bicubic, 2), 4, 0.01), dering);
             let p = Plane::filled(9, 5, 7.0);
             assert!(r.apply(&p).data().iter().all(|v| (v - 7.0).abs() < 1e-4));
         }

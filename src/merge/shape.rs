@@ -12,7 +12,7 @@
 use rayon::prelude::*;
 
 use crate::frame::Plane;
-use crate::ops::blur::{column_pass, gaussian_taps, row_pass};
+use crate::ops::blur::{column_pass, gaussian_taps_into, row_pass};
 use crate::ops::gradient::{dx_row, dy_row};
 use crate::ops::sample::has_avx2;
 
@@ -37,6 +37,8 @@ pub struct Shapes {
     width: usize,
     height: usize,
     q: Vec<[f32; 3]>,
+    /// The tensor blur's taps (kept with the forms' memory).
+    taps: Vec<f32>,
 }
 
 impl Shapes {
@@ -47,6 +49,7 @@ impl Shapes {
             width,
             height,
             q: vec![[k, 0.0, k]; width * height],
+            taps: Vec::new(),
         }
     }
 
@@ -76,28 +79,37 @@ impl Shapes {
         if w == 0 || h == 0 {
             return;
         }
-        let k = gaussian_taps(TENSOR_SIGMA);
+        gaussian_taps_into(TENSOR_SIGMA, &mut self.taps);
+        let k = &self.taps[..];
         let r = k.len() / 2;
-        self.q.par_chunks_mut(w * BAND).enumerate().for_each_init(
-            Band::default,
-            |band, (b, out)| {
-                let y0 = b * BAND;
-                let y1 = (y0 + BAND).min(h);
-                // The tensor rows the band's columns read, clamped.
-                let (t0, t1) = (y0.saturating_sub(r), (y1 + r).min(h));
-                band.across(luma, t0, t1, &k);
-                let tensor = &band.tensor;
-                let (mut rows, mut sums) =
-                    (Vec::new(), [vec![0f32; w], vec![0f32; w], vec![0f32; w]]);
-                for y in y0..y1 {
-                    for (c, sum) in sums.iter_mut().enumerate() {
-                        let at = |yy: usize| &tensor[c][(yy - t0) * w..(yy - t0 + 1) * w];
-                        column_pass(at, h, y, &k, &mut rows, sum);
+        self.q
+            .par_chunks_mut(w * BAND)
+            .enumerate()
+            .for_each(|(b, out)| {
+                let mut each = |band: &mut Band| {
+                    let y0 = b * BAND;
+                    let y1 = (y0 + BAND).min(h);
+                    // The tensor rows the band's columns read, clamped.
+                    let (t0, t1) = (y0.saturating_sub(r), (y1 + r).min(h));
+                    band.across(luma, t0, t1, k);
+                    let Band { tensor, sums, .. } = band;
+                    for s in sums.iter_mut() {
+                        s.resize(w, 0.0);
                     }
-                    forms(&sums, p, &mut out[(y - y0) * w..(y - y0 + 1) * w]);
-                }
-            },
-        );
+                    let mut rows = Vec::with_capacity(k.len());
+                    for y in y0..y1 {
+                        for (c, sum) in sums.iter_mut().enumerate() {
+                            let at = |yy: usize| &tensor[c][(yy - t0) * w..(yy - t0 + 1) * w];
+                            column_pass(at, h, y, k, &mut rows, sum);
+                        }
+                        forms(sums, p, &mut out[(y - y0) * w..(y - y0 + 1) * w]);
+                    }
+                };
+                BANDS.with(|cell| match cell.try_borrow_mut() {
+                    Ok(mut band) => each(&mut band),
+                    Err(_) => each(&mut Band::default()),
+                })
+            });
     }
 
     pub fn width(&self) -> usize {
@@ -128,7 +140,8 @@ const TENSOR_SIGMA: f32 = 1.0;
 /// and [`TENSOR_SIGMA`]'s three each side, so a band of 32 rows makes 38.
 const BAND: usize = 32;
 
-/// A band's tensor rows, blurred across.
+/// A band's tensor rows, blurred across, and a row of them blurred down
+/// (kept per thread: a video's steady state allocates none).
 #[derive(Default)]
 struct Band {
     gx: Vec<f32>,
@@ -136,6 +149,12 @@ struct Band {
     product: Vec<f32>,
     /// xx, xy, yy, `(t1 - t0) x width` each.
     tensor: [Vec<f32>; 3],
+    /// One row of the three blurred down, `width` each.
+    sums: [Vec<f32>; 3],
+}
+
+thread_local! {
+    static BANDS: std::cell::RefCell<Band> = std::cell::RefCell::default();
 }
 
 impl Band {

@@ -18,35 +18,68 @@ pub fn gaussian_blur(p: &Plane, sigma: f32) -> Plane {
     separable(p, &gaussian_taps(sigma))
 }
 
+/// [`gaussian_blur`] into `out`, with its taps in `taps` and its row pass
+/// in `tmp`: buffers kept from frame to frame.
+pub fn gaussian_blur_into(
+    p: &Plane,
+    sigma: f32,
+    taps: &mut Vec<f32>,
+    tmp: &mut Plane,
+    out: &mut Plane,
+) {
+    if sigma <= 0.0 {
+        out.reshape(p.width(), p.height());
+        out.data_mut().copy_from_slice(p.data());
+        return;
+    }
+    gaussian_taps_into(sigma, taps);
+    separable_into(p, taps, tmp, out)
+}
+
 /// The taps of [`gaussian_blur`] (`sigma > 0`): [`gaussian`] at the
 /// integers within `3 sigma` (at least one each side), normalised in `f32`.
 pub fn gaussian_taps(sigma: f32) -> Vec<f32> {
+    let mut k = Vec::new();
+    gaussian_taps_into(sigma, &mut k);
+    k
+}
+
+/// [`gaussian_taps`] into `k` (its memory kept).
+pub fn gaussian_taps_into(sigma: f32, k: &mut Vec<f32>) {
     let r = (3.0 * sigma).ceil().max(1.0) as isize;
-    let mut k: Vec<f32> = (-r..=r).map(|i| gaussian(i as f32, sigma)).collect();
+    k.clear();
+    k.extend((-r..=r).map(|i| gaussian(i as f32, sigma)));
     let sum: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= sum);
-    k
 }
 
 /// `p` filtered by the centred kernel `k` (odd length) along both axes,
 /// edges clamped: rows first ([`row_pass`]), then columns
 /// ([`column_pass`]), each output's sum taken over the taps in order.
 pub fn separable(p: &Plane, k: &[f32]) -> Plane {
+    let (mut tmp, mut out) = (Plane::new(0, 0), Plane::new(0, 0));
+    separable_into(p, k, &mut tmp, &mut out);
+    out
+}
+
+/// [`separable`] into `out`, its row pass in `tmp`: planes kept from frame
+/// to frame (reshaped to `p`'s size, every sample written).
+pub fn separable_into(p: &Plane, k: &[f32], tmp: &mut Plane, out: &mut Plane) {
     debug_assert!(k.len() % 2 == 1, "a centred kernel");
     let (w, h) = (p.width(), p.height());
-    let mut tmp = Plane::new(w, h);
+    tmp.reshape(w, h);
+    out.reshape(w, h);
     tmp.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each(|(y, row)| row_pass(p.row(y), k, row));
-    let mut out = Plane::new(w, h);
+    let tmp = &*tmp;
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
         .for_each_init(Vec::new, |rows, (y, row)| {
             column_pass(|yy| tmp.row(yy), h, y, k, rows, row)
         });
-    out
 }
 
 /// One row of [`separable`]'s first pass: `src` filtered by the centred

@@ -7,11 +7,18 @@ use crate::frame::Plane;
 /// Horizontal and vertical derivatives with the 5-point stencil
 /// `[1, -8, 0, 8, -1] / 12`, edges clamped.
 pub fn gradient(p: &Plane) -> (Plane, Plane) {
+    let (mut dx, mut dy) = (Plane::new(0, 0), Plane::new(0, 0));
+    gradient_into(p, &mut dx, &mut dy);
+    (dx, dy)
+}
+
+/// [`gradient`] into `dx` and `dy`: planes kept from frame to frame.
+pub fn gradient_into(p: &Plane, dx: &mut Plane, dy: &mut Plane) {
     let (w, h) = (p.width(), p.height());
-    let mut dx = Plane::new(w, h);
-    let mut dy = Plane::new(w, h);
+    dx.reshape(w, h);
+    dy.reshape(w, h);
     if w == 0 || h == 0 {
-        return (dx, dy);
+        return;
     }
     dx.data_mut()
         .par_chunks_mut(w)
@@ -21,7 +28,6 @@ pub fn gradient(p: &Plane) -> (Plane, Plane) {
         .par_chunks_mut(w)
         .enumerate()
         .for_each(|(y, o)| dy_row(p, y, o));
-    (dx, dy)
 }
 
 const K: f32 = 1.0 / 12.0;

@@ -191,6 +191,21 @@ pub fn apply_phased(
     clamp: Option<f32>,
 ) -> Plane {
     let mut out = Plane::new(tx.len(), ty.len());
+    apply_phased_to(src, tx, ty, phases, clamp, &mut out);
+    out
+}
+
+/// [`apply_phased`] into `out`, reshaped to `tx.len()` x `ty.len()`: a
+/// plane kept from frame to frame, every sample written.
+pub fn apply_phased_to(
+    src: &Plane,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    phases: Option<&Phases>,
+    clamp: Option<f32>,
+    out: &mut Plane,
+) {
+    out.reshape(tx.len(), ty.len());
     apply_phased_into(
         Rows::Plane(src),
         tx,
@@ -198,9 +213,8 @@ pub fn apply_phased(
         phases,
         clamp,
         VECTOR,
-        Out::plane(&mut out, tx, ty),
+        Out::plane(out, tx, ty),
     );
-    out
 }
 
 /// [`apply_phased`] into rows `stride` apart: output row `y` is
@@ -604,27 +618,79 @@ mod avx2 {
 /// that do not vectorise: the flow's x2 upsampling in the real-time tier
 /// took 5 to 6% of its CPU time.)
 pub fn resize_bilinear(p: &Plane, width: usize, height: usize) -> Plane {
+    let mut out = Plane::new(0, 0);
+    resize_bilinear_into(p, width, height, &mut out);
+    out
+}
+
+/// [`resize_bilinear`] into `out`, reshaped to `width` x `height`: a plane
+/// kept from frame to frame, every sample written; the intermediate rows
+/// are this thread's, kept too.
+pub fn resize_bilinear_into(p: &Plane, width: usize, height: usize, out: &mut Plane) {
     let (iw, ih) = (p.width(), p.height());
-    let mut out = Plane::new(width, height);
+    out.reshape(width, height);
     if iw == 0 || ih == 0 || width == 0 || height == 0 {
-        return out;
+        out.data_mut().fill(0.0);
+        return;
     }
-    let (cols, rows) = (cells(iw, width), cells(ih, height));
-    let pattern = Pattern::of(&cols, iw);
-    let mut used = vec![false; ih];
-    for &(y0, y1, _) in &rows {
+    // Taken out for the call, not borrowed: a resize this thread runs
+    // while it waits in this one's parallel loops finds none and makes its
+    // own.
+    let mut s = BILINEAR.take();
+    bilinear_with(p, out, &mut s);
+    BILINEAR.set(s);
+}
+
+/// The buffers of one [`resize_bilinear_into`]: each axis's cells, which
+/// input rows are read, and those rows blended along x.
+#[derive(Default)]
+struct Bilinear {
+    cols: Vec<(usize, usize, f32)>,
+    rows: Vec<(usize, usize, f32)>,
+    used: Vec<bool>,
+    across: Vec<f32>,
+}
+
+thread_local! {
+    static BILINEAR: std::cell::Cell<Bilinear> = std::cell::Cell::default();
+}
+
+/// [`resize_bilinear_into`] of `p` into `out` (already its output size,
+/// neither empty) with the buffers `s`.
+fn bilinear_with(p: &Plane, out: &mut Plane, s: &mut Bilinear) {
+    let (iw, ih) = (p.width(), p.height());
+    let (width, height) = (out.width(), out.height());
+    cells_into(iw, width, &mut s.cols);
+    cells_into(ih, height, &mut s.rows);
+    let Bilinear {
+        cols,
+        rows,
+        used,
+        across,
+    } = s;
+    let pattern = Pattern::of(cols, iw);
+    used.clear();
+    used.resize(ih, false);
+    for &(y0, y1, _) in rows.iter() {
         used[y0] = true;
         used[y1] = true;
     }
-    let mut across = vec![0f32; width * ih];
+    // Rows not read are never written, and never read; the buffer only
+    // grows (no zeroing of rows about to be written).
+    if across.len() < width * ih {
+        across.resize(width * ih, 0.0);
+    }
+    let across = &mut across[..width * ih];
+    let (cols, used) = (&*cols, &*used);
     across
         .par_chunks_mut(width)
         .enumerate()
         .filter(|(y, _)| used[*y])
-        .for_each(|(y, row)| blend_columns(p.row(y), &cols, pattern, row));
+        .for_each(|(y, row)| blend_columns(p.row(y), cols, pattern, row));
+    let across = &*across;
     out.data_mut()
         .par_chunks_mut(width)
-        .zip(&rows)
+        .zip(&*rows)
         .for_each(|(row, &(y0, y1, fy))| {
             let (a, b) = (
                 &across[y0 * width..(y0 + 1) * width],
@@ -634,20 +700,26 @@ pub fn resize_bilinear(p: &Plane, width: usize, height: usize) -> Plane {
                 *o = a + fy * (b - a);
             }
         });
-    out
+}
+
+/// [`cells_into`] in a new vector.
+#[cfg(test)]
+fn cells(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
+    let mut v = Vec::new();
+    cells_into(n_in, n_out, &mut v);
+    v
 }
 
 /// Along one axis of `n_in` samples resampled to `n_out`: each output's
 /// two input samples and the fraction between them
-/// ([`bilinear_cell`] of its centre).
-fn cells(n_in: usize, n_out: usize) -> Vec<(usize, usize, f32)> {
+/// ([`bilinear_cell`] of its centre), into `v` (its memory kept).
+fn cells_into(n_in: usize, n_out: usize, v: &mut Vec<(usize, usize, f32)>) {
     let s = n_in as f32 / n_out as f32;
-    (0..n_out)
-        .map(|o| {
-            let (i0, f) = bilinear_cell((o as f32 + 0.5) * s - 0.5, n_in);
-            (i0, (i0 + 1).min(n_in - 1), f)
-        })
-        .collect()
+    v.clear();
+    v.extend((0..n_out).map(|o| {
+        let (i0, f) = bilinear_cell((o as f32 + 0.5) * s - 0.5, n_in);
+        (i0, (i0 + 1).min(n_in - 1), f)
+    }));
 }
 
 /// The column patterns [`blend_columns`] runs as contiguous loops that
