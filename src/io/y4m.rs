@@ -527,14 +527,18 @@ const WRITE_CHUNK: usize = 1 << 15;
 
 /// [`pack_plane`] of any run of samples.
 fn pack_samples(data: &[f32], format: PixelFormat, out: &mut Vec<u8>) {
-    let max = format.max_value();
     let start = out.len();
+    out.resize(start + data.len() * format.bytes_per_sample(), 0);
+    pack_into(data, format, &mut out[start..]);
+}
+
+/// [`pack_samples`] into `out`, exactly as long as the codes.
+fn pack_into(data: &[f32], format: PixelFormat, out: &mut [u8]) {
+    let max = format.max_value();
     if format.bytes_per_sample() == 1 {
-        out.resize(start + data.len(), 0);
-        crate::frame::quantize_u8(data, max, &mut out[start..]);
+        crate::frame::quantize_u8(data, max, out);
     } else {
-        out.resize(start + 2 * data.len(), 0);
-        for (o, &v) in out[start..].chunks_exact_mut(2).zip(data) {
+        for (o, &v) in out.chunks_exact_mut(2).zip(data) {
             o.copy_from_slice(&quantize(v, max).to_le_bytes());
         }
     }
@@ -548,9 +552,14 @@ impl Sink for Y4mWriter {
         self.out.write_all(b"FRAME\n").map_err(failed)?;
         for p in &frame.planes {
             for run in p.data().chunks(WRITE_CHUNK) {
-                self.buf.clear();
-                pack_samples(run, frame.format, &mut self.buf);
-                self.out.write_all(&self.buf).map_err(failed)?;
+                // (The buffer only grows: no zeroing of a run's bytes
+                // before their codes are written.)
+                let n = run.len() * frame.format.bytes_per_sample();
+                if self.buf.len() < n {
+                    self.buf.resize(n, 0);
+                }
+                pack_into(run, frame.format, &mut self.buf[..n]);
+                self.out.write_all(&self.buf[..n]).map_err(failed)?;
             }
         }
         // The frame's last run is still in the buffer: a live reader (a
