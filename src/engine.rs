@@ -396,6 +396,15 @@ impl Engine {
         self.window.flush();
     }
 
+    /// Gives back a frame [`pop`](Engine::pop) returned, once the caller
+    /// is done with it: the strategy may make a later output in its
+    /// memory (the real-time tier does), so a video's steady state need
+    /// not allocate its output frames. Optional: a frame kept or dropped
+    /// instead costs only an allocation.
+    pub fn recycle(&mut self, frame: Frame) {
+        self.strategy.recycle(frame);
+    }
+
     /// The next output frame, if its window is complete (and, for a
     /// strategy that makes several at once, the windows of its batch or
     /// the end of the input).

@@ -2,8 +2,11 @@
 //!
 //! ```text
 //!  reader thread --bounded(k)--> sr thread (Engine, rayon pool) --bounded(k)--> writer (caller)
+//!                                      ^------------bounded(k), written frames------'
 //! ```
 //!
+//! The writer hands each frame it has written back to the sr stage
+//! ([`Engine::recycle`]), which may make a later output in its memory.
 //! Dropping a sender is the end of the stream. Memory is bounded by the
 //! channel capacities plus the engine's window, not by the video's length.
 //! When a stage fails the others stop; the first real error is returned,
@@ -132,26 +135,32 @@ fn next_frame(rx: &Receiver<Frame>, stop: &Option<Arc<AtomicBool>>) -> Option<Fr
     }
 }
 
-fn process_stage(
-    mut engine: Engine,
+/// The sr stage's channels: frames in, frames out, written frames back.
+struct Channels {
     rx: Receiver<Frame>,
     tx: Sender<Frame>,
+    back: Receiver<Frame>,
+}
+
+fn process_stage(
+    mut engine: Engine,
+    ch: Channels,
     stop: Option<Arc<AtomicBool>>,
 ) -> (u64, Result<()>) {
     let mut n = 0;
-    let result = process_frames(&mut engine, &rx, &tx, &stop, &mut n);
+    let result = process_frames(&mut engine, &ch, &stop, &mut n);
     (n, result)
 }
 
 fn process_frames(
     engine: &mut Engine,
-    rx: &Receiver<Frame>,
-    tx: &Sender<Frame>,
+    Channels { rx, tx, back }: &Channels,
     stop: &Option<Arc<AtomicBool>>,
     n: &mut u64,
 ) -> Result<()> {
     let drain = |engine: &mut Engine| -> Result<bool> {
         loop {
+            back.try_iter().for_each(|f| engine.recycle(f));
             match engine.pop()? {
                 Pop::Ready(f) => tx.send(f).map_err(|_| Error::Aborted)?,
                 Pop::NotYet => return Ok(false),
@@ -183,6 +192,7 @@ pub fn run(
     let cap = opts.capacity.max(1);
     let (in_tx, in_rx) = bounded::<Frame>(cap);
     let (out_tx, out_rx) = bounded::<Frame>(cap);
+    let (back_tx, back_rx) = bounded::<Frame>(cap);
 
     let stop = opts.stop.clone();
     let reader = thread::Builder::new()
@@ -190,11 +200,16 @@ pub fn run(
         .spawn(move || read_stage(source, in_tx, stop));
     let pool = opts.pool.clone();
     let stop = opts.stop.clone();
+    let ch = Channels {
+        rx: in_rx,
+        tx: out_tx,
+        back: back_rx,
+    };
     let sr = thread::Builder::new()
         .name("flowsr-sr".into())
         .spawn(move || match pool {
-            Some(p) => p.install(|| process_stage(engine, in_rx, out_tx, stop)),
-            None => process_stage(engine, in_rx, out_tx, stop),
+            Some(p) => p.install(|| process_stage(engine, ch, stop)),
+            None => process_stage(engine, ch, stop),
         });
 
     let mut written = 0;
@@ -206,6 +221,8 @@ pub fn run(
         }
         written += 1;
         on_frame(&frame);
+        // (A full channel means the sr stage has frames enough to reuse.)
+        let _ = back_tx.try_send(frame);
     }
     // Unblocks the sr stage if the writer stopped early.
     drop(out_rx);

@@ -24,6 +24,12 @@ pub trait Reconstruct: Send {
     /// reconstruction.
     fn stage_times(&self) -> StageTimes;
 
+    /// Takes back an output frame the caller is done with (written, say),
+    /// whose memory later outputs may reuse; by default it is dropped.
+    fn recycle(&mut self, frame: Frame) {
+        drop(frame);
+    }
+
     /// True if the strategy uses [`Triple::ahead`] (the engine's window
     /// then waits for it: one frame more of latency and memory).
     fn looks_ahead(&self) -> bool {

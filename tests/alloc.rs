@@ -1,16 +1,26 @@
-//! The solver's steady state allocates no plane: every buffer of a solve
-//! is made before its first iteration, so the number of large allocations
-//! does not depend on how many reweightings and CG steps it runs. Counted
-//! by a global allocator that wraps the system one (this test binary's
-//! own; the library sets none).
+//! Steady states that allocate no plane, counted by a global allocator
+//! that wraps the system one (this test binary's own; the library sets
+//! none):
+//! - the solver: every buffer of a solve is made before its first
+//!   iteration, so the number of large allocations does not depend on how
+//!   many reweightings and CG steps it runs;
+//! - the real-time tier: once its window is full, a frame allocates none
+//!   of its working planes, and none for its output when the caller gives
+//!   the frames it is done with back (`Engine::recycle`, as the pipeline's
+//!   writer does).
+
+mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use flowsr::Plane;
+use flowsr::engine::{Config, Engine, Preset};
 use flowsr::observe::{Blur, Observation};
 use flowsr::reconstruct::solver::{Observed, Prior, Problem, Settings};
 use flowsr::warp::WarpOp;
+use flowsr::window::Pop;
 
 /// Allocations of at least this many bytes count: a plane of the test's
 /// size is 24 KiB; rayon's bookkeeping and the reductions' partial sums
@@ -55,8 +65,28 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
 
+/// The count is the process's: the tests take turns.
+static TURN: Mutex<()> = Mutex::new(());
+
+/// The large allocations `f` makes.
+fn large_allocs<R>(f: impl FnOnce() -> R) -> (R, usize) {
+    let before = LARGE_ALLOCS.load(Ordering::Relaxed);
+    let r = f();
+    (r, LARGE_ALLOCS.load(Ordering::Relaxed) - before)
+}
+
+/// One thread, so rayon's splitting (and each worker's buffers) is the
+/// same in every run.
+fn one_thread() -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+}
+
 #[test]
 fn iterations_allocate_no_planes() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
     let (hw, hh) = (96, 64);
     let truth = Plane::from_fn(hw, hh, |x, y| ((x * 7 + y * 13) % 31) as f32 * 8.0);
     let obs = Observation::new(hw, hh, 2, Blur::Bicubic);
@@ -94,15 +124,8 @@ fn iterations_allocate_no_planes() {
             robust: 6.0,
         };
         let start = x0.clone();
-        // One thread, so rayon's splitting is the same in every run.
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
-        pool.install(|| {
-            let before = LARGE_ALLOCS.load(Ordering::Relaxed);
-            let x = problem.solve(start, &s);
-            let n = LARGE_ALLOCS.load(Ordering::Relaxed) - before;
+        one_thread().install(|| {
+            let (x, n) = large_allocs(|| problem.solve(start, &s));
             assert!(x.data().iter().all(|v| v.is_finite()));
             n
         })
@@ -114,4 +137,35 @@ fn iterations_allocate_no_planes() {
         short,
         "more iterations, more plane allocations"
     );
+}
+
+#[test]
+fn the_real_time_tier_allocates_no_plane_per_frame() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    // The sample's frames (176x144: a luma plane is 99 KiB, a chroma one
+    // 25 KiB, the HR luma 396 KiB), made before the count.
+    let frames: Vec<_> = (0..14)
+        .map(|k| common::sample_frame(k, k as u64, |_, x| x))
+        .collect();
+    let cfg = Config::new(2).with_preset(Preset::Realtime);
+    let per_frame: Vec<usize> = one_thread().install(|| {
+        let mut e = Engine::new(cfg.strategy().unwrap());
+        frames
+            .into_iter()
+            .map(|f| {
+                let ((), n) = large_allocs(|| {
+                    e.push(f).unwrap();
+                    while let Pop::Ready(out) = e.pop().unwrap() {
+                        // Written, and handed back.
+                        e.recycle(out);
+                    }
+                });
+                n
+            })
+            .collect()
+    });
+    // The first frames make the buffers (each output lags its input by
+    // the two frames the window looks ahead).
+    assert!(per_frame[..4].iter().sum::<usize>() > 0, "{per_frame:?}");
+    assert!(per_frame[5..].iter().all(|&n| n == 0), "{per_frame:?}");
 }

@@ -13,6 +13,7 @@ use flowsr::merge::regress::{Geometry, Merger, Source, residuals};
 use flowsr::merge::shape::{ShapeParams, Shapes};
 use flowsr::metrics::psnr;
 use flowsr::observe::Blur;
+use flowsr::window::Pop;
 use flowsr::{Frame, Plane};
 
 use common::{decimated as observe, sample_luma as truth};
@@ -211,4 +212,35 @@ fn knobs_the_merge_does_not_have_are_errors_naming_them() {
     assert!(!out.status.success());
     let msg = String::from_utf8_lossy(&out.stderr);
     assert!(msg.contains("cg") && msg.contains("realtime"), "{msg}");
+}
+
+#[test]
+fn outputs_made_in_frames_given_back_are_the_same() {
+    // Each output, once taken, is given back filled with NaN: a sample the
+    // next output left unwritten would show.
+    let cfg = Config::new(2).with_preset(Preset::Realtime);
+    let fresh = run(&cfg, sample_frames(8));
+    let mut e = Engine::new(cfg.strategy().unwrap());
+    let mut got = Vec::new();
+    let take = |e: &mut Engine, got: &mut Vec<Frame>| {
+        while let Pop::Ready(out) = e.pop().unwrap() {
+            let mut junk = out.clone();
+            junk.planes
+                .iter_mut()
+                .for_each(|p| p.data_mut().fill(f32::NAN));
+            got.push(out);
+            e.recycle(junk);
+        }
+    };
+    for f in sample_frames(8) {
+        e.push(f).unwrap();
+        take(&mut e, &mut got);
+    }
+    e.flush();
+    take(&mut e, &mut got);
+    assert_eq!(got.len(), fresh.len());
+    for (a, b) in got.iter().zip(&fresh) {
+        assert_eq!(a.meta, b.meta);
+        assert_eq!(a.planes, b.planes, "frame {}", a.meta.index);
+    }
 }

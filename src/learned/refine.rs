@@ -65,6 +65,11 @@ impl Reconstruct for Refined {
     fn looks_ahead(&self) -> bool {
         self.inner.looks_ahead()
     }
+
+    /// Passed on to the wrapped strategy, whose output this refines.
+    fn recycle(&mut self, frame: Frame) {
+        self.inner.recycle(frame);
+    }
 }
 
 #[cfg(test)]

@@ -36,7 +36,7 @@ use rayon::prelude::*;
 use crate::error::Result;
 use crate::flow::{self, Flow, Solver, consistency, dis};
 use crate::frame::{Frame, Plane};
-use crate::interp::{Grid, Method, resize_plane};
+use crate::interp::{Grid, Method, resize_plane_into, separable};
 use crate::observe::{Blur, psf};
 use crate::strategy::{Reconstruct, StageTimes};
 use crate::window::Triple;
@@ -79,6 +79,13 @@ pub struct Params {
 struct Link {
     a: Arc<Frame>,
     b: Arc<Frame>,
+    m: Measured,
+}
+
+/// A link's measurements: planes that go back to [`Buffers::measured`]
+/// when the link is done with, for a later link.
+#[derive(Default)]
+struct Measured {
     ab: Flow,
     ba: Flow,
     conf_ab: Plane,
@@ -96,8 +103,35 @@ struct Motion<'a> {
     conf_cur: &'a Plane,
 }
 
-/// Frames a, b and the flows a -> b, b -> a.
-type Pair = (Arc<Frame>, Arc<Frame>, Flow, Flow);
+/// Frames a, b and the flows a -> b, b -> a (in a [`Measured`] whose
+/// confidences are still to be computed).
+type Pair = (Arc<Frame>, Arc<Frame>, Measured);
+
+/// Memory kept from frame to frame: a video's frames have one size, so
+/// once the window is full a frame allocates none of its working planes.
+#[derive(Default)]
+struct Buffers {
+    /// The current frame's luma in the unit range, and a neighbour's.
+    cur_unit: Plane,
+    other_unit: Plane,
+    /// The base estimate.
+    base: Plane,
+    /// The neighbours' residuals.
+    residuals: [Plane; 2],
+    /// Measurements of links done with.
+    measured: Vec<Measured>,
+}
+
+/// What the flows measured ahead are made in, moved into that stage and
+/// back each frame.
+#[derive(Default)]
+struct Ahead {
+    search: dis::PairSearch,
+    /// A unit-range luma, before its analysis.
+    unit: Plane,
+    /// The analysis done with, whose memory the next frame's takes.
+    spare: dis::Analysis,
+}
 
 /// The state kept between frames.
 pub struct Realtime {
@@ -110,15 +144,18 @@ pub struct Realtime {
     /// The DIS analysis of that pair's second frame, the first frame of
     /// the pair measured ahead next time.
     ahead_analysis: Option<(Arc<Frame>, dis::Analysis)>,
+    ahead: Ahead,
     /// The previous merged luma (before restoration).
     prev_z: Option<Plane>,
-    /// The plane before it, whose memory the next merge writes into (a
-    /// video's frames have one size: no fresh plane per frame).
+    /// The plane before it, whose memory the next merge writes into.
     spare_z: Option<Plane>,
     restore: Restore,
     merger: Merger,
     /// The current frame's footprints, their memory kept.
     shapes: Shapes,
+    buffers: Buffers,
+    /// Output frames given back, to make the next ones in.
+    spare_out: Vec<Frame>,
     times: StageTimes,
 }
 
@@ -131,11 +168,14 @@ impl Realtime {
             next_link: None,
             ahead_pair: None,
             ahead_analysis: None,
+            ahead: Ahead::default(),
             prev_z: None,
             spare_z: None,
             restore: Restore::new(taps, p.dering),
             merger: Merger::default(),
             shapes: Shapes::default(),
+            buffers: Buffers::default(),
+            spare_out: Vec::new(),
             times: StageTimes::default(),
         }
     }
@@ -145,49 +185,57 @@ impl Realtime {
     }
 
     /// The link between `a` and `b` (unit-range lumas `au`, `bu`), from
-    /// its flows if they were measured ahead.
+    /// its flows if they were measured ahead, its planes from `spare`.
     fn link(
         &self,
-        a: &Arc<Frame>,
-        b: &Arc<Frame>,
-        au: &Plane,
-        bu: &Plane,
-        flows: Option<(Flow, Flow)>,
+        (a, b): (&Arc<Frame>, &Arc<Frame>),
+        (au, bu): (&Plane, &Plane),
+        flows: Option<Measured>,
+        spare: &mut Vec<Measured>,
     ) -> Link {
-        let (ab, ba) = flows.unwrap_or_else(|| self.solver().pair(au, bu));
-        let (fb, ph) = (self.p.fb_sigma, self.p.photo_sigma);
-        let (conf_ab, conf_ba) = rayon::join(
-            || consistency::confidence_photometric(&ab, &ba, au, bu, fb, ph),
-            || consistency::confidence_photometric(&ba, &ab, bu, au, fb, ph),
-        );
-        Link {
-            a: a.clone(),
-            b: b.clone(),
+        let mut m = flows.unwrap_or_else(|| {
+            let mut m = spare.pop().unwrap_or_default();
+            (m.ab, m.ba) = self.solver().pair(au, bu);
+            m
+        });
+        let sigmas = (self.p.fb_sigma, self.p.photo_sigma);
+        let Measured {
             ab,
             ba,
             conf_ab,
             conf_ba,
+        } = &mut m;
+        let (ab, ba) = (&*ab, &*ba);
+        rayon::join(
+            || consistency::confidence_photometric_into(ab, ba, (au, bu), sigmas, conf_ab),
+            || consistency::confidence_photometric_into(ba, ab, (bu, au), sigmas, conf_ba),
+        );
+        Link {
+            a: a.clone(),
+            b: b.clone(),
+            m,
         }
     }
 
     /// The neighbour at the far end of a link, or `None` at a scene cut
     /// (its mean confidence towards the current frame collapses).
     fn neighbour<'a>(&self, link: &'a Link, is_prev: bool) -> Option<Motion<'a>> {
+        let l = &link.m;
         let m = if is_prev {
             Motion {
                 frame: &link.a,
-                to_cur: &link.ab,
-                conf: &link.conf_ab,
-                from_cur: &link.ba,
-                conf_cur: &link.conf_ba,
+                to_cur: &l.ab,
+                conf: &l.conf_ab,
+                from_cur: &l.ba,
+                conf_cur: &l.conf_ba,
             }
         } else {
             Motion {
                 frame: &link.b,
-                to_cur: &link.ba,
-                conf: &link.conf_ba,
-                from_cur: &link.ab,
-                conf_cur: &link.conf_ab,
+                to_cur: &l.ba,
+                conf: &l.conf_ba,
+                from_cur: &l.ab,
+                conf_cur: &l.conf_ab,
             }
         };
         let n = m.conf.data().len().max(1) as f64;
@@ -200,34 +248,42 @@ impl Realtime {
         let p = self.p;
         let cur = &w.cur;
         let max = cur.format.max_value();
-        let cur_unit = flow::unit(cur.luma(), max);
+        let mut b = std::mem::take(&mut self.buffers);
+        flow::unit_into(cur.luma(), max, &mut b.cur_unit);
 
         // 1. Motion: the link from the previous frame (measured last time
         // unless the window looked past a repeat), the link to the next
         // (its flows measured ahead).
         // (The previous frame is needed for its samples or for the prior.)
         let want_prev = p.neighbours || p.dynamic > 0.0;
-        let prev_link =
-            w.prev
-                .as_ref()
-                .filter(|_| want_prev)
-                .map(|pf| match self.next_link.take() {
-                    Some(l) if Arc::ptr_eq(&l.a, pf) && Arc::ptr_eq(&l.b, cur) => l,
-                    _ => self.link(pf, cur, &flow::unit(pf.luma(), max), &cur_unit, None),
-                });
+        let kept = self.next_link.take();
+        let prev_link = match (w.prev.as_ref().filter(|_| want_prev), kept) {
+            (Some(pf), Some(l)) if Arc::ptr_eq(&l.a, pf) && Arc::ptr_eq(&l.b, cur) => Some(l),
+            (pf, kept) => {
+                b.measured.extend(kept.map(|l| l.m));
+                pf.map(|pf| {
+                    flow::unit_into(pf.luma(), max, &mut b.other_unit);
+                    let units = (&b.other_unit, &b.cur_unit);
+                    self.link((pf, cur), units, None, &mut b.measured)
+                })
+            }
+        };
         let next_link = w.next.as_ref().filter(|_| p.neighbours).map(|nf| {
             let flows = match self.ahead_pair.take() {
-                Some((a, b, ab, ba)) if Arc::ptr_eq(&a, cur) && Arc::ptr_eq(&b, nf) => {
-                    Some((ab, ba))
+                Some((a, f, m)) if Arc::ptr_eq(&a, cur) && Arc::ptr_eq(&f, nf) => Some(m),
+                other => {
+                    b.measured.extend(other.map(|(_, _, m)| m));
+                    None
                 }
-                _ => None,
             };
-            self.link(cur, nf, &cur_unit, &flow::unit(nf.luma(), max), flows)
+            flow::unit_into(nf.luma(), max, &mut b.other_unit);
+            let units = (&b.cur_unit, &b.other_unit);
+            self.link((cur, nf), units, flows, &mut b.measured)
         });
         let prev = prev_link.as_ref().and_then(|l| self.neighbour(l, true));
         let next = next_link.as_ref().and_then(|l| self.neighbour(l, false));
         if prev.is_none() {
-            self.prev_z = None;
+            self.spare_z = self.prev_z.take().or(self.spare_z.take());
         }
         let t1 = Instant::now();
 
@@ -240,29 +296,24 @@ impl Realtime {
         } else {
             Method::Lanczos3
         };
-        let base = resize_plane(cur.luma(), s, hw, hh, method, grid);
+        resize_plane_into(cur.luma(), s, (hw, hh), method, grid, &mut b.base);
 
         // 3. The merge.
         let g = Geometry { scale: s, grid };
-        self.shapes.update(&cur_unit, &p.shape);
-        let shapes = &self.shapes;
+        self.shapes.update(&b.cur_unit, &p.shape);
         let (lw, lh) = (cur.width, cur.height);
         let used: Vec<&Motion> = [&prev, &next]
             .into_iter()
             .flatten()
             .filter(|_| p.neighbours)
             .collect();
-        let rs: Vec<Plane> = used
-            .iter()
-            .map(|m| {
-                let mut r = Plane::new(lw, lh);
-                regress::residuals(m.frame.luma(), m.to_cur, &base, g, &mut r);
-                r
-            })
-            .collect();
+        for (m, r) in used.iter().zip(&mut b.residuals) {
+            r.reshape(lw, lh);
+            regress::residuals(m.frame.luma(), m.to_cur, &b.base, g, r);
+        }
         let sources: Vec<Source> = used
             .iter()
-            .zip(&rs)
+            .zip(&b.residuals)
             .map(|(m, r)| Source {
                 residual: r,
                 weight: m.conf,
@@ -278,26 +329,39 @@ impl Realtime {
             }),
             _ => None,
         };
-        let mut z = match self.spare_z.take() {
-            Some(z) if (z.width(), z.height()) == (hw, hh) => z,
-            _ => Plane::new(hw, hh),
-        };
-        self.merger
-            .run(&base, &sources, prior.as_ref(), shapes, g, p.floor, &mut z);
+        let mut z = self.spare_z.take().unwrap_or_default();
+        z.reshape(hw, hh);
+        self.merger.run(
+            &b.base,
+            &sources,
+            prior.as_ref(),
+            &self.shapes,
+            g,
+            p.floor,
+            &mut z,
+        );
 
         // 4. The correction, then chroma.
         let t2 = Instant::now();
-        let mut luma = self.restore.apply(&z);
-        clamp_codes(&mut luma, max);
-        self.spare_z = self.prev_z.replace(z);
-        self.next_link = next_link;
-        let mut planes = vec![luma];
         let sizes = cur.format.plane_sizes(hw, hh);
+        let mut planes = match self.spare_out.pop() {
+            Some(f) if f.format == cur.format && (f.width, f.height) == (hw, hh) => f.planes,
+            _ => Vec::new(),
+        };
+        planes.resize_with(sizes.len(), Plane::default);
+        self.restore.apply_into(&z, &mut planes[0]);
+        clamp_codes(&mut planes[0], max);
         for (pi, &(cw, ch)) in sizes.iter().enumerate().skip(1) {
-            let mut c = resize_plane(&cur.planes[pi], s, cw, ch, Method::Lanczos3, grid);
-            clamp_codes(&mut c, max);
-            planes.push(c);
+            let (src, out) = (&cur.planes[pi], &mut planes[pi]);
+            let m = Method::Lanczos3;
+            separable::resize_into(src, s as f64, (cw, ch), m, grid, Some(max), out);
         }
+        self.spare_z = self.prev_z.replace(z);
+        b.measured.extend(prev_link.map(|l| l.m));
+        self.next_link = next_link;
+        // (At most the two links of a window are ever in use.)
+        b.measured.truncate(2);
+        self.buffers = b;
         let t3 = Instant::now();
         self.times.flow += t1 - t0;
         self.times.reconstruct += t2 - t1;
@@ -311,6 +375,10 @@ impl Realtime {
         })
     }
 }
+
+/// Output frames kept for reuse: the writer may hand back a few at once
+/// after a slow write, and the next outputs take them one by one.
+const SPARE_OUTPUTS: usize = 2;
 
 /// Every sample of `p` clamped to the code range `[0, max]`, in parallel.
 fn clamp_codes(p: &mut Plane, max: f32) {
@@ -332,33 +400,61 @@ impl Reconstruct for Realtime {
         self.p.neighbours
     }
 
+    /// Keeps up to [`SPARE_OUTPUTS`] frames to make the next outputs in.
+    fn recycle(&mut self, frame: Frame) {
+        if self.spare_out.len() < SPARE_OUTPUTS {
+            self.spare_out.push(frame);
+        }
+    }
+
     /// The frame, with the flows of the next pair measured beside it.
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
-        let ahead = match (&w.next, &w.ahead) {
-            (Some(n), Some(a)) if self.p.neighbours => Some((n.clone(), a.clone())),
+        let job = match (&w.next, &w.ahead) {
+            (Some(n), Some(a)) if self.p.neighbours => Some((
+                n.clone(),
+                a.clone(),
+                self.ahead_analysis.take(),
+                std::mem::take(&mut self.ahead),
+                self.buffers.measured.pop().unwrap_or_default(),
+            )),
             _ => None,
         };
         let fp = self.p.flow;
         let max = w.cur.format.max_value();
-        let analysed = self.ahead_analysis.take();
         let (out, ahead) = rayon::join(
             || self.frame(w),
             move || {
-                ahead.map(|(a, b)| {
+                job.map(|(a, b, analysed, mut ah, mut m)| {
                     let t = Instant::now();
-                    let analyse = |f: &Frame| dis::Analysis::new(&flow::unit(f.luma(), max), &fp);
-                    let (aa, ab) = match analysed {
-                        Some((f, an)) if Arc::ptr_eq(&f, &a) => (an, analyse(&b)),
-                        _ => rayon::join(|| analyse(&a), || analyse(&b)),
+                    let Ahead {
+                        search,
+                        unit,
+                        spare,
+                    } = &mut ah;
+                    let aa = match analysed {
+                        Some((f, an)) if Arc::ptr_eq(&f, &a) => an,
+                        other => {
+                            let mut an = other.map(|(_, an)| an).unwrap_or_default();
+                            flow::unit_into(a.luma(), max, unit);
+                            an.update(unit, &fp);
+                            an
+                        }
                     };
-                    let (fab, fba) = dis::pair_of(&aa, &ab, &fp);
-                    ((a, b.clone(), fab, fba), (b, ab), t.elapsed())
+                    let mut ab = std::mem::take(spare);
+                    flow::unit_into(b.luma(), max, unit);
+                    ab.update(unit, &fp);
+                    dis::pair_into(&aa, &ab, &fp, search, (&mut m.ab, &mut m.ba));
+                    *spare = aa;
+                    ((a, b.clone(), m), (b, ab), ah, t.elapsed())
                 })
             },
         );
-        if let Some((pair, analysis, t)) = ahead {
-            self.ahead_pair = Some(pair);
+        if let Some((pair, analysis, ah, t)) = ahead {
+            if let Some((_, _, m)) = self.ahead_pair.replace(pair) {
+                self.buffers.measured.push(m);
+            }
             self.ahead_analysis = Some(analysis);
+            self.ahead = ah;
             self.times.flow += t;
         }
         out
