@@ -211,7 +211,7 @@ pub fn unit(p: &Plane, max: f32) -> Plane {
     out
 }
 
-/// [`unit`] into `out`: a plane kept from frame to frame.
+/// [`unit()`] into `out`: a plane kept from frame to frame.
 pub fn unit_into(p: &Plane, max: f32, out: &mut Plane) {
     let k = 1.0 / max;
     out.reshape(p.width(), p.height());

@@ -22,7 +22,10 @@
 //!    bicubic model (clamped to the merged plane's 3 x 3 range).
 //!
 //! Chroma is Lanczos-3 on the model's grid. The state kept between frames
-//! is the previous merged luma and the flows of the next pair.
+//! is the previous merged luma and the flows of the next pair, and the
+//! memory of every working plane: a video's frames have one size, so once
+//! the window is full a frame allocates no plane, its output included when
+//! the caller gives written frames back ([`Reconstruct::recycle`]).
 
 pub mod regress;
 pub mod restore;
@@ -400,7 +403,7 @@ impl Reconstruct for Realtime {
         self.p.neighbours
     }
 
-    /// Keeps up to [`SPARE_OUTPUTS`] frames to make the next outputs in.
+    /// Keeps up to two frames (`SPARE_OUTPUTS`) to make the next outputs in.
     fn recycle(&mut self, frame: Frame) {
         if self.spare_out.len() < SPARE_OUTPUTS {
             self.spare_out.push(frame);
