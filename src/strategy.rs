@@ -76,12 +76,14 @@ pub struct StageTimes {
 /// by memory, and two frames at once measured slower (300 frames of
 /// 768x576 at x2, `--interp lanczos`, file to file, eight interleaved
 /// runs: 1.185 s median against 1.005 s one at a time).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct SingleFrame {
     pub scale: usize,
     pub method: Method,
     pub grid: Grid,
     time: Duration,
+    /// An output given back, to make the next one in.
+    spare: Option<Frame>,
 }
 
 impl SingleFrame {
@@ -91,6 +93,7 @@ impl SingleFrame {
             method,
             grid,
             time: Duration::ZERO,
+            spare: None,
         }
     }
 }
@@ -98,13 +101,19 @@ impl SingleFrame {
 impl Reconstruct for SingleFrame {
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
         let t = std::time::Instant::now();
-        let out = interp::upscale_frame(&w.cur, self.scale, self.method, self.grid);
+        let spare = self.spare.take();
+        let out = interp::upscale_frame_in(&w.cur, self.scale, self.method, self.grid, spare);
         self.time += t.elapsed();
         Ok(out)
     }
 
     fn scale(&self) -> usize {
         self.scale
+    }
+
+    /// Keeps the frame to make the next output in.
+    fn recycle(&mut self, frame: Frame) {
+        self.spare = Some(frame);
     }
 
     fn stage_times(&self) -> StageTimes {

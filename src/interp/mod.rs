@@ -103,18 +103,37 @@ pub fn resize_plane_into(
 /// Upscales every plane of `frame` by `scale` with `method`; overshoot
 /// (Lanczos and bicubic ring at edges) is clamped to the format's range.
 pub fn upscale_frame(frame: &Frame, scale: usize, method: Method, grid: Grid) -> Frame {
+    upscale_frame_in(frame, scale, method, grid, None)
+}
+
+/// [`upscale_frame`], made in the planes of `spare` (an output given back,
+/// [`crate::strategy::Reconstruct::recycle`]) when it has the output's
+/// format and size: every sample is written, so a video's steady state
+/// allocates no plane (NEDI, built in stages, still makes its own).
+pub fn upscale_frame_in(
+    frame: &Frame,
+    scale: usize,
+    method: Method,
+    grid: Grid,
+    spare: Option<Frame>,
+) -> Frame {
     let (w, h) = (frame.width * scale, frame.height * scale);
     let sizes = frame.format.plane_sizes(w, h);
     let max = frame.format.max_value();
-    let planes = frame
+    let mut planes = match spare {
+        Some(f) if f.format == frame.format && (f.width, f.height) == (w, h) => f.planes,
+        _ => Vec::new(),
+    };
+    planes.resize_with(sizes.len(), Plane::default);
+    frame
         .planes
         .par_iter()
+        .zip(planes.par_iter_mut())
         .zip(sizes)
-        .map(|(p, (pw, ph))| match method {
-            Method::Nedi => nedi::upscale(p, scale, pw, ph, grid, Some(max)),
-            _ => separable::resize_clamped(p, scale as f64, pw, ph, method, grid, Some(max)),
-        })
-        .collect();
+        .for_each(|((p, out), (pw, ph))| match method {
+            Method::Nedi => *out = nedi::upscale(p, scale, pw, ph, grid, Some(max)),
+            _ => separable::resize_into(p, scale as f64, (pw, ph), method, grid, Some(max), out),
+        });
     Frame {
         format: frame.format,
         width: w,
@@ -138,6 +157,34 @@ mod tests {
         let sizes: Vec<_> = up.planes.iter().map(|p| (p.width(), p.height())).collect();
         assert_eq!(sizes, vec![(525, 429), (263, 215), (263, 215)]);
         assert_eq!(up.format, fmt);
+    }
+
+    #[test]
+    fn a_frame_given_back_leaves_no_trace() {
+        // Its samples NaN: one left unwritten would show (NaN != NaN).
+        let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
+        let mut f = Frame::new(fmt, 37, 22, FrameMeta::default());
+        for (k, p) in f.planes.iter_mut().enumerate() {
+            let w = p.width();
+            for (i, v) in p.data_mut().iter_mut().enumerate() {
+                *v = ((i % w * 7 + i / w * 13 + k * 50) % 256) as f32;
+            }
+        }
+        for method in [
+            Method::Nearest,
+            Method::Bicubic,
+            Method::Lanczos3,
+            Method::Nedi,
+        ] {
+            let fresh = upscale_frame(&f, 2, method, Grid::Centred);
+            let mut spare = fresh.clone();
+            spare
+                .planes
+                .iter_mut()
+                .for_each(|p| p.data_mut().fill(f32::NAN));
+            let made = upscale_frame_in(&f, 2, method, Grid::Centred, Some(spare));
+            assert_eq!(made, fresh, "{method:?}");
+        }
     }
 
     #[test]
