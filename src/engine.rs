@@ -327,7 +327,12 @@ pub struct Engine {
     held: Vec<Triple>,
     /// Outputs made in a batch and not yet popped, in order.
     made: VecDeque<Result<Frame>>,
+    /// Input frames no longer held by anyone ([`Engine::spent`]).
+    spent: Vec<Frame>,
 }
+
+/// Spent input frames kept for the caller: beyond these they are dropped.
+const SPENT: usize = 2;
 
 impl Engine {
     /// An engine whose window takes the next frame as the next neighbour.
@@ -349,6 +354,7 @@ impl Engine {
             limits: Limits::default(),
             stream: None,
             held: Vec::new(),
+            spent: Vec::new(),
             made: VecDeque::new(),
         }
     }
@@ -396,6 +402,15 @@ impl Engine {
         self.window.flush();
     }
 
+    /// An input frame pushed earlier that neither the engine nor its
+    /// strategy holds any more, for the caller to read a later frame into
+    /// ([`crate::io::Source::read_frame_in`], as the pipeline's reader
+    /// does): with [`recycle`](Engine::recycle), a video's steady state
+    /// then allocates no frame. Optional.
+    pub fn spent(&mut self) -> Option<Frame> {
+        self.spent.pop()
+    }
+
     /// Gives back a frame [`pop`](Engine::pop) returned, once the caller
     /// is done with it: the strategy may make a later output in its
     /// memory (the real-time tier does), so a video's steady state need
@@ -424,7 +439,17 @@ impl Engine {
             return Ok(Pop::Done);
         }
         self.made = self.strategy.reconstruct_all(&self.held).into();
-        self.held.clear();
+        // A window's previous frame, once no one else holds it, is spent.
+        // (In order: a batch's second window's previous frame is the first
+        // one's current.)
+        for t in self.held.drain(..) {
+            let Triple { prev, .. } = t;
+            if let Some(f) = prev.and_then(|p| Arc::try_unwrap(p).ok()) {
+                if self.spent.len() < SPENT {
+                    self.spent.push(f);
+                }
+            }
+        }
         self.pop()
     }
 
@@ -520,6 +545,37 @@ impl<I: Iterator<Item = Result<Frame>>> Iterator for Process<I> {
 mod tests {
     use super::*;
     use crate::frame::{Chroma, FrameMeta, PixelFormat};
+
+    #[test]
+    fn an_input_is_spent_once_the_window_has_passed_it() {
+        let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
+        let frame = |i| {
+            let meta = FrameMeta {
+                index: i,
+                pts: None,
+            };
+            Frame::new(fmt, 4, 4, meta)
+        };
+        for preset in [Preset::Realtime, Preset::Fast] {
+            let cfg = Config::new(2).with_preset(preset);
+            let mut e = Engine::new(cfg.strategy().unwrap());
+            let (mut spent, mut made) = (Vec::new(), 0u64);
+            for i in 0..8 {
+                e.push(frame(i)).unwrap();
+                while let Pop::Ready(_) = e.pop().unwrap() {
+                    made += 1;
+                    while let Some(f) = e.spent() {
+                        // Only a frame the window has passed: the previous
+                        // frame of one already made.
+                        assert!(f.meta.index + 2 <= made, "{} after {made}", f.meta.index);
+                        spent.push(f.meta.index);
+                    }
+                }
+            }
+            // Each once, in order, every frame before the last two made.
+            assert_eq!(spent, (0..made - 1).collect::<Vec<_>>(), "{preset:?}");
+        }
+    }
 
     #[test]
     fn engine_upscales_every_frame_in_order() {

@@ -2,11 +2,14 @@
 //!
 //! ```text
 //!  reader thread --bounded(k)--> sr thread (Engine, rayon pool) --bounded(k)--> writer (caller)
-//!                                      ^------------bounded(k), written frames------'
+//!        ^---bounded(k), spent inputs---'    ^------bounded(k), written frames------'
 //! ```
 //!
 //! The writer hands each frame it has written back to the sr stage
-//! ([`Engine::recycle`]), which may make a later output in its memory.
+//! ([`Engine::recycle`]), which may make a later output in its memory, and
+//! the sr stage hands each input frame it is done with back to the reader
+//! ([`Engine::spent`]), which reads a later frame into it.
+//!
 //! Dropping a sender is the end of the stream. Memory is bounded by the
 //! channel capacities plus the engine's window, not by the video's length.
 //! When a stage fails the others stop; the first real error is returned,
@@ -96,7 +99,7 @@ fn is_set(stop: &Option<Arc<AtomicBool>>) -> bool {
 
 fn read_stage(
     mut source: Box<dyn Source>,
-    tx: Sender<Frame>,
+    (tx, spent): (Sender<Frame>, Receiver<Frame>),
     stop: Option<Arc<AtomicBool>>,
 ) -> (u64, Result<()>) {
     let mut n = 0;
@@ -104,7 +107,7 @@ fn read_stage(
         if is_set(&stop) {
             return (n, Ok(()));
         }
-        match source.read_frame() {
+        match source.read_frame_in(spent.try_recv().ok()) {
             Ok(Some(f)) => {
                 if tx.send(f).is_err() {
                     return (n, Err(Error::Aborted));
@@ -135,11 +138,13 @@ fn next_frame(rx: &Receiver<Frame>, stop: &Option<Arc<AtomicBool>>) -> Option<Fr
     }
 }
 
-/// The sr stage's channels: frames in, frames out, written frames back.
+/// The sr stage's channels: frames in, frames out, written frames back,
+/// spent input frames back to the reader.
 struct Channels {
     rx: Receiver<Frame>,
     tx: Sender<Frame>,
     back: Receiver<Frame>,
+    spent: Sender<Frame>,
 }
 
 fn process_stage(
@@ -154,13 +159,22 @@ fn process_stage(
 
 fn process_frames(
     engine: &mut Engine,
-    Channels { rx, tx, back }: &Channels,
+    Channels {
+        rx,
+        tx,
+        back,
+        spent,
+    }: &Channels,
     stop: &Option<Arc<AtomicBool>>,
     n: &mut u64,
 ) -> Result<()> {
     let drain = |engine: &mut Engine| -> Result<bool> {
         loop {
             back.try_iter().for_each(|f| engine.recycle(f));
+            // (A full channel means the reader has frames enough to reuse.)
+            while let Some(f) = engine.spent() {
+                let _ = spent.try_send(f);
+            }
             match engine.pop()? {
                 Pop::Ready(f) => tx.send(f).map_err(|_| Error::Aborted)?,
                 Pop::NotYet => return Ok(false),
@@ -193,17 +207,19 @@ pub fn run(
     let (in_tx, in_rx) = bounded::<Frame>(cap);
     let (out_tx, out_rx) = bounded::<Frame>(cap);
     let (back_tx, back_rx) = bounded::<Frame>(cap);
+    let (spent_tx, spent_rx) = bounded::<Frame>(cap);
 
     let stop = opts.stop.clone();
     let reader = thread::Builder::new()
         .name("flowsr-read".into())
-        .spawn(move || read_stage(source, in_tx, stop));
+        .spawn(move || read_stage(source, (in_tx, spent_rx), stop));
     let pool = opts.pool.clone();
     let stop = opts.stop.clone();
     let ch = Channels {
         rx: in_rx,
         tx: out_tx,
         back: back_rx,
+        spent: spent_tx,
     };
     let sr = thread::Builder::new()
         .name("flowsr-sr".into())

@@ -7,7 +7,10 @@
 //! - the real-time tier: once its window is full, a frame allocates none
 //!   of its working planes, and none for its output when the caller gives
 //!   the frames it is done with back (`Engine::recycle`, as the pipeline's
-//!   writer does).
+//!   writer does);
+//! - the pipeline around it: the reader reads into the input frames the
+//!   engine is done with (`Engine::spent`), so file to file a frame
+//!   allocates no plane at all.
 
 mod common;
 
@@ -15,12 +18,15 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use flowsr::Plane;
 use flowsr::engine::{Config, Engine, Preset};
+use flowsr::io::Sink;
+use flowsr::io::y4m::Y4mReader;
 use flowsr::observe::{Blur, Observation};
+use flowsr::pipeline::{self, Options};
 use flowsr::reconstruct::solver::{Observed, Prior, Problem, Settings};
 use flowsr::warp::WarpOp;
 use flowsr::window::Pop;
+use flowsr::{Frame, Limits, Plane};
 
 /// Allocations of at least this many bytes count: a plane of the test's
 /// size is 24 KiB; rayon's bookkeeping and the reductions' partial sums
@@ -168,4 +174,51 @@ fn the_real_time_tier_allocates_no_plane_per_frame() {
     // the two frames the window looks ahead).
     assert!(per_frame[..4].iter().sum::<usize>() > 0, "{per_frame:?}");
     assert!(per_frame[5..].iter().all(|&n| n == 0), "{per_frame:?}");
+}
+
+#[test]
+fn the_pipeline_allocates_no_plane_per_frame() {
+    let _turn = TURN.lock().unwrap_or_else(|e| e.into_inner());
+    /// A sink that keeps nothing.
+    struct Null;
+    impl Sink for Null {
+        fn write_frame(&mut self, _: &Frame) -> flowsr::Result<()> {
+            Ok(())
+        }
+        fn finish(&mut self) -> flowsr::Result<()> {
+            Ok(())
+        }
+    }
+    let path = common::sample_path();
+    let source = Y4mReader::open(path.to_str().unwrap(), Limits::default()).unwrap();
+    let engine = Engine::new(
+        Config::new(2)
+            .with_preset(Preset::Realtime)
+            .strategy()
+            .unwrap(),
+    );
+    let opts = Options {
+        pool: Some(std::sync::Arc::new(one_thread())),
+        ..Options::default()
+    };
+    // The count when each frame is written: reader, processing and writer
+    // threads all allocate through the one allocator.
+    let mut at = Vec::new();
+    let out = pipeline::run(Box::new(source), Box::new(Null), engine, opts, &mut |_| {
+        at.push(LARGE_ALLOCS.load(Ordering::Relaxed))
+    });
+    out.into_result().unwrap();
+    assert_eq!(at.len(), 30);
+    let per_frame: Vec<usize> = at.windows(2).map(|w| w[1] - w[0]).collect();
+    // The first frames make the buffers and the frames in flight (the
+    // channels, the window). After them a frame is read into a spent one
+    // whenever one is back in time: now and then the reader runs ahead and
+    // makes one more (three planes), then no more. Without the recycling
+    // each frame made six planes (three in, three out).
+    assert!(per_frame[..10].iter().sum::<usize>() > 0, "{per_frame:?}");
+    let later: usize = per_frame[9..].iter().sum();
+    assert!(
+        later <= 9,
+        "{later} large allocations in 20 frames: {per_frame:?}"
+    );
 }

@@ -144,6 +144,15 @@ pub trait Source: Send {
     fn info(&self) -> &StreamInfo;
     fn read_frame(&mut self) -> Result<Option<Frame>>;
 
+    /// [`Source::read_frame`], made in the planes of `spare` (a frame the
+    /// caller is done with, [`crate::engine::Engine::spent`]) where the
+    /// source can: a video's steady state then allocates no frame. The
+    /// default drops `spare`.
+    fn read_frame_in(&mut self, spare: Option<Frame>) -> Result<Option<Frame>> {
+        drop(spare);
+        self.read_frame()
+    }
+
     /// Moves past the next `frames` frames without returning them (the
     /// start of `--start`), and returns how many were passed: fewer only if
     /// the stream ended first. Frames read after it keep their place in the

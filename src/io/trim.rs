@@ -140,12 +140,16 @@ impl Source for Trim {
     }
 
     fn read_frame(&mut self) -> Result<Option<Frame>> {
+        self.read_frame_in(None)
+    }
+
+    fn read_frame_in(&mut self, spare: Option<Frame>) -> Result<Option<Frame>> {
         if self.left == Some(0) {
             return Ok(None);
         }
         let frame = match self.pending.take() {
             Some(f) => Some(f),
-            None => self.inner.read_frame()?,
+            None => self.inner.read_frame_in(spare)?,
         };
         if frame.is_some() {
             self.left = self.left.map(|n| n - 1);

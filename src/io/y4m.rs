@@ -329,28 +329,34 @@ impl Y4mReader {
         })
     }
 
-    fn unpack(&self, meta: FrameMeta) -> Frame {
+    /// The frame in `buf`, made in the planes of `spare` when it is one of
+    /// this stream's frames.
+    fn unpack(&self, meta: FrameMeta, spare: Option<Frame>) -> Frame {
         let info = &self.info;
         let bps = info.format.bytes_per_sample();
+        let sizes = info.format.plane_sizes(info.width, info.height);
+        let mut planes = match spare {
+            Some(f) if (f.format, f.width, f.height) == (info.format, info.width, info.height) => {
+                f.planes
+            }
+            _ => Vec::new(),
+        };
+        planes.resize_with(sizes.len(), Plane::default);
         let mut offset = 0;
-        let planes = info
-            .format
-            .plane_sizes(info.width, info.height)
-            .into_iter()
-            .map(|(w, h)| {
-                let bytes = &self.buf[offset..offset + w * h * bps];
-                offset += w * h * bps;
-                let data: Vec<f32> = if bps == 1 {
-                    bytes.iter().map(|&b| b as f32).collect()
-                } else {
-                    bytes
-                        .chunks_exact(2)
-                        .map(|c| u16::from_le_bytes([c[0], c[1]]) as f32)
-                        .collect()
-                };
-                Plane::from_vec(w, h, data)
-            })
-            .collect();
+        for (p, (w, h)) in planes.iter_mut().zip(sizes) {
+            let bytes = &self.buf[offset..offset + w * h * bps];
+            offset += w * h * bps;
+            p.reshape(w, h);
+            let out = p.data_mut();
+            if bps == 1 {
+                out.iter_mut().zip(bytes).for_each(|(o, &b)| *o = b as f32);
+            } else {
+                let codes = bytes.chunks_exact(2);
+                out.iter_mut()
+                    .zip(codes)
+                    .for_each(|(o, c)| *o = u16::from_le_bytes([c[0], c[1]]) as f32);
+            }
+        }
         Frame {
             format: info.format,
             width: info.width,
@@ -367,14 +373,19 @@ impl Source for Y4mReader {
     }
 
     fn read_frame(&mut self) -> Result<Option<Frame>> {
+        self.read_frame_in(None)
+    }
+
+    fn read_frame_in(&mut self, spare: Option<Frame>) -> Result<Option<Frame>> {
         let index = self.next_index;
         if !self.read_raw()? {
             return Ok(None);
         }
-        Ok(Some(self.unpack(FrameMeta {
+        let meta = FrameMeta {
             index,
             pts: Some(index as i64),
-        })))
+        };
+        Ok(Some(self.unpack(meta, spare)))
     }
 
     /// Reads the frames' bytes without converting them to samples.
@@ -626,6 +637,33 @@ mod tests {
         assert_eq!(frames.len(), 2);
         assert_eq!(frames[1].meta.index, 1);
         assert_eq!(frames[1].planes[2].data(), &[81.0, 91.0, 101.0, 111.0]);
+    }
+
+    #[test]
+    fn a_frame_read_into_a_spent_one_is_the_frame_in_its_memory() {
+        let want = read_all(&counted(3)).unwrap();
+        let mut r = reader(&counted(3)).unwrap();
+        let mut spare = r.read_frame().unwrap();
+        for w in &want[1..] {
+            let mut s = spare.take().unwrap();
+            s.planes
+                .iter_mut()
+                .for_each(|p| p.data_mut().fill(f32::NAN));
+            let at = s.planes[0].data().as_ptr();
+            let got = r.read_frame_in(Some(s)).unwrap().unwrap();
+            assert_eq!(&got, w);
+            assert_eq!(got.planes[0].data().as_ptr(), at, "the spare's memory");
+            spare = Some(got);
+        }
+        // A frame of another stream is not used.
+        let other = Frame::new(
+            PixelFormat::new(Chroma::C420, 8).unwrap(),
+            4,
+            4,
+            FrameMeta::default(),
+        );
+        let mut r = reader(&counted(1)).unwrap();
+        assert_eq!(r.read_frame_in(Some(other)).unwrap().unwrap(), want[0]);
     }
 
     #[test]
