@@ -30,6 +30,7 @@ use super::{Flow, variational};
 use crate::frame::Plane;
 use crate::ops::gradient::gradient_into;
 use crate::ops::kernel::{keys4, linear2};
+use crate::ops::local;
 use crate::ops::sample::{has_avx2, sample_bilinear};
 
 /// DIS parameters; intensities are in `[0, 1]`.
@@ -487,16 +488,12 @@ impl Scratch {
 }
 
 thread_local! {
-    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+    static SCRATCH: std::cell::Cell<Scratch> = std::cell::Cell::default();
 }
 
-/// `f` with this thread's [`Scratch`] (or fresh buffers, should a
-/// parallel loop inside a row's work run another row on this thread).
+/// `f` with this thread's [`Scratch`] ([`local::with`]).
 fn with_scratch<R>(f: impl FnOnce(&mut Scratch) -> R) -> R {
-    SCRATCH.with(|cell| match cell.try_borrow_mut() {
-        Ok(mut s) => f(&mut s),
-        Err(_) => f(&mut Scratch::default()),
-    })
+    local::with(&SCRATCH, f)
 }
 
 /// `B(x + d)` for the `pw` x `ph` patch at (x0, y0), into `s.out`. The

@@ -31,6 +31,7 @@ use crate::flow::Flow;
 use crate::frame::Plane;
 use crate::interp::Grid;
 use crate::ops::kernel::keys4;
+use crate::ops::local;
 use crate::ops::sample::{has_avx2, sample_bilinear};
 
 /// Where LR and HR samples sit relative to each other.
@@ -257,18 +258,13 @@ impl Merger {
         out.data_mut()
             .par_chunks_mut(hw * s)
             .enumerate()
-            .for_each(|(j, rows)| {
-                ROW_BUFFERS.with(|cell| match cell.try_borrow_mut() {
-                    Ok(mut buf) => cells.row(j, rows, &mut buf),
-                    Err(_) => cells.row(j, rows, &mut RowBuffers::default()),
-                })
-            });
+            .for_each(|(j, rows)| local::with(&ROW_BUFFERS, |buf| cells.row(j, rows, buf)));
     }
 }
 
 thread_local! {
     /// Each worker's [`RowBuffers`], kept from frame to frame.
-    static ROW_BUFFERS: std::cell::RefCell<RowBuffers> = std::cell::RefCell::default();
+    static ROW_BUFFERS: std::cell::Cell<RowBuffers> = std::cell::Cell::default();
 }
 
 /// What one row of cells reads.

@@ -22,6 +22,7 @@ use rayon::prelude::*;
 
 use crate::frame::Plane;
 use crate::ops::blur::separable_into;
+use crate::ops::local;
 use crate::ops::sample::has_avx2;
 
 /// The 1-D restoration taps for the PSF `h` (odd length, centred), `k`
@@ -131,18 +132,13 @@ pub fn clamp_to_local_range(out: &mut Plane, z: &Plane) {
     out.data_mut()
         .par_chunks_mut(w)
         .enumerate()
-        .for_each(|(y, row)| {
-            RANGES.with(|cell| match cell.try_borrow_mut() {
-                Ok(mut b) => each(y, row, &mut b),
-                Err(_) => each(y, row, &mut Default::default()),
-            })
-        });
+        .for_each(|(y, row)| local::with(&RANGES, |b| each(y, row, b)));
 }
 
 thread_local! {
     /// Each worker's row of least and greatest values, kept from frame to
     /// frame.
-    static RANGES: std::cell::RefCell<(Vec<f32>, Vec<f32>)> = std::cell::RefCell::default();
+    static RANGES: std::cell::Cell<(Vec<f32>, Vec<f32>)> = std::cell::Cell::default();
 }
 
 /// [`clamp_row`] compiled for AVX2: the same code, so the same bits, its

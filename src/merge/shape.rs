@@ -14,6 +14,7 @@ use rayon::prelude::*;
 use crate::frame::Plane;
 use crate::ops::blur::{column_pass, gaussian_taps_into, row_pass};
 use crate::ops::gradient::{dx_row, dy_row};
+use crate::ops::local;
 use crate::ops::sample::has_avx2;
 
 /// How the footprint follows the structure.
@@ -86,7 +87,7 @@ impl Shapes {
             .par_chunks_mut(w * BAND)
             .enumerate()
             .for_each(|(b, out)| {
-                let mut each = |band: &mut Band| {
+                let each = |band: &mut Band| {
                     let y0 = b * BAND;
                     let y1 = (y0 + BAND).min(h);
                     // The tensor rows the band's columns read, clamped.
@@ -105,10 +106,7 @@ impl Shapes {
                         forms(sums, p, &mut out[(y - y0) * w..(y - y0 + 1) * w]);
                     }
                 };
-                BANDS.with(|cell| match cell.try_borrow_mut() {
-                    Ok(mut band) => each(&mut band),
-                    Err(_) => each(&mut Band::default()),
-                })
+                local::with(&BANDS, each)
             });
     }
 
@@ -154,7 +152,7 @@ struct Band {
 }
 
 thread_local! {
-    static BANDS: std::cell::RefCell<Band> = std::cell::RefCell::default();
+    static BANDS: std::cell::Cell<Band> = std::cell::Cell::default();
 }
 
 impl Band {

@@ -10,6 +10,7 @@
 //! | [`taps`] | weighted sums of rows (`weighted_sum`), the inner loop of the separable passes, in AVX2 where the CPU has it |
 //! | [`exp`] | the exponential of a row in place (`exp_in_place`), vectorised and bit-identical to `f32::exp` (glibc) |
 //! | [`gradient`] | 5-point central differences (`gradient`) |
+//! | [`local`] | per-worker buffers kept from frame to frame (`with`) |
 //! | [`sample`] | point sampling at fractional coordinates (`sample_bilinear`, `sample_bicubic`, `bilinear_cell`) and the bicubic backward warp (`warp_bicubic`) |
 //!
 //! What stays with its user: the interpolation methods and their
@@ -29,6 +30,7 @@ pub mod blur;
 pub mod exp;
 pub mod gradient;
 pub mod kernel;
+pub mod local;
 pub mod resample;
 pub mod sample;
 pub mod taps;

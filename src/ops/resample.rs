@@ -336,7 +336,7 @@ struct Scratch {
 }
 
 thread_local! {
-    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+    static SCRATCH: std::cell::Cell<Scratch> = std::cell::Cell::default();
 }
 
 /// Output rows per band: about eight bands per thread, so the rows a band
@@ -432,14 +432,9 @@ fn apply_phased_into(
     let data = &mut data[..(out_h - 1) * stride + x0 + out_w];
     data.par_chunks_mut(stride * band)
         .enumerate()
-        .for_each(|job| {
-            SCRATCH.with(|cell| match cell.try_borrow_mut() {
-                Ok(mut s) => each(job, &mut s),
-                // A row maker that itself ran a parallel loop could start
-                // another band on this thread: it gets its own buffers.
-                Err(_) => each(job, &mut Scratch::default()),
-            })
-        });
+        // (A row maker that itself ran a parallel loop could start another
+        // band on this thread: it gets its own buffers.)
+        .for_each(|job| super::local::with(&SCRATCH, |s| each(job, s)));
 }
 
 /// `row[o] = sum_k w_k * line[idx_k]` for every output column.
@@ -633,12 +628,9 @@ pub fn resize_bilinear_into(p: &Plane, width: usize, height: usize, out: &mut Pl
         out.data_mut().fill(0.0);
         return;
     }
-    // Taken out for the call, not borrowed: a resize this thread runs
-    // while it waits in this one's parallel loops finds none and makes its
-    // own.
-    let mut s = BILINEAR.take();
-    bilinear_with(p, out, &mut s);
-    BILINEAR.set(s);
+    // (A resize this thread runs while it waits in this one's parallel
+    // loops makes its own buffers.)
+    super::local::with(&BILINEAR, |s| bilinear_with(p, out, s));
 }
 
 /// The buffers of one [`resize_bilinear_into`]: each axis's cells, which
