@@ -6,7 +6,9 @@ mod common;
 
 use common::seeded;
 use criterion::{Criterion, criterion_group, criterion_main};
-use flowsr::interp::{Grid, Method, reference, resize_plane};
+use flowsr::interp::{
+    Grid, Method, reference, resize_plane, upscale_frame, upscale_frame_in, upscale_frame_packed,
+};
 use std::hint::black_box;
 
 fn interpolators(c: &mut Criterion) {
@@ -50,5 +52,37 @@ fn interpolators(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, interpolators);
+/// A whole 4:2:0 frame at vtest's size through Lanczos x2 (the
+/// `--interp lanczos` path), as `f32` planes made in a frame given back
+/// and straight to codes made in codes given back, on the global pool.
+fn frames(c: &mut Criterion) {
+    let fmt = flowsr::PixelFormat::YUV420P8;
+    let planes = fmt
+        .plane_sizes(768, 576)
+        .into_iter()
+        .enumerate()
+        .map(|(k, (w, h))| seeded(w, h, 0x5eed + k as u64))
+        .collect();
+    let meta = flowsr::FrameMeta::default();
+    let frame = flowsr::Frame::from_planes(fmt, 768, 576, planes, meta).unwrap();
+    let (m, g) = (Method::Lanczos3, Grid::Centred);
+    let mut group = c.benchmark_group("frame_768x576_x2_lanczos");
+    let mut spare = Some(upscale_frame(&frame, 2, m, g));
+    group.bench_function("planes", |b| {
+        b.iter(|| {
+            let out = upscale_frame_in(black_box(&frame), 2, m, g, spare.take());
+            spare = Some(out);
+        })
+    });
+    let mut spare = Some(upscale_frame_packed(&frame, 2, m, g, None));
+    group.bench_function("packed", |b| {
+        b.iter(|| {
+            let out = upscale_frame_packed(black_box(&frame), 2, m, g, spare.take());
+            spare = Some(out);
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, interpolators, frames);
 criterion_main!(benches);

@@ -10,7 +10,7 @@ use std::collections::VecDeque;
 use std::sync::Arc;
 
 use crate::error::{ConfigError, Error, Result};
-use crate::frame::{Frame, Limits, PixelFormat};
+use crate::frame::{Frame, Limits, Packed, PixelFormat};
 use crate::interp::{self, Method};
 use crate::io::StreamInfo;
 use crate::learned::{Filters, Learned, Refined, Stage};
@@ -439,18 +439,58 @@ impl Engine {
             return Ok(Pop::Done);
         }
         self.made = self.strategy.reconstruct_all(&self.held).into();
-        // A window's previous frame, once no one else holds it, is spent.
         // (In order: a batch's second window's previous frame is the first
         // one's current.)
-        for t in self.held.drain(..) {
-            let Triple { prev, .. } = t;
-            if let Some(f) = prev.and_then(|p| Arc::try_unwrap(p).ok()) {
-                if self.spent.len() < SPENT {
-                    self.spent.push(f);
-                }
+        let held = std::mem::take(&mut self.held);
+        held.into_iter().for_each(|t| self.spend(t));
+        self.pop()
+    }
+
+    /// True if the strategy makes its outputs as codes itself
+    /// ([`Reconstruct::makes_packed`]): [`pop_packed`](Engine::pop_packed)
+    /// is then faster than packing what [`pop`](Engine::pop) gives.
+    pub fn makes_packed(&self) -> bool {
+        self.strategy.makes_packed()
+    }
+
+    /// [`pop`](Engine::pop), the output given as the codes of its format
+    /// ([`Packed`]): made so by a strategy that can
+    /// ([`makes_packed`](Engine::makes_packed)), packed here otherwise.
+    /// The same outputs in the same order; the two may be mixed.
+    pub fn pop_packed(&mut self) -> Result<Pop<Packed>> {
+        if !self.strategy.makes_packed() || !self.made.is_empty() || !self.held.is_empty() {
+            return Ok(self.pop()?.map(|f| {
+                let packed = Packed::pack(&f);
+                self.recycle(f);
+                packed
+            }));
+        }
+        match self.window.pop() {
+            Pop::Ready(t) => {
+                let made = self.strategy.reconstruct_packed(&t);
+                self.spend(t);
+                made.map(Pop::Ready)
+            }
+            Pop::NotYet => Ok(Pop::NotYet),
+            Pop::Done => Ok(Pop::Done),
+        }
+    }
+
+    /// [`recycle`](Engine::recycle) for a frame
+    /// [`pop_packed`](Engine::pop_packed) returned.
+    pub fn recycle_packed(&mut self, frame: Packed) {
+        self.strategy.recycle_packed(frame);
+    }
+
+    /// A window is made: its previous frame, once no one else holds it, is
+    /// spent.
+    fn spend(&mut self, t: Triple) {
+        let Triple { prev, .. } = t;
+        if let Some(f) = prev.and_then(|p| Arc::try_unwrap(p).ok()) {
+            if self.spent.len() < SPENT {
+                self.spent.push(f);
             }
         }
-        self.pop()
     }
 
     /// Upscales a whole stream: pushes `frames` in order, flushes at their
@@ -775,6 +815,66 @@ mod tests {
         let (popped, calls) = run_batched(3, 2);
         assert_eq!(popped, [vec![], vec![], vec![0, 1]]);
         assert_eq!(calls, [[0, 1]]);
+    }
+
+    #[test]
+    fn packed_outputs_are_the_outputs_packed() {
+        // A strategy that makes codes itself (Lanczos), one that does not
+        // (the real-time tier), and one that makes two frames at once
+        // (popped packed and as frames, mixed): the same outputs, in order,
+        // and every input spent as before.
+        let frames = || {
+            (0..6).map(|i| {
+                let mut f = small(i);
+                for (k, p) in f.planes.iter_mut().enumerate() {
+                    let w = p.width();
+                    for (j, v) in p.data_mut().iter_mut().enumerate() {
+                        *v = ((j % w * 40 + j / w * 70 + k * 30 + i as usize * 9) % 256) as f32;
+                    }
+                }
+                f
+            })
+        };
+        let lanczos = Config::new(2).with_interp(Some(Method::Lanczos3));
+        let realtime = Config::new(2).with_preset(Preset::Realtime);
+        type Make<'a> = &'a dyn Fn() -> Box<dyn Reconstruct>;
+        let makers: [(&str, Make); 3] = [
+            ("lanczos", &|| lanczos.strategy().unwrap()),
+            ("realtime", &|| realtime.strategy().unwrap()),
+            ("batched", &|| Box::new(Batched::new(2, None).0)),
+        ];
+        // The outputs packed and the inputs spent, popping packed outputs
+        // (every third one as a frame) or only frames.
+        let run = |make: Make, packed: bool| {
+            let mut e = Engine::new(make());
+            let (mut got, mut spent) = (Vec::new(), Vec::new());
+            let pop = |e: &mut Engine, got: &mut Vec<Packed>, spent: &mut Vec<u64>| {
+                loop {
+                    let next = match packed && got.len() % 3 != 2 {
+                        true => e.pop_packed().unwrap(),
+                        false => e.pop().unwrap().map(|f| Packed::pack(&f)),
+                    };
+                    let Pop::Ready(p) = next else { break };
+                    got.push(p.clone());
+                    e.recycle_packed(p);
+                    while let Some(f) = e.spent() {
+                        spent.push(f.meta.index);
+                    }
+                }
+            };
+            for f in frames() {
+                e.push(f).unwrap();
+                pop(&mut e, &mut got, &mut spent);
+            }
+            e.flush();
+            pop(&mut e, &mut got, &mut spent);
+            (got, spent)
+        };
+        for (name, make) in makers {
+            let (want, spent) = run(make, false);
+            assert_eq!(want.len(), 6, "{name}");
+            assert_eq!(run(make, true), (want, spent), "{name}");
+        }
     }
 
     #[test]

@@ -116,6 +116,13 @@ impl PixelFormat {
     }
 }
 
+impl Default for PixelFormat {
+    /// [`PixelFormat::YUV420P8`].
+    fn default() -> Self {
+        PixelFormat::YUV420P8
+    }
+}
+
 /// Limits checked when a stream is opened, before any buffer is allocated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Limits {
@@ -487,6 +494,125 @@ impl Frame {
     /// The luma plane.
     pub fn luma(&self) -> &Plane {
         &self.planes[0]
+    }
+}
+
+/// [`quantize`] of every sample of `data` into `out` as the format's codes:
+/// one byte a sample up to 8 bits, two (little-endian) beyond, the layout
+/// Y4M and raw YUV carry. `out` is exactly as long as the codes.
+pub fn pack_codes(data: &[f32], format: PixelFormat, out: &mut [u8]) {
+    let max = format.max_value();
+    if format.bytes_per_sample() == 1 {
+        quantize_u8(data, max, out);
+    } else {
+        assert_eq!(out.len(), 2 * data.len(), "two bytes a sample");
+        for (o, &v) in out.chunks_exact_mut(2).zip(data) {
+            o.copy_from_slice(&quantize(v, max).to_le_bytes());
+        }
+    }
+}
+
+/// A frame as the codes a writer puts out: its planes one after another,
+/// each row-major, packed as [`pack_codes`] does (the payload of a Y4M
+/// frame). A strategy that can make its output straight in this form
+/// ([`crate::strategy::Reconstruct::makes_packed`]) never holds the
+/// output's `f32` samples whole: for a single-frame upscale that is most
+/// of the memory traffic.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Packed {
+    pub meta: FrameMeta,
+    format: PixelFormat,
+    width: usize,
+    height: usize,
+    bytes: Vec<u8>,
+}
+
+impl Packed {
+    /// The codes of `frame`.
+    pub fn pack(frame: &Frame) -> Self {
+        let mut p = Packed::default();
+        p.pack_from(frame);
+        p
+    }
+
+    /// Makes this the codes of `frame`, in this packed frame's memory.
+    pub fn pack_from(&mut self, frame: &Frame) {
+        self.reshape(frame.format, frame.width, frame.height);
+        self.meta = frame.meta;
+        for (p, out) in frame.planes.iter().zip(self.planes_mut()) {
+            pack_codes(p.data(), frame.format, out);
+        }
+    }
+
+    /// Gives this packed frame `format` and size, keeping its memory where
+    /// it is large enough; the codes are then whatever they were (to be
+    /// written whole).
+    pub fn reshape(&mut self, format: PixelFormat, width: usize, height: usize) {
+        let n = format
+            .frame_bytes(width, height)
+            .expect("a frame within the size limits");
+        self.bytes.resize(n, 0);
+        (self.format, self.width, self.height) = (format, width, height);
+    }
+
+    /// The codes' format.
+    pub fn format(&self) -> PixelFormat {
+        self.format
+    }
+
+    /// The frame's width.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// The frame's height.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// All the codes, plane after plane.
+    pub fn bytes(&self) -> &[u8] {
+        &self.bytes
+    }
+
+    /// Each plane's codes, to be written.
+    pub fn planes_mut(&mut self) -> Vec<&mut [u8]> {
+        let bps = self.format.bytes_per_sample();
+        let mut rest = &mut self.bytes[..];
+        let mut planes = Vec::with_capacity(3);
+        for (w, h) in self.format.plane_sizes(self.width, self.height) {
+            let (plane, tail) = rest.split_at_mut(w * h * bps);
+            planes.push(plane);
+            rest = tail;
+        }
+        planes
+    }
+
+    /// The frame these codes stand for (each sample its code).
+    pub fn unpack(&self) -> Frame {
+        let bps = self.format.bytes_per_sample();
+        let mut at = 0;
+        let planes = (self.format.plane_sizes(self.width, self.height))
+            .into_iter()
+            .map(|(w, h)| {
+                let codes = &self.bytes[at..at + w * h * bps];
+                at += w * h * bps;
+                let data = if bps == 1 {
+                    codes.iter().map(|&c| c as f32).collect()
+                } else {
+                    let le = |c: &[u8]| u16::from_le_bytes([c[0], c[1]]) as f32;
+                    codes.chunks_exact(2).map(le).collect()
+                };
+                Plane::from_vec(w, h, data)
+            })
+            .collect();
+        Frame {
+            format: self.format,
+            width: self.width,
+            height: self.height,
+            planes,
+            meta: self.meta,
+        }
     }
 }
 

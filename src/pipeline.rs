@@ -5,6 +5,8 @@
 //!        ^---bounded(k), spent inputs---'    ^------bounded(k), written frames------'
 //! ```
 //!
+//! The outputs cross as frames, or as their codes where both ends can
+//! (a single-frame upscale to Y4M: the `f32` output is never held whole).
 //! The writer hands each frame it has written back to the sr stage
 //! ([`Engine::recycle`]), which may make a later output in its memory, and
 //! the sr stage hands each input frame it is done with back to the reader
@@ -33,7 +35,7 @@ use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, bounded};
 
 use crate::engine::Engine;
 use crate::error::{Error, Result};
-use crate::frame::Frame;
+use crate::frame::{Frame, FrameMeta, Packed};
 use crate::io::{Sink, Source};
 use crate::window::Pop;
 
@@ -138,13 +140,31 @@ fn next_frame(rx: &Receiver<Frame>, stop: &Option<Arc<AtomicBool>>) -> Option<Fr
     }
 }
 
-/// The sr stage's channels: frames in, frames out, written frames back,
-/// spent input frames back to the reader.
+/// An output on its way to the writer: a frame, or its codes when the
+/// sink writes codes and the engine makes them ([`Engine::pop_packed`]).
+enum Made {
+    Frame(Frame),
+    Packed(Packed),
+}
+
+impl Made {
+    fn meta(&self) -> &FrameMeta {
+        match self {
+            Made::Frame(f) => &f.meta,
+            Made::Packed(p) => &p.meta,
+        }
+    }
+}
+
+/// The sr stage's channels: frames in, outputs out, written outputs back,
+/// spent input frames back to the reader; and whether to make the outputs
+/// packed.
 struct Channels {
     rx: Receiver<Frame>,
-    tx: Sender<Frame>,
-    back: Receiver<Frame>,
+    tx: Sender<Made>,
+    back: Receiver<Made>,
     spent: Sender<Frame>,
+    packed: bool,
 }
 
 fn process_stage(
@@ -164,19 +184,28 @@ fn process_frames(
         tx,
         back,
         spent,
+        packed,
     }: &Channels,
     stop: &Option<Arc<AtomicBool>>,
     n: &mut u64,
 ) -> Result<()> {
     let drain = |engine: &mut Engine| -> Result<bool> {
         loop {
-            back.try_iter().for_each(|f| engine.recycle(f));
+            back.try_iter().for_each(|m| match m {
+                Made::Frame(f) => engine.recycle(f),
+                Made::Packed(p) => engine.recycle_packed(p),
+            });
             // (A full channel means the reader has frames enough to reuse.)
             while let Some(f) = engine.spent() {
                 let _ = spent.try_send(f);
             }
-            match engine.pop()? {
-                Pop::Ready(f) => tx.send(f).map_err(|_| Error::Aborted)?,
+            let made = if *packed {
+                engine.pop_packed()?.map(Made::Packed)
+            } else {
+                engine.pop()?.map(Made::Frame)
+            };
+            match made {
+                Pop::Ready(m) => tx.send(m).map_err(|_| Error::Aborted)?,
                 Pop::NotYet => return Ok(false),
                 Pop::Done => return Ok(true),
             }
@@ -192,21 +221,25 @@ fn process_frames(
     Ok(())
 }
 
-/// Runs `source -> engine -> sink`, calling `on_frame` after each frame is
-/// written. The sink is finished (flushed) whenever the writer itself did
+/// Runs `source -> engine -> sink`, calling `on_frame` with each frame's
+/// metadata once it is written. Where the sink writes codes
+/// ([`Sink::takes_packed`]) and the engine makes them
+/// ([`Engine::makes_packed`]), the frames cross as codes
+/// ([`Engine::pop_packed`], [`Sink::write_packed`]). The sink is finished (flushed) whenever the writer itself did
 /// not fail, so the frames written form a valid stream.
 pub fn run(
     source: Box<dyn Source>,
     mut sink: Box<dyn Sink>,
     engine: Engine,
     opts: Options,
-    on_frame: &mut dyn FnMut(&Frame),
+    on_frame: &mut dyn FnMut(&FrameMeta),
 ) -> Outcome {
     let start = Instant::now();
     let cap = opts.capacity.max(1);
+    let packed = sink.takes_packed() && engine.makes_packed();
     let (in_tx, in_rx) = bounded::<Frame>(cap);
-    let (out_tx, out_rx) = bounded::<Frame>(cap);
-    let (back_tx, back_rx) = bounded::<Frame>(cap);
+    let (out_tx, out_rx) = bounded::<Made>(cap);
+    let (back_tx, back_rx) = bounded::<Made>(cap);
     let (spent_tx, spent_rx) = bounded::<Frame>(cap);
 
     let stop = opts.stop.clone();
@@ -220,6 +253,7 @@ pub fn run(
         tx: out_tx,
         back: back_rx,
         spent: spent_tx,
+        packed,
     };
     let sr = thread::Builder::new()
         .name("flowsr-sr".into())
@@ -230,15 +264,19 @@ pub fn run(
 
     let mut written = 0;
     let mut write_result = Ok(());
-    for frame in out_rx.iter() {
-        if let Err(e) = sink.write_frame(&frame) {
+    for made in out_rx.iter() {
+        let wrote = match &made {
+            Made::Frame(f) => sink.write_frame(f),
+            Made::Packed(p) => sink.write_packed(p),
+        };
+        if let Err(e) = wrote {
             write_result = Err(e);
             break;
         }
         written += 1;
-        on_frame(&frame);
+        on_frame(made.meta());
         // (A full channel means the sr stage has frames enough to reuse.)
-        let _ = back_tx.try_send(frame);
+        let _ = back_tx.try_send(made);
     }
     // Unblocks the sr stage if the writer stopped early.
     drop(out_rx);

@@ -27,7 +27,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
-use crate::frame::Frame;
+use crate::frame::{Frame, Packed};
 use crate::io::Sink;
 
 /// Frames read before a shard's first frame, beyond the window's one, by
@@ -281,6 +281,18 @@ impl<S: Sink> Sink for Keep<S> {
             self.inner.write_frame(frame)?;
         }
         Ok(())
+    }
+
+    fn write_packed(&mut self, frame: &Packed) -> Result<()> {
+        if (self.start..self.end).contains(&frame.meta.index) {
+            self.written += 1;
+            self.inner.write_packed(frame)?;
+        }
+        Ok(())
+    }
+
+    fn takes_packed(&self) -> bool {
+        self.inner.takes_packed()
     }
 
     fn finish(&mut self) -> Result<()> {

@@ -7,7 +7,7 @@
 use std::time::Duration;
 
 use crate::error::Result;
-use crate::frame::Frame;
+use crate::frame::{Frame, Packed};
 use crate::interp::{self, Grid, Method};
 use crate::window::Triple;
 
@@ -54,6 +54,28 @@ pub trait Reconstruct: Send {
     fn reconstruct_all(&mut self, ws: &[Triple]) -> Vec<Result<Frame>> {
         ws.iter().map(|w| self.reconstruct(w)).collect()
     }
+
+    /// True if [`Reconstruct::reconstruct_packed`] is the strategy's own
+    /// path, making the codes without the output's `f32` frame (for a
+    /// sink that writes codes, [`crate::io::Sink::takes_packed`], it is
+    /// then the faster way). Such a strategy makes one window at a time.
+    fn makes_packed(&self) -> bool {
+        false
+    }
+
+    /// The output of `w` as the codes of its format: by default the frame
+    /// [`Reconstruct::reconstruct`] makes, packed.
+    fn reconstruct_packed(&mut self, w: &Triple) -> Result<Packed> {
+        let frame = self.reconstruct(w)?;
+        let packed = Packed::pack(&frame);
+        self.recycle(frame);
+        Ok(packed)
+    }
+
+    /// [`Reconstruct::recycle`] for a packed output.
+    fn recycle_packed(&mut self, frame: Packed) {
+        drop(frame);
+    }
 }
 
 /// Two frames at once for a strategy without state between frames (see
@@ -84,6 +106,8 @@ pub struct SingleFrame {
     time: Duration,
     /// An output given back, to make the next one in.
     spare: Option<Frame>,
+    /// A packed output given back.
+    spare_packed: Option<Packed>,
 }
 
 impl SingleFrame {
@@ -94,6 +118,7 @@ impl SingleFrame {
             grid,
             time: Duration::ZERO,
             spare: None,
+            spare_packed: None,
         }
     }
 }
@@ -121,5 +146,23 @@ impl Reconstruct for SingleFrame {
             reconstruct: self.time,
             ..StageTimes::default()
         }
+    }
+
+    /// The separable methods pack each output row as it is made (NEDI
+    /// makes its frame and packs it).
+    fn makes_packed(&self) -> bool {
+        self.method != Method::Nedi
+    }
+
+    fn reconstruct_packed(&mut self, w: &Triple) -> Result<Packed> {
+        let t = std::time::Instant::now();
+        let spare = self.spare_packed.take();
+        let out = interp::upscale_frame_packed(&w.cur, self.scale, self.method, self.grid, spare);
+        self.time += t.elapsed();
+        Ok(out)
+    }
+
+    fn recycle_packed(&mut self, frame: Packed) {
+        self.spare_packed = Some(frame);
     }
 }

@@ -113,6 +113,17 @@ pub enum Pop<T> {
     Done,
 }
 
+impl<T> Pop<T> {
+    /// The same answer, a ready item mapped by `f`.
+    pub fn map<U>(self, f: impl FnOnce(T) -> U) -> Pop<U> {
+        match self {
+            Pop::Ready(t) => Pop::Ready(f(t)),
+            Pop::NotYet => Pop::NotYet,
+            Pop::Done => Pop::Done,
+        }
+    }
+}
+
 /// The window state machine.
 #[derive(Debug, Default)]
 pub struct Window {

@@ -25,7 +25,7 @@ pub mod separable;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::frame::{Frame, Plane};
+use crate::frame::{Frame, Packed, Plane};
 
 pub use kernel::Method;
 
@@ -143,6 +143,37 @@ pub fn upscale_frame_in(
     }
 }
 
+/// [`upscale_frame`] straight to codes, made in the memory of `spare` (a
+/// packed output given back): the codes of packing [`upscale_frame`]'s
+/// frame, without its `f32` planes (the separable methods pack each row as
+/// it is made; NEDI, built in stages, makes its planes and packs them).
+pub fn upscale_frame_packed(
+    frame: &Frame,
+    scale: usize,
+    method: Method,
+    grid: Grid,
+    spare: Option<Packed>,
+) -> Packed {
+    if method == Method::Nedi {
+        return Packed::pack(&upscale_frame(frame, scale, method, grid));
+    }
+    let (w, h) = (frame.width * scale, frame.height * scale);
+    let mut out = spare.unwrap_or_default();
+    out.reshape(frame.format, w, h);
+    out.meta = frame.meta;
+    let format = frame.format;
+    let sizes = format.plane_sizes(w, h);
+    frame
+        .planes
+        .par_iter()
+        .zip(out.planes_mut().into_par_iter())
+        .zip(sizes)
+        .for_each(|((p, codes), size)| {
+            separable::resize_packed(p, scale as f64, size, method, grid, format, codes)
+        });
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -184,6 +215,61 @@ mod tests {
                 .for_each(|p| p.data_mut().fill(f32::NAN));
             let made = upscale_frame_in(&f, 2, method, Grid::Centred, Some(spare));
             assert_eq!(made, fresh, "{method:?}");
+        }
+    }
+
+    #[test]
+    fn packed_upscales_are_the_packed_frames() {
+        // Edges from 0 to the top code, so the kernels overshoot both ways
+        // and the clamping shows; odd sizes, 8 and 10 bits, and a spare of
+        // another size full of other codes.
+        for depth in [8, 10] {
+            let fmt = PixelFormat::new(Chroma::C420, depth).unwrap();
+            let top = fmt.max_value();
+            let mut f = Frame::new(
+                fmt,
+                37,
+                23,
+                FrameMeta {
+                    index: 4,
+                    pts: Some(9),
+                },
+            );
+            for (k, p) in f.planes.iter_mut().enumerate() {
+                let w = p.width();
+                for (i, v) in p.data_mut().iter_mut().enumerate() {
+                    let (x, y) = (i % w, i / w);
+                    let edge = if (x / 3 + y / 4 + k) % 2 == 0 {
+                        top
+                    } else {
+                        0.0
+                    };
+                    *v = if (x + y) % 5 == 0 {
+                        (x * 37 + y * 11) as f32 % top
+                    } else {
+                        edge
+                    };
+                }
+            }
+            for method in [
+                Method::Nearest,
+                Method::Bilinear,
+                Method::Bicubic,
+                Method::Lanczos3,
+                Method::Nedi,
+            ] {
+                for scale in [2, 3, 4] {
+                    if method == Method::Nedi && scale == 3 {
+                        continue; // (NEDI doubles.)
+                    }
+                    let want = Packed::pack(&upscale_frame(&f, scale, method, Grid::Centred));
+                    let mut spare = Packed::pack(&Frame::new(fmt, 40, 10, FrameMeta::default()));
+                    spare.meta.index = 99;
+                    let got = upscale_frame_packed(&f, scale, method, Grid::Centred, Some(spare));
+                    assert_eq!(got, want, "{method:?} x{scale} {depth}-bit");
+                    assert_eq!(got.meta, f.meta);
+                }
+            }
         }
     }
 

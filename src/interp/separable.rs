@@ -6,8 +6,10 @@
 use std::sync::{Arc, Mutex};
 
 use super::{Grid, Method};
-use crate::frame::Plane;
-use crate::ops::resample::{Phase, Phases, WeightTable, apply_phased_strided, apply_phased_to};
+use crate::frame::{PixelFormat, Plane};
+use crate::ops::resample::{
+    Phase, Phases, WeightTable, apply_phased_packed, apply_phased_strided, apply_phased_to,
+};
 
 /// The weights for upscaling `n_in` samples to `n_out` by the factor
 /// `scale` with `method`, output centres placed by `grid`.
@@ -99,6 +101,28 @@ pub fn resize_into(
     }
     let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
     apply_phased_to(src, &t.tx, &t.ty, t.phases.as_ref(), max, out)
+}
+
+/// [`resize_into`] with outputs clamped to `format`'s range, straight to
+/// its codes in `out` ([`apply_phased_packed`]): the codes of packing
+/// [`resize_clamped`]'s plane.
+pub fn resize_packed(
+    src: &Plane,
+    scale: f64,
+    (out_w, out_h): (usize, usize),
+    method: Method,
+    grid: Grid,
+    format: PixelFormat,
+    out: &mut [u8],
+) {
+    let (in_w, in_h) = (src.width(), src.height());
+    if out_w == 0 || out_h == 0 || in_w == 0 || in_h == 0 {
+        out.fill(0);
+        return;
+    }
+    let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
+    let max = Some(format.max_value());
+    apply_phased_packed(src, &t.tx, &t.ty, t.phases.as_ref(), max, format, out)
 }
 
 /// [`resize`] into rows `stride` apart in `out`, from column `x0` (see

@@ -25,7 +25,7 @@ pub mod y4m;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::frame::{Frame, Limits, PixelFormat};
+use crate::frame::{Frame, Limits, Packed, PixelFormat};
 
 /// Matrix coefficients of a YUV signal (used only to convert to and from RGB).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -128,6 +128,26 @@ impl StreamInfo {
         frame.check_fits(self.width, self.height, self.format)
     }
 
+    /// [`StreamInfo::check_frame`] for a packed frame.
+    pub fn check_packed(&self, frame: &Packed) -> Result<()> {
+        let this = (frame.width(), frame.height(), frame.format());
+        if this == (self.width, self.height, self.format) {
+            return Ok(());
+        }
+        Err(Error::FrameChange {
+            index: frame.meta.index,
+            reason: format!(
+                "{}x{} {}-bit codes do not match the stream's {}x{} {}-bit",
+                this.0,
+                this.1,
+                this.2.depth(),
+                self.width,
+                self.height,
+                self.format.depth()
+            ),
+        })
+    }
+
     /// The same stream with its picture size replaced (the output of a scaler).
     pub fn with_size(&self, width: usize, height: usize) -> StreamInfo {
         StreamInfo {
@@ -172,11 +192,33 @@ pub trait Source: Send {
 pub trait Sink: Send {
     fn write_frame(&mut self, frame: &Frame) -> Result<()>;
     fn finish(&mut self) -> Result<()>;
+
+    /// Writes a frame given as its codes. The default unpacks it and
+    /// writes the frame; a sink whose output is those codes (Y4M) writes
+    /// them as they are, and says so in [`Sink::takes_packed`].
+    fn write_packed(&mut self, frame: &Packed) -> Result<()> {
+        self.write_frame(&frame.unpack())
+    }
+
+    /// True if [`Sink::write_packed`] is this sink's own path, so that a
+    /// producer that can make packed frames straight away should (the
+    /// pipeline then sends them).
+    fn takes_packed(&self) -> bool {
+        false
+    }
 }
 
 impl<S: Sink + ?Sized> Sink for Box<S> {
     fn write_frame(&mut self, frame: &Frame) -> Result<()> {
         (**self).write_frame(frame)
+    }
+
+    fn write_packed(&mut self, frame: &Packed) -> Result<()> {
+        (**self).write_packed(frame)
+    }
+
+    fn takes_packed(&self) -> bool {
+        (**self).takes_packed()
     }
 
     fn finish(&mut self) -> Result<()> {

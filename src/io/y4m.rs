@@ -17,7 +17,7 @@ use std::io::{self, BufRead, BufReader, BufWriter, Read, Write};
 
 use super::{ColorInfo, ColorRange, Sink, Source, StreamInfo};
 use crate::error::{Error, Result};
-use crate::frame::{Chroma, Frame, FrameMeta, Limits, PixelFormat, Plane, quantize};
+use crate::frame::{Chroma, Frame, FrameMeta, Limits, Packed, PixelFormat, Plane, pack_codes};
 
 const MAGIC: &[u8] = b"YUV4MPEG2";
 /// Longest header or FRAME line accepted, so a stream with no newline
@@ -540,19 +540,7 @@ const WRITE_CHUNK: usize = 1 << 15;
 fn pack_samples(data: &[f32], format: PixelFormat, out: &mut Vec<u8>) {
     let start = out.len();
     out.resize(start + data.len() * format.bytes_per_sample(), 0);
-    pack_into(data, format, &mut out[start..]);
-}
-
-/// [`pack_samples`] into `out`, exactly as long as the codes.
-fn pack_into(data: &[f32], format: PixelFormat, out: &mut [u8]) {
-    let max = format.max_value();
-    if format.bytes_per_sample() == 1 {
-        crate::frame::quantize_u8(data, max, out);
-    } else {
-        for (o, &v) in out.chunks_exact_mut(2).zip(data) {
-            o.copy_from_slice(&quantize(v, max).to_le_bytes());
-        }
-    }
+    pack_codes(data, format, &mut out[start..]);
 }
 
 impl Sink for Y4mWriter {
@@ -569,13 +557,28 @@ impl Sink for Y4mWriter {
                 if self.buf.len() < n {
                     self.buf.resize(n, 0);
                 }
-                pack_into(run, frame.format, &mut self.buf[..n]);
+                pack_codes(run, frame.format, &mut self.buf[..n]);
                 self.out.write_all(&self.buf[..n]).map_err(failed)?;
             }
         }
         // The frame's last run is still in the buffer: a live reader (a
         // pipe to a player) gets each frame whole as soon as it is made.
         self.out.flush().map_err(failed)
+    }
+
+    /// The codes as they are: nothing to pack. (Written whole: in runs
+    /// of 32 KiB to 1 MiB it measured no faster.)
+    fn write_packed(&mut self, frame: &Packed) -> Result<()> {
+        self.info.check_packed(frame)?;
+        let what = &self.what;
+        let failed = |e| Error::io(format!("cannot write to {what}"), e);
+        self.out.write_all(b"FRAME\n").map_err(failed)?;
+        self.out.write_all(frame.bytes()).map_err(failed)?;
+        self.out.flush().map_err(failed)
+    }
+
+    fn takes_packed(&self) -> bool {
+        true
     }
 
     fn finish(&mut self) -> Result<()> {
@@ -821,6 +824,44 @@ mod tests {
         w.write_frame(&f).unwrap();
         w.finish().unwrap();
         assert_eq!(*shared.lock().unwrap(), s);
+    }
+
+    #[test]
+    fn packed_frames_are_written_as_their_frames() {
+        // 8 and 10 bits, samples off the codes and out of range: the
+        // stream of packed frames is the stream of the frames; a packed
+        // frame of another size is refused, not written.
+        for (tag, depth) in [("C420jpeg", 8), ("C420p10", 10)] {
+            let header = format!("YUV4MPEG2 W5 H3 {tag}\n");
+            let info = reader(header.as_bytes()).unwrap().info().clone();
+            let fmt = PixelFormat::new(Chroma::C420, depth).unwrap();
+            let mut f = Frame::new(fmt, 5, 3, FrameMeta::default());
+            for (k, p) in f.planes.iter_mut().enumerate() {
+                for (i, v) in p.data_mut().iter_mut().enumerate() {
+                    *v = (i as f32 * 97.3 + k as f32 * 13.1) % 1100.0 - 20.0;
+                }
+            }
+            let write = |packed: bool| {
+                let shared = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+                let out = Box::new(Shared(shared.clone()));
+                let mut w = Y4mWriter::new(out, &info, "test".into()).unwrap();
+                assert!(w.takes_packed());
+                for _ in 0..2 {
+                    match packed {
+                        true => w.write_packed(&Packed::pack(&f)).unwrap(),
+                        false => w.write_frame(&f).unwrap(),
+                    }
+                }
+                let other = Packed::pack(&Frame::new(fmt, 4, 3, FrameMeta::default()));
+                assert!(matches!(
+                    w.write_packed(&other),
+                    Err(Error::FrameChange { .. })
+                ));
+                w.finish().unwrap();
+                shared.lock().unwrap().clone()
+            };
+            assert_eq!(write(true), write(false), "{depth}-bit");
+        }
     }
 
     #[test]

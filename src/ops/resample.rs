@@ -24,7 +24,7 @@
 use rayon::prelude::*;
 
 use super::sample::bilinear_cell;
-use crate::frame::Plane;
+use crate::frame::{PixelFormat, Plane, pack_codes};
 
 /// For each output coordinate: the clamped input indices and the weights.
 #[derive(Clone, Debug)]
@@ -231,7 +231,7 @@ pub fn apply_phased_strided(
     stride: usize,
     x0: usize,
 ) {
-    let out = Out {
+    let out = Out::Samples {
         data: out,
         stride,
         x0,
@@ -239,18 +239,49 @@ pub fn apply_phased_strided(
     apply_phased_into(Rows::Plane(src), tx, ty, phases, clamp, VECTOR, out);
 }
 
-/// Where the output rows go: row `y` at `data[y * stride + x0..]`.
-struct Out<'a> {
-    data: &'a mut [f32],
-    stride: usize,
-    x0: usize,
+/// [`apply_phased`] straight to codes: `out` holds the `tx.len()` x
+/// `ty.len()` outputs packed in `format` ([`crate::frame::pack_codes`]),
+/// each row packed as soon as its sums are made, so the `f32` outputs never
+/// leave the cache. The codes are those of packing [`apply_phased`]'s plane.
+pub fn apply_phased_packed(
+    src: &Plane,
+    tx: &WeightTable,
+    ty: &WeightTable,
+    phases: Option<&Phases>,
+    clamp: Option<f32>,
+    format: PixelFormat,
+    out: &mut [u8],
+) {
+    let out = Out::Codes { data: out, format };
+    apply_phased_into(Rows::Plane(src), tx, ty, phases, clamp, VECTOR, out);
+}
+
+/// How a band hands over output row `i`: `put(i, sums, make)` calls `make`
+/// on the row's place (or on `sums`, then packs them).
+type Put<'a> = dyn FnMut(usize, &mut Vec<f32>, &mut Make) + 'a;
+/// Writes a row of vertical sums.
+type Make<'a> = dyn FnMut(&mut [f32]) + 'a;
+
+/// Where the output rows go.
+enum Out<'a> {
+    /// Row `y` at `data[y * stride + x0..]`.
+    Samples {
+        data: &'a mut [f32],
+        stride: usize,
+        x0: usize,
+    },
+    /// Rows packed one after another as the codes of `format`.
+    Codes {
+        data: &'a mut [u8],
+        format: PixelFormat,
+    },
 }
 
 impl<'a> Out<'a> {
     /// The rows of `p`, which must be the tables' output size.
     fn plane(p: &'a mut Plane, tx: &WeightTable, ty: &WeightTable) -> Self {
         assert_eq!((p.width(), p.height()), (tx.len(), ty.len()), "output size");
-        Out {
+        Out::Samples {
             stride: p.width(),
             data: p.data_mut(),
             x0: 0,
@@ -333,6 +364,8 @@ struct Scratch {
     split: Vec<f32>,
     /// One phase's outputs.
     acc: Vec<f32>,
+    /// An output row's vertical sums.
+    sums: Vec<f32>,
 }
 
 thread_local! {
@@ -362,25 +395,18 @@ fn apply_phased_into(
     let vector = vector && super::sample::has_avx2();
     let (in_w, in_h) = src.size();
     let (out_w, out_h) = (tx.len(), ty.len());
-    let Out { data, stride, x0 } = out;
-    assert!(
-        x0 + out_w <= stride && data.len() >= out_h.saturating_sub(1) * stride + x0 + out_w,
-        "{out_w}x{out_h} outputs from {x0} in rows {stride} apart in {}",
-        data.len()
-    );
     if out_w == 0 || out_h == 0 {
         return;
     }
-    if in_w == 0 || in_h == 0 {
-        for row in data.chunks_mut(stride).take(out_h) {
-            row[x0..x0 + out_w].fill(0.0);
-        }
-        return;
-    }
     let band = band_rows(out_h);
-    let each = |(b, rows): (usize, &mut [f32]), s: &mut Scratch| {
-        let y0 = b * band;
-        let n = (rows.len() + stride - x0 - out_w) / stride;
+    // Makes the band of outputs `y0..y0 + n`: its horizontal rows, then
+    // each output row `i` through `put(i, sums, make)`, `make` writing the
+    // row's vertical sums where it is given (`sums` a buffer for them).
+    let each = |y0: usize, n: usize, s: &mut Scratch, put: &mut Put| {
+        if in_w == 0 || in_h == 0 {
+            (0..n).for_each(|i| put(i, &mut s.sums, &mut |row| row.fill(0.0)));
+            return;
+        }
         let idx = &ty.index[y0 * ty.taps..(y0 + n) * ty.taps];
         let lo = idx.iter().copied().min().unwrap_or(0) as usize;
         let hi = idx.iter().copied().max().unwrap_or(0) as usize;
@@ -394,6 +420,7 @@ fn apply_phased_into(
             line,
             split,
             acc,
+            sums,
         } = s;
         let pad = tx.taps + 1;
         match (phases, tx.uniform) {
@@ -421,20 +448,52 @@ fn apply_phased_into(
                 (None, None) => horizontal(line, tx, m),
             }
         }
-        for (i, row) in rows.chunks_mut(stride).take(n).enumerate() {
+        for i in 0..n {
             // Output row `y0 + i`: its taps' horizontal rows, weighted.
-            let row = &mut row[x0..x0 + out_w];
             let (idx, w) = ty.at(y0 + i);
             let src = |j: usize| &mid[(idx[j] as usize - lo) * out_w..][..out_w];
-            super::taps::weighted_sum_with(row, w, src, clamp, vector);
+            put(i, sums, &mut |row| {
+                super::taps::weighted_sum_with(row, w, src, clamp, vector)
+            });
         }
     };
-    let data = &mut data[..(out_h - 1) * stride + x0 + out_w];
-    data.par_chunks_mut(stride * band)
-        .enumerate()
-        // (A row maker that itself ran a parallel loop could start another
-        // band on this thread: it gets its own buffers.)
-        .for_each(|job| super::local::with(&SCRATCH, |s| each(job, s)));
+    // (A row maker that itself ran a parallel loop could start another
+    // band on this thread: it gets its own buffers.)
+    match out {
+        Out::Samples { data, stride, x0 } => {
+            assert!(
+                x0 + out_w <= stride && data.len() >= (out_h - 1) * stride + x0 + out_w,
+                "{out_w}x{out_h} outputs from {x0} in rows {stride} apart in {}",
+                data.len()
+            );
+            let data = &mut data[..(out_h - 1) * stride + x0 + out_w];
+            data.par_chunks_mut(stride * band)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    let n = (rows.len() + stride - x0 - out_w) / stride;
+                    let mut put = |i: usize, _: &mut Vec<f32>, make: &mut Make| {
+                        make(&mut rows[i * stride + x0..][..out_w])
+                    };
+                    super::local::with(&SCRATCH, |s| each(b * band, n, s, &mut put))
+                });
+        }
+        Out::Codes { data, format } => {
+            let row = out_w * format.bytes_per_sample();
+            assert_eq!(data.len(), row * out_h, "{out_w}x{out_h} codes");
+            data.par_chunks_mut(row * band)
+                .enumerate()
+                .for_each(|(b, rows)| {
+                    let n = rows.len() / row;
+                    let mut put = |i: usize, sums: &mut Vec<f32>, make: &mut Make| {
+                        // (The sums of a row in the cache, packed at once.)
+                        sums.resize(out_w, 0.0);
+                        make(sums);
+                        pack_codes(sums, format, &mut rows[i * row..][..row])
+                    };
+                    super::local::with(&SCRATCH, |s| each(b * band, n, s, &mut put))
+                });
+        }
+    }
 }
 
 /// `row[o] = sum_k w_k * line[idx_k]` for every output column.
@@ -534,17 +593,22 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     use super::Phase;
-    use crate::ops::sample::avx2::load;
     use crate::ops::taps::madd;
 
-    /// Eight sums `out[j] = sum_k w_k * line[at + k + j]`, from zero.
+    /// Eight sums `out[j] = sum_k w_k * p[k + j]`, from zero: `N` taps,
+    /// or all of `w` for `N` 0.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and `p` must be valid for `w.len() + 7`
+    /// reads.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn phase8(line: &[f32], at: usize, w: &[__m256]) -> __m256 {
+    unsafe fn phase8<const N: usize>(p: *const f32, w: &[__m256]) -> __m256 {
+        let w = &w[..if N == 0 { w.len() } else { N }];
         let mut acc = _mm256_setzero_ps();
         for (k, &wk) in w.iter().enumerate() {
-            // SAFETY: AVX2 is enabled here.
-            acc = madd(acc, wk, unsafe { load(line, at + k) });
+            // SAFETY: k + 8 <= w.len() + 7 reads.
+            acc = madd(acc, wk, unsafe { _mm256_loadu_ps(p.add(k)) });
         }
         acc
     }
@@ -581,10 +645,43 @@ mod avx2 {
             w1[k] = _mm256_set1_ps(p1.weight[k]);
         }
         let (w0, w1) = (&w0[..taps], &w1[..taps]);
-        for (c, out) in row[..2 * m].chunks_exact_mut(16).enumerate() {
+        assert!(
+            m == 0 || b0.max(b1) + m + taps - 1 <= padded.len(),
+            "reads in the line"
+        );
+        let row = &mut row[..2 * m];
+        // SAFETY (each): AVX2 is enabled; the reads of output i < m end at
+        // b + i + taps + 6 < padded.len() (checked above).
+        match taps {
+            4 => unsafe { pairs::<4>(padded, (b0, w0), (b1, w1), row) },
+            6 => unsafe { pairs::<6>(padded, (b0, w0), (b1, w1), row) },
+            _ => unsafe { pairs::<0>(padded, (b0, w0), (b1, w1), row) },
+        }
+        m
+    }
+
+    /// The two phases' outputs, interleaved into `row`: [`phase8`] with
+    /// `N` taps from `padded[b..]` with weights `w`, each.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2, and `padded` must hold the reads of every
+    /// output: `b + row.len() / 2 + w.len() - 1` samples for each phase.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn pairs<const N: usize>(
+        padded: &[f32],
+        (b0, w0): (usize, &[__m256]),
+        (b1, w1): (usize, &[__m256]),
+        row: &mut [f32],
+    ) {
+        let (p0, p1) = (
+            padded.as_ptr().wrapping_add(b0),
+            padded.as_ptr().wrapping_add(b1),
+        );
+        for (c, out) in row.chunks_exact_mut(16).enumerate() {
             let i = 8 * c;
-            let a = phase8(padded, b0 + i, w0);
-            let b = phase8(padded, b1 + i, w1);
+            // SAFETY: the reads are in `padded` (the caller's promise).
+            let (a, b) = unsafe { (phase8::<N>(p0.add(i), w0), phase8::<N>(p1.add(i), w1)) };
             // a0 b0 a1 b1 | a4 b4 a5 b5 and a2 b2 a3 b3 | a6 b6 a7 b7.
             let lo = _mm256_unpacklo_ps(a, b);
             let hi = _mm256_unpackhi_ps(a, b);
@@ -597,7 +694,6 @@ mod avx2 {
                 );
             }
         }
-        m
     }
 }
 

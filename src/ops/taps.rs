@@ -80,8 +80,6 @@ pub(crate) fn weighted_sum_with<'a>(
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use crate::ops::sample::avx2::load;
-
     /// `acc + w * v`, rounded twice as the portable `acc += w * v`.
     #[inline]
     #[target_feature(enable = "avx2")]
@@ -89,8 +87,14 @@ mod avx2 {
         _mm256_add_ps(acc, _mm256_mul_ps(w, v))
     }
 
+    /// Taps the vector sums take: beyond, the portable loop does it all.
+    const MAX_TAPS: usize = 64;
+
     /// [`super::weighted_sum`] of the outputs `..c`, `c` the largest
-    /// multiple of eight in `out`; returns `c`.
+    /// multiple of eight in `out`; returns `c` (0 with more than
+    /// [`MAX_TAPS`] taps). Each tap's row is looked up once and its
+    /// length checked once; the common tap counts have their own loops,
+    /// unrolled.
     ///
     /// # Safety
     /// The CPU must have AVX2.
@@ -101,40 +105,106 @@ mod avx2 {
         src: &F,
         clamp: Option<f32>,
     ) -> usize {
+        // SAFETY (each): AVX2 is enabled here.
+        match w.len() {
+            2 => unsafe { taps::<2, _>(out, w, src, clamp) },
+            4 => unsafe { taps::<4, _>(out, w, src, clamp) },
+            6 => unsafe { taps::<6, _>(out, w, src, clamp) },
+            8 => unsafe { taps::<8, _>(out, w, src, clamp) },
+            n if n <= MAX_TAPS => unsafe { taps::<MAX_TAPS, _>(out, w, src, clamp) },
+            _ => 0,
+        }
+    }
+
+    /// [`weighted_sum`] with at most `N` taps (exactly `N` for the
+    /// unrolled loops).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn taps<'a, const N: usize, F: Fn(usize) -> &'a [f32]>(
+        out: &mut [f32],
+        w: &[f32],
+        src: &F,
+        clamp: Option<f32>,
+    ) -> usize {
+        use std::mem::MaybeUninit;
+        let whole = out.len() / 8 * 8;
+        // (Uninitialised: only the taps' entries are written and read; a
+        // zeroed table of 64 was a 2.5 KiB memset a call.)
+        let mut rows = [MaybeUninit::<*const f32>::uninit(); N];
+        let mut ws = [MaybeUninit::<__m256>::uninit(); N];
+        let n = w.len();
+        assert!(n <= N, "{n} taps");
+        for (j, &wj) in w.iter().enumerate() {
+            let s = src(j);
+            assert!(s.len() >= whole, "tap {j}: {} samples for {whole}", s.len());
+            rows[j].write(s.as_ptr());
+            ws[j].write(_mm256_set1_ps(wj));
+        }
+        // SAFETY: the first `n` entries are written (above).
+        let (rows, ws) = unsafe {
+            (
+                std::slice::from_raw_parts(rows.as_ptr().cast::<*const f32>(), n),
+                std::slice::from_raw_parts(ws.as_ptr().cast::<__m256>(), n),
+            )
+        };
+        // SAFETY: every row holds `whole` samples (checked above).
+        unsafe { sums::<N>(&mut out[..whole], rows, ws, clamp) };
+        whole
+    }
+
+    /// The sums of `out` (a multiple of eight long) from `rows` (each at
+    /// least as long) weighted by `ws`: `N` taps, or fewer for `N`
+    /// [`MAX_TAPS`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2; every row pointer must be valid for
+    /// `out.len()` reads.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sums<const N: usize>(
+        out: &mut [f32],
+        rows: &[*const f32],
+        ws: &[__m256],
+        clamp: Option<f32>,
+    ) {
         let zero = _mm256_setzero_ps();
         // max(0, a) then min(max, _) keeps a NaN, as `f32::clamp` does.
         let end = |a: __m256| match clamp {
             Some(max) => _mm256_min_ps(_mm256_set1_ps(max), _mm256_max_ps(zero, a)),
             None => a,
         };
-        let whole = out.len() / 8 * 8;
+        let taps = if N == MAX_TAPS { rows.len() } else { N };
+        let (rows, ws) = (&rows[..taps], &ws[..taps]);
+        let whole = out.len();
+        let o = out.as_mut_ptr();
         let mut x = 0;
         while x + 32 <= whole {
             let mut acc = [zero; 4];
-            for (j, &wj) in w.iter().enumerate() {
-                let (s, wv) = (src(j), _mm256_set1_ps(wj));
+            for (&r, &wv) in rows.iter().zip(ws) {
                 for (l, a) in acc.iter_mut().enumerate() {
-                    // SAFETY: AVX2 is enabled here.
-                    *a = madd(*a, wv, unsafe { load(s, x + 8 * l) });
+                    // SAFETY: x + 32 <= whole, which each row holds.
+                    *a = madd(*a, wv, unsafe { _mm256_loadu_ps(r.add(x + 8 * l)) });
                 }
             }
             for (l, a) in acc.into_iter().enumerate() {
-                // SAFETY: x + 32 <= whole <= out.len().
-                unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(x + 8 * l), end(a)) };
+                // SAFETY: x + 32 <= whole = out.len().
+                unsafe { _mm256_storeu_ps(o.add(x + 8 * l), end(a)) };
             }
             x += 32;
         }
         while x < whole {
             let mut a = zero;
-            for (j, &wj) in w.iter().enumerate() {
-                // SAFETY: AVX2 is enabled here.
-                a = madd(a, _mm256_set1_ps(wj), unsafe { load(src(j), x) });
+            for (&r, &wv) in rows.iter().zip(ws) {
+                // SAFETY: x + 8 <= whole, which each row holds.
+                a = madd(a, wv, unsafe { _mm256_loadu_ps(r.add(x)) });
             }
-            // SAFETY: x + 8 <= whole <= out.len().
-            unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(x), end(a)) };
+            // SAFETY: x + 8 <= whole = out.len().
+            unsafe { _mm256_storeu_ps(o.add(x), end(a)) };
             x += 8;
         }
-        whole
     }
 }
 
