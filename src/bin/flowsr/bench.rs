@@ -2,16 +2,18 @@
 //! stage, with peak memory and, optionally, ffmpeg's Lanczos beside it in
 //! the same run. The clip's frames are read (and timed) once, then each
 //! configuration runs over them in memory and its output is packed as Y4M
-//! into a sink that keeps nothing, so "process" is the engine alone and
+//! into a sink that keeps nothing (as codes where the engine makes them,
+//! as the command line does), so "process" is the engine alone and
 //! "write" the cost of serialising its frames.
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use flowsr::engine::Config;
+use flowsr::engine::{Config, Engine};
 use flowsr::interp::Method;
 use flowsr::io::y4m::Y4mWriter;
 use flowsr::io::{Sink, open_source};
+use flowsr::window::Pop;
 use flowsr::{Error, Frame, Limits, Result, interp};
 
 use crate::args::{BenchArgs, PresetArg};
@@ -94,17 +96,49 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let (mut process, mut write) = (Duration::ZERO, Duration::ZERO);
         let mut stages = Default::default();
         pool.install(|| -> Result<()> {
-            let mut outputs = engine.process(frames.iter().cloned().map(Ok));
-            loop {
+            let mut engine = engine;
+            // As the command line does: codes where the engine makes them,
+            // each output given back once written.
+            let packed = sink.takes_packed() && engine.makes_packed();
+            // The next frame in (the end of the input for `None`), then
+            // every output it completes written.
+            let mut step = |engine: &mut Engine, frame: Option<Frame>| -> Result<()> {
                 let t = Instant::now();
-                let Some(hr) = outputs.next() else { break };
-                let hr = hr?;
+                match frame {
+                    Some(f) => engine.push(f)?,
+                    None => engine.flush(),
+                }
                 process += t.elapsed();
-                let t = Instant::now();
-                sink.write_frame(&hr)?;
-                write += t.elapsed();
+                loop {
+                    let t = Instant::now();
+                    let made = if packed {
+                        engine.pop_packed()?.map(Ok)
+                    } else {
+                        engine.pop()?.map(Err)
+                    };
+                    process += t.elapsed();
+                    let Pop::Ready(made) = made else {
+                        return Ok(());
+                    };
+                    let t = Instant::now();
+                    match made {
+                        Ok(p) => {
+                            sink.write_packed(&p)?;
+                            engine.recycle_packed(p);
+                        }
+                        Err(f) => {
+                            sink.write_frame(&f)?;
+                            engine.recycle(f);
+                        }
+                    }
+                    write += t.elapsed();
+                }
+            };
+            for f in &frames {
+                step(&mut engine, Some(f.clone()))?;
             }
-            stages = outputs.stage_times();
+            step(&mut engine, None)?;
+            stages = engine.stage_times();
             sink.finish()
         })?;
         runs.push(Run {
