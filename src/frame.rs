@@ -215,11 +215,56 @@ pub fn quantize_u8(src: &[f32], max: f32, out: &mut [u8]) {
     }
 }
 
+/// The samples of 8-bit codes: `out[i] = codes[i] as f32` (of the same
+/// length), 32 at a time in AVX2 where the CPU has it (the same values:
+/// `unpack_u8_is_the_codes`). A reader's inner loop.
+pub fn unpack_u8(codes: &[u8], out: &mut [f32]) {
+    assert_eq!(codes.len(), out.len(), "as many samples as codes");
+    #[cfg(target_arch = "x86_64")]
+    let done = if crate::ops::sample::has_avx2() {
+        // SAFETY: the CPU has AVX2.
+        unsafe { avx2::unpack_u8(codes, out) }
+    } else {
+        0
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
+    for (o, &c) in out[done..].iter_mut().zip(&codes[done..]) {
+        *o = c as f32;
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use std::arch::x86_64::*;
 
     use crate::ops::sample::avx2::load;
+
+    /// [`super::unpack_u8`] of the first codes, 32 at a time (each
+    /// widened to 32 bits and converted, exactly); returns how many were
+    /// done.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn unpack_u8(codes: &[u8], out: &mut [f32]) -> usize {
+        let n = codes.len().min(out.len()) / 32 * 32;
+        for (c, o) in codes[..n]
+            .chunks_exact(32)
+            .zip(out[..n].chunks_exact_mut(32))
+        {
+            for k in 0..4 {
+                // SAFETY: `c` holds 32 codes and `o` 32 samples; eight of
+                // each from 8 k.
+                unsafe {
+                    let eight = _mm_loadl_epi64(c.as_ptr().add(8 * k).cast());
+                    let v = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(eight));
+                    _mm256_storeu_ps(o.as_mut_ptr().add(8 * k), v);
+                }
+            }
+        }
+        n
+    }
 
     /// [`super::quantize_u8`] of the first samples, 32 at a time: the
     /// same comparisons in the same order; returns how many were done.
@@ -672,6 +717,22 @@ mod tests {
         assert_eq!(quantize(1022.6, 1023.0), 1023);
         assert_eq!(quantize(f32::INFINITY, f32::NAN), 0);
         assert_eq!(quantize(1e30, 1e30), 65535);
+    }
+
+    #[test]
+    fn unpack_u8_is_the_codes() {
+        // Every code, at every offset of a vector, with tails.
+        for len in [0, 1, 31, 32, 33, 256, 300] {
+            let codes: Vec<u8> = (0..len).map(|i| (i * 7 + len) as u8).collect();
+            let mut out = vec![f32::NAN; len];
+            unpack_u8(&codes, &mut out);
+            let want: Vec<f32> = codes.iter().map(|&c| c as f32).collect();
+            assert_eq!(out, want, "{len}");
+        }
+        let all: Vec<u8> = (0..=255).collect();
+        let mut out = vec![0.0; 256];
+        unpack_u8(&all, &mut out);
+        assert!(out.iter().enumerate().all(|(i, &v)| v == i as f32));
     }
 
     #[test]

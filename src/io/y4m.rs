@@ -349,7 +349,7 @@ impl Y4mReader {
             p.reshape(w, h);
             let out = p.data_mut();
             if bps == 1 {
-                out.iter_mut().zip(bytes).for_each(|(o, &b)| *o = b as f32);
+                crate::frame::unpack_u8(bytes, out);
             } else {
                 let codes = bytes.chunks_exact(2);
                 out.iter_mut()
