@@ -274,6 +274,33 @@ mod tests {
     }
 
     #[test]
+    fn packed_upscales_do_not_depend_on_the_thread_count() {
+        // Bands per thread: 1, 3 and 8 threads cut a frame differently.
+        let fmt = PixelFormat::new(Chroma::C420, 8).unwrap();
+        let mut f = Frame::new(fmt, 61, 47, FrameMeta::default());
+        for (k, p) in f.planes.iter_mut().enumerate() {
+            for (i, v) in p.data_mut().iter_mut().enumerate() {
+                *v = ((i * 53 + k * 17) % 256) as f32;
+            }
+        }
+        let on = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| upscale_frame_packed(&f, 2, Method::Lanczos3, Grid::Centred, None))
+        };
+        let one = on(1);
+        assert_eq!(
+            one,
+            Packed::pack(&upscale_frame(&f, 2, Method::Lanczos3, Grid::Centred))
+        );
+        for threads in [3, 8] {
+            assert_eq!(on(threads), one, "{threads} threads");
+        }
+    }
+
+    #[test]
     fn scale_range() {
         assert!(check_scale(1).is_err());
         assert!(check_scale(9).is_err());
