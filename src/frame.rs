@@ -591,7 +591,8 @@ impl Packed {
 
     /// Gives this packed frame `format` and size, keeping its memory where
     /// it is large enough; the codes are then whatever they were (to be
-    /// written whole).
+    /// written whole). Panics if the size's bytes overflow `usize` (no
+    /// frame within [`Limits`] does).
     pub fn reshape(&mut self, format: PixelFormat, width: usize, height: usize) {
         let n = format
             .frame_bytes(width, height)

@@ -217,10 +217,11 @@ mod tests {
 
     #[test]
     fn vector_sums_are_the_portable_ones() {
-        // Lengths with and without a tail, taps past one and up to
-        // nineteen, values past the clamp, a NaN and signed zeros: the
-        // same bits both ways, and each the plain sum in tap order.
-        let rows: Vec<Vec<f32>> = (0..19)
+        // Lengths with and without a tail; every tap count with its own
+        // vector loop, others, the most the vector sums take and one more;
+        // values past the clamp, a NaN and signed zeros: the same bits
+        // both ways, and each the plain sum in tap order.
+        let rows: Vec<Vec<f32>> = (0..65)
             .map(|j| {
                 (0..206)
                     .map(|x| match (x * 31 + j * 7) % 97 {
@@ -231,10 +232,10 @@ mod tests {
                     .collect()
             })
             .collect();
-        let w: Vec<f32> = (0..19)
+        let w: Vec<f32> = (0..65)
             .map(|j| ((j * 13) % 7) as f32 * 0.11 - 0.2)
             .collect();
-        for taps in [1, 2, 6, 19] {
+        for taps in [1, 2, 3, 4, 6, 8, 19, 64, 65] {
             for n in [203, 96, 40, 7, 0] {
                 for clamp in [None, Some(255.0)] {
                     let run = |vector| {
