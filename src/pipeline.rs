@@ -225,8 +225,9 @@ fn process_frames(
 /// metadata once it is written. Where the sink writes codes
 /// ([`Sink::takes_packed`]) and the engine makes them
 /// ([`Engine::makes_packed`]), the frames cross as codes
-/// ([`Engine::pop_packed`], [`Sink::write_packed`]). The sink is finished (flushed) whenever the writer itself did
-/// not fail, so the frames written form a valid stream.
+/// ([`Engine::pop_packed`], [`Sink::write_packed`]). The sink is finished
+/// (flushed) whenever the writer itself did not fail, so the frames
+/// written form a valid stream.
 pub fn run(
     source: Box<dyn Source>,
     mut sink: Box<dyn Sink>,

@@ -137,12 +137,14 @@ impl StreamInfo {
         Err(Error::FrameChange {
             index: frame.meta.index,
             reason: format!(
-                "{}x{} {}-bit codes do not match the stream's {}x{} {}-bit",
+                "{}x{} {} {}-bit codes do not match the stream's {}x{} {} {}-bit",
                 this.0,
                 this.1,
+                this.2.chroma().name(),
                 this.2.depth(),
                 self.width,
                 self.height,
+                self.format.chroma().name(),
                 self.format.depth()
             ),
         })
