@@ -557,6 +557,20 @@ pub fn pack_codes(data: &[f32], format: PixelFormat, out: &mut [u8]) {
     }
 }
 
+/// The samples of codes packed as [`pack_codes`] packs them: each code's
+/// value, `out` as long as the samples. The inverse of `pack_codes` for
+/// samples that are codes.
+pub fn unpack_codes(codes: &[u8], format: PixelFormat, out: &mut [f32]) {
+    if format.bytes_per_sample() == 1 {
+        unpack_u8(codes, out);
+    } else {
+        assert_eq!(codes.len(), 2 * out.len(), "two bytes a sample");
+        for (o, c) in out.iter_mut().zip(codes.chunks_exact(2)) {
+            *o = u16::from_le_bytes([c[0], c[1]]) as f32;
+        }
+    }
+}
+
 /// A frame as the codes a writer puts out: its planes one after another,
 /// each row-major, packed as [`pack_codes`] does (the payload of a Y4M
 /// frame). A strategy that can make its output straight in this form
@@ -641,15 +655,14 @@ impl Packed {
         let planes = (self.format.plane_sizes(self.width, self.height))
             .into_iter()
             .map(|(w, h)| {
-                let codes = &self.bytes[at..at + w * h * bps];
+                let mut plane = Plane::new(w, h);
+                unpack_codes(
+                    &self.bytes[at..][..w * h * bps],
+                    self.format,
+                    plane.data_mut(),
+                );
                 at += w * h * bps;
-                let data = if bps == 1 {
-                    codes.iter().map(|&c| c as f32).collect()
-                } else {
-                    let le = |c: &[u8]| u16::from_le_bytes([c[0], c[1]]) as f32;
-                    codes.chunks_exact(2).map(le).collect()
-                };
-                Plane::from_vec(w, h, data)
+                plane
             })
             .collect();
         Frame {

@@ -123,13 +123,22 @@ impl SingleFrame {
     }
 }
 
+impl SingleFrame {
+    /// `make`'s output, its time counted.
+    fn timed<T>(&mut self, make: impl FnOnce(&mut Self) -> T) -> T {
+        let t = std::time::Instant::now();
+        let out = make(self);
+        self.time += t.elapsed();
+        out
+    }
+}
+
 impl Reconstruct for SingleFrame {
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
-        let t = std::time::Instant::now();
-        let spare = self.spare.take();
-        let out = interp::upscale_frame_in(&w.cur, self.scale, self.method, self.grid, spare);
-        self.time += t.elapsed();
-        Ok(out)
+        Ok(self.timed(|s| {
+            let spare = s.spare.take();
+            interp::upscale_frame_in(&w.cur, s.scale, s.method, s.grid, spare)
+        }))
     }
 
     fn scale(&self) -> usize {
@@ -155,11 +164,10 @@ impl Reconstruct for SingleFrame {
     }
 
     fn reconstruct_packed(&mut self, w: &Triple) -> Result<Packed> {
-        let t = std::time::Instant::now();
-        let spare = self.spare_packed.take();
-        let out = interp::upscale_frame_packed(&w.cur, self.scale, self.method, self.grid, spare);
-        self.time += t.elapsed();
-        Ok(out)
+        Ok(self.timed(|s| {
+            let spare = s.spare_packed.take();
+            interp::upscale_frame_packed(&w.cur, s.scale, s.method, s.grid, spare)
+        }))
     }
 
     fn recycle_packed(&mut self, frame: Packed) {

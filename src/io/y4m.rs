@@ -17,7 +17,9 @@ use std::io::{self, BufRead, BufReader, BufWriter, Read, Write};
 
 use super::{ColorInfo, ColorRange, Sink, Source, StreamInfo};
 use crate::error::{Error, Result};
-use crate::frame::{Chroma, Frame, FrameMeta, Limits, Packed, PixelFormat, Plane, pack_codes};
+use crate::frame::{
+    Chroma, Frame, FrameMeta, Limits, Packed, PixelFormat, Plane, pack_codes, unpack_codes,
+};
 
 const MAGIC: &[u8] = b"YUV4MPEG2";
 /// Longest header or FRAME line accepted, so a stream with no newline
@@ -347,15 +349,7 @@ impl Y4mReader {
             let bytes = &self.buf[offset..offset + w * h * bps];
             offset += w * h * bps;
             p.reshape(w, h);
-            let out = p.data_mut();
-            if bps == 1 {
-                crate::frame::unpack_u8(bytes, out);
-            } else {
-                let codes = bytes.chunks_exact(2);
-                out.iter_mut()
-                    .zip(codes)
-                    .for_each(|(o, c)| *o = u16::from_le_bytes([c[0], c[1]]) as f32);
-            }
+            unpack_codes(bytes, info.format, p.data_mut());
         }
         Frame {
             format: info.format,
