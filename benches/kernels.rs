@@ -54,6 +54,23 @@ fn flows(c: &mut Criterion) {
         });
     }
     let dense = dis::flow(&a, &b, &p, None);
+    // DIS's variational refinement of one full-size level, as `fast` runs
+    // it after each level's densification.
+    let vp = variational::Params {
+        outer: p.refine_outer,
+        sor: p.refine_sor,
+        alpha: p.refine_alpha,
+        gamma: p.refine_gamma,
+        median: p.refine_median,
+        ..variational::Params::default()
+    };
+    g.bench_function("variational_refine_level", |x| {
+        x.iter_batched_ref(
+            || dense.clone(),
+            |w| variational::refine(black_box(&a), &b, w, &vp),
+            criterion::BatchSize::LargeInput,
+        )
+    });
     g.bench_function("global_fit_homography", |x| {
         x.iter(|| global::fit(black_box(&dense), global::Model::Homography, None))
     });

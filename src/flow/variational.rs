@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use super::Flow;
 use super::pyramid;
 use crate::frame::Plane;
-use crate::ops::gradient::gradient;
+use crate::ops::gradient::{gradient, gradient_into};
 use crate::ops::sample::warp_bicubic;
 
 /// Solver parameters; intensities are in `[0, 1]`.
@@ -70,103 +70,61 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
     pyramid::coarse_to_fine(&pa, &pb, init, |la, lb, w| refine(la, lb, w, p))
 }
 
-/// The per-pixel coefficients of the linearised data term.
-struct Data {
-    ix: Vec<f32>,
-    iy: Vec<f32>,
-    it: Vec<f32>,
-    ixx: Vec<f32>,
-    ixy: Vec<f32>,
-    iyy: Vec<f32>,
-    ixt: Vec<f32>,
-    iyt: Vec<f32>,
+/// The derivatives of the first image, which stay fixed through the
+/// warps: first and second order.
+struct Fixed {
+    ax: Plane,
+    ay: Plane,
+    axx: Plane,
+    axy: Plane,
+    ayy: Plane,
 }
 
-fn data_terms(a: &Plane, b_warped: &Plane, ax: &Plane, ay: &Plane) -> Data {
-    let (bx, by) = gradient(b_warped);
-    let (bxx, bxy) = gradient(&bx);
-    let (_, byy) = gradient(&by);
-    let (axx, axy) = gradient(ax);
-    let (_, ayy) = gradient(ay);
-    let avg = |p: &Plane, q: &Plane| -> Vec<f32> {
-        p.data()
-            .iter()
-            .zip(q.data())
-            .map(|(x, y)| 0.5 * (x + y))
-            .collect()
-    };
-    let diff = |p: &Plane, q: &Plane| -> Vec<f32> {
-        p.data().iter().zip(q.data()).map(|(x, y)| x - y).collect()
-    };
-    Data {
-        ix: avg(&bx, ax),
-        iy: avg(&by, ay),
-        it: diff(b_warped, a),
-        ixx: avg(&bxx, &axx),
-        ixy: avg(&bxy, &axy),
-        iyy: avg(&byy, &ayy),
-        ixt: diff(&bx, ax),
-        iyt: diff(&by, ay),
-    }
+/// The warped second image and its derivatives, remade at each warp.
+#[derive(Default)]
+struct Warped {
+    b: Plane,
+    bx: Plane,
+    by: Plane,
+    bxx: Plane,
+    bxy: Plane,
+    byy: Plane,
+    /// The unused horizontal derivative of `by`.
+    spare: Plane,
 }
 
 /// Refines `w` on one level.
 pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
     let (width, height) = (a.width(), a.height());
     let n = width * height;
+    if n == 0 || p.outer == 0 {
+        return;
+    }
     let (ax, ay) = gradient(a);
+    let (axx, axy) = gradient(&ax);
+    let (_, ayy) = gradient(&ay);
+    let fixed = Fixed {
+        ax,
+        ay,
+        axx,
+        axy,
+        ayy,
+    };
+    let mut wb = Warped::default();
     let mut du = vec![0f32; n];
     let mut dv = vec![0f32; n];
-    let mut a11 = vec![0f32; n];
-    let mut a12 = vec![0f32; n];
-    let mut a22 = vec![0f32; n];
-    let mut b1 = vec![0f32; n];
-    let mut b2 = vec![0f32; n];
-    let mut phi_s = vec![0f32; n];
+    let mut sys = System::new(width, height);
     for _ in 0..p.outer {
-        let warped = warp_bicubic(b, &w.u, &w.v);
-        let d = data_terms(a, &warped, &ax, &ay);
+        wb.b = warp_bicubic(b, &w.u, &w.v);
+        gradient_into(&wb.b, &mut wb.bx, &mut wb.by);
+        gradient_into(&wb.bx, &mut wb.bxx, &mut wb.bxy);
+        gradient_into(&wb.by, &mut wb.spare, &mut wb.byy);
         du.fill(0.0);
         dv.fill(0.0);
         for _ in 0..p.inner {
-            // Frozen Charbonnier weights of the data terms.
-            for i in 0..n {
-                let r = d.it[i] + d.ix[i] * du[i] + d.iy[i] * dv[i];
-                let phi_d = 0.5 / (r * r + EPS2).sqrt();
-                let rx = d.ixt[i] + d.ixx[i] * du[i] + d.ixy[i] * dv[i];
-                let ry = d.iyt[i] + d.ixy[i] * du[i] + d.iyy[i] * dv[i];
-                let phi_g = p.gamma * 0.5 / (rx * rx + ry * ry + EPS2).sqrt();
-                a11[i] =
-                    phi_d * d.ix[i] * d.ix[i] + phi_g * (d.ixx[i] * d.ixx[i] + d.ixy[i] * d.ixy[i]);
-                a12[i] =
-                    phi_d * d.ix[i] * d.iy[i] + phi_g * (d.ixx[i] * d.ixy[i] + d.ixy[i] * d.iyy[i]);
-                a22[i] =
-                    phi_d * d.iy[i] * d.iy[i] + phi_g * (d.ixy[i] * d.ixy[i] + d.iyy[i] * d.iyy[i]);
-                b1[i] =
-                    phi_d * d.ix[i] * d.it[i] + phi_g * (d.ixx[i] * d.ixt[i] + d.ixy[i] * d.iyt[i]);
-                b2[i] =
-                    phi_d * d.iy[i] * d.it[i] + phi_g * (d.ixy[i] * d.ixt[i] + d.iyy[i] * d.iyt[i]);
-            }
-            // Smoothness weight per pixel from forward differences of w + dw;
-            // it weighs the edges to the right and below the pixel.
-            let (u, v) = (w.u.data(), w.v.data());
-            for y in 0..height {
-                for x in 0..width {
-                    let i = y * width + x;
-                    let (mut ux, mut uy, mut vx, mut vy) = (0.0, 0.0, 0.0, 0.0);
-                    if x + 1 < width {
-                        ux = u[i + 1] + du[i + 1] - u[i] - du[i];
-                        vx = v[i + 1] + dv[i + 1] - v[i] - dv[i];
-                    }
-                    if y + 1 < height {
-                        uy = u[i + width] + du[i + width] - u[i] - du[i];
-                        vy = v[i + width] + dv[i + width] - v[i] - dv[i];
-                    }
-                    phi_s[i] =
-                        p.alpha * 0.5 / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
-                }
-            }
-            let sys = System::new(width, height, u, v, &a11, &a12, &a22, &b1, &b2, &phi_s);
+            sys.data_terms(a, &fixed, &wb, &du, &dv, p.gamma);
+            sys.smoothness(&w.u, &w.v, &du, &dv, p.alpha);
+            sys.gather(&w.u, &w.v);
             for _ in 0..p.sor {
                 sys.sweep(&mut du, &mut dv, p.omega);
             }
@@ -189,90 +147,269 @@ pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
 /// `(a11 + sw) du = cu + sum_n w_n du_n - a12 dv` (and likewise for dv),
 /// where `sw` is the sum of the pixel's edge weights and `cu` gathers the
 /// current flow's smoothness pull and the data term's constant.
+///
+/// Each stage is a pass over rows, in parallel; only the sweeps are
+/// sequential, and they run several rows at once on a wavefront.
 struct System {
     width: usize,
     height: usize,
+    /// The data term's tensor and right-hand side per pixel.
+    a11: Vec<f32>,
+    a12: Vec<f32>,
+    a22: Vec<f32>,
+    b1: Vec<f32>,
+    b2: Vec<f32>,
     /// Weight of the edge to the right (0 in the last column).
     ex: Vec<f32>,
     /// Weight of the edge below (0 in the last row).
     ey: Vec<f32>,
     cu: Vec<f32>,
     cv: Vec<f32>,
-    a12: Vec<f32>,
     inv11: Vec<f32>,
     inv22: Vec<f32>,
 }
 
+/// Rows a sweep updates together (on a wavefront, each a pixel behind
+/// the row above): independent updates the processor overlaps, where one
+/// row at a time waits on each pixel's predecessor.
+const BAND: usize = 4;
+
 impl System {
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        width: usize,
-        height: usize,
-        u: &[f32],
-        v: &[f32],
-        a11: &[f32],
-        a12: &[f32],
-        a22: &[f32],
-        b1: &[f32],
-        b2: &[f32],
-        phi_s: &[f32],
-    ) -> Self {
+    fn new(width: usize, height: usize) -> Self {
         let n = width * height;
-        let mut ex = vec![0f32; n];
-        let mut ey = vec![0f32; n];
-        for y in 0..height {
-            for x in 0..width {
-                let i = y * width + x;
-                if x + 1 < width {
-                    ex[i] = phi_s[i];
-                }
-                if y + 1 < height {
-                    ey[i] = phi_s[i];
-                }
-            }
-        }
-        let mut cu = vec![0f32; n];
-        let mut cv = vec![0f32; n];
-        let mut inv11 = vec![0f32; n];
-        let mut inv22 = vec![0f32; n];
-        for y in 0..height {
-            for x in 0..width {
-                let i = y * width + x;
-                let (mut sw, mut su, mut sv) = (0.0f32, 0.0f32, 0.0f32);
-                let mut edge = |j: usize, wgt: f32| {
-                    sw += wgt;
-                    su += wgt * (u[j] - u[i]);
-                    sv += wgt * (v[j] - v[i]);
-                };
-                if x > 0 {
-                    edge(i - 1, ex[i - 1]);
-                }
-                if x + 1 < width {
-                    edge(i + 1, ex[i]);
-                }
-                if y > 0 {
-                    edge(i - width, ey[i - width]);
-                }
-                if y + 1 < height {
-                    edge(i + width, ey[i]);
-                }
-                cu[i] = su - b1[i];
-                cv[i] = sv - b2[i];
-                inv11[i] = 1.0 / (a11[i] + sw + 1e-12);
-                inv22[i] = 1.0 / (a22[i] + sw + 1e-12);
-            }
-        }
+        let z = || vec![0f32; n];
         System {
             width,
             height,
-            ex,
-            ey,
-            cu,
-            cv,
-            a12: a12.to_vec(),
-            inv11,
-            inv22,
+            a11: z(),
+            a12: z(),
+            a22: z(),
+            b1: z(),
+            b2: z(),
+            ex: z(),
+            ey: z(),
+            cu: z(),
+            cv: z(),
+            inv11: z(),
+            inv22: z(),
         }
+    }
+
+    /// The frozen Charbonnier weights of the data terms, and the tensor
+    /// and right-hand side they weigh, linearised at `(du, dv)`.
+    fn data_terms(
+        &mut self,
+        a: &Plane,
+        f: &Fixed,
+        wb: &Warped,
+        du: &[f32],
+        dv: &[f32],
+        gamma: f32,
+    ) {
+        let w = self.width;
+        let outs = self
+            .a11
+            .par_chunks_mut(w)
+            .zip(self.a12.par_chunks_mut(w))
+            .zip(self.a22.par_chunks_mut(w))
+            .zip(self.b1.par_chunks_mut(w))
+            .zip(self.b2.par_chunks_mut(w));
+        outs.enumerate()
+            .for_each(|(y, ((((a11, a12), a22), b1), b2))| {
+                let (ax, ay, axx, axy, ayy) = (
+                    f.ax.row(y),
+                    f.ay.row(y),
+                    f.axx.row(y),
+                    f.axy.row(y),
+                    f.ayy.row(y),
+                );
+                let (bw, bx, by, bxx, bxy, byy) = (
+                    wb.b.row(y),
+                    wb.bx.row(y),
+                    wb.by.row(y),
+                    wb.bxx.row(y),
+                    wb.bxy.row(y),
+                    wb.byy.row(y),
+                );
+                let ar = a.row(y);
+                let (du, dv) = (&du[y * w..][..w], &dv[y * w..][..w]);
+                // Every slice of length `w`: the loop has no bounds checks
+                // and vectorises (square roots and quotients are exact).
+                let (ax, ay, axx, axy, ayy) = (&ax[..w], &ay[..w], &axx[..w], &axy[..w], &ayy[..w]);
+                let (bw, bx, by, bxx, bxy, byy) = (
+                    &bw[..w],
+                    &bx[..w],
+                    &by[..w],
+                    &bxx[..w],
+                    &bxy[..w],
+                    &byy[..w],
+                );
+                let (ar, a11, a12, a22, b1, b2) = (
+                    &ar[..w],
+                    &mut a11[..w],
+                    &mut a12[..w],
+                    &mut a22[..w],
+                    &mut b1[..w],
+                    &mut b2[..w],
+                );
+                for x in 0..w {
+                    let ix = 0.5 * (bx[x] + ax[x]);
+                    let iy = 0.5 * (by[x] + ay[x]);
+                    let it = bw[x] - ar[x];
+                    let ixx = 0.5 * (bxx[x] + axx[x]);
+                    let ixy = 0.5 * (bxy[x] + axy[x]);
+                    let iyy = 0.5 * (byy[x] + ayy[x]);
+                    let ixt = bx[x] - ax[x];
+                    let iyt = by[x] - ay[x];
+                    let (du, dv) = (du[x], dv[x]);
+                    let r = it + ix * du + iy * dv;
+                    let phi_d = 0.5 / (r * r + EPS2).sqrt();
+                    let rx = ixt + ixx * du + ixy * dv;
+                    let ry = iyt + ixy * du + iyy * dv;
+                    let phi_g = gamma * 0.5 / (rx * rx + ry * ry + EPS2).sqrt();
+                    a11[x] = phi_d * ix * ix + phi_g * (ixx * ixx + ixy * ixy);
+                    a12[x] = phi_d * ix * iy + phi_g * (ixx * ixy + ixy * iyy);
+                    a22[x] = phi_d * iy * iy + phi_g * (ixy * ixy + iyy * iyy);
+                    b1[x] = phi_d * ix * it + phi_g * (ixx * ixt + ixy * iyt);
+                    b2[x] = phi_d * iy * it + phi_g * (ixy * ixt + iyy * iyt);
+                }
+            });
+    }
+
+    /// The smoothness weight per pixel from forward differences of
+    /// `w + dw`, as the weights of the edges to the right and below it.
+    fn smoothness(&mut self, u: &Plane, v: &Plane, du: &[f32], dv: &[f32], alpha: f32) {
+        let (w, h) = (self.width, self.height);
+        let weight = |ux: f32, uy: f32, vx: f32, vy: f32| {
+            alpha * 0.5 / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt()
+        };
+        self.ex
+            .par_chunks_mut(w)
+            .zip(self.ey.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (ex, ey))| {
+                fn rows(p: &[f32], y: usize, w: usize) -> (&[f32], &[f32]) {
+                    let r = &p[y * w..][..w];
+                    (r, &r[1..])
+                }
+                let row = |p, y| rows(p, y, w);
+                let ((u0, u0r), (v0, v0r)) = (row(u.data(), y), row(v.data(), y));
+                let ((d0, d0r), (e0, e0r)) = (row(du, y), row(dv, y));
+                let last = w - 1;
+                if y + 1 < h {
+                    let ((u1, _), (v1, _)) = (row(u.data(), y + 1), row(v.data(), y + 1));
+                    let ((d1, _), (e1, _)) = (row(du, y + 1), row(dv, y + 1));
+                    let (ex, ey) = (&mut ex[..last], &mut ey[..w]);
+                    let (u0r, v0r, d0r, e0r) =
+                        (&u0r[..last], &v0r[..last], &d0r[..last], &e0r[..last]);
+                    for x in 0..last {
+                        let ux = u0r[x] + d0r[x] - u0[x] - d0[x];
+                        let vx = v0r[x] + e0r[x] - v0[x] - e0[x];
+                        let uy = u1[x] + d1[x] - u0[x] - d0[x];
+                        let vy = v1[x] + e1[x] - v0[x] - e0[x];
+                        let phi = weight(ux, uy, vx, vy);
+                        ex[x] = phi;
+                        ey[x] = phi;
+                    }
+                    let uy = u1[last] + d1[last] - u0[last] - d0[last];
+                    let vy = v1[last] + e1[last] - v0[last] - e0[last];
+                    ey[last] = weight(0.0, uy, 0.0, vy);
+                } else {
+                    for x in 0..last {
+                        let ux = u0r[x] + d0r[x] - u0[x] - d0[x];
+                        let vx = v0r[x] + e0r[x] - v0[x] - e0[x];
+                        ex[x] = weight(ux, 0.0, vx, 0.0);
+                    }
+                    ey.fill(0.0);
+                }
+                ex[last] = 0.0;
+            });
+    }
+
+    /// The current flow's smoothness pull and the diagonal, from the edge
+    /// weights and the data term.
+    fn gather(&mut self, u: &Plane, v: &Plane) {
+        let (w, h) = (self.width, self.height);
+        let (u, v) = (u.data(), v.data());
+        let (ex, ey) = (&self.ex, &self.ey);
+        let (a11, a22, b1, b2) = (&self.a11, &self.a22, &self.b1, &self.b2);
+        self.cu
+            .par_chunks_mut(w)
+            .zip(self.cv.par_chunks_mut(w))
+            .zip(self.inv11.par_chunks_mut(w))
+            .zip(self.inv22.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(y, (((cu, cv), inv11), inv22))| {
+                // The pixel's edges in the order left, right, up, down,
+                // each where it exists.
+                let at =
+                    |x: usize, cu: &mut [f32], cv: &mut [f32], i11: &mut [f32], i22: &mut [f32]| {
+                        let i = y * w + x;
+                        let (mut sw, mut su, mut sv) = (0.0f32, 0.0f32, 0.0f32);
+                        let mut edge = |j: usize, wgt: f32| {
+                            sw += wgt;
+                            su += wgt * (u[j] - u[i]);
+                            sv += wgt * (v[j] - v[i]);
+                        };
+                        if x > 0 {
+                            edge(i - 1, ex[i - 1]);
+                        }
+                        if x + 1 < w {
+                            edge(i + 1, ex[i]);
+                        }
+                        if y > 0 {
+                            edge(i - w, ey[i - w]);
+                        }
+                        if y + 1 < h {
+                            edge(i + w, ey[i]);
+                        }
+                        cu[x] = su - b1[i];
+                        cv[x] = sv - b2[i];
+                        i11[x] = 1.0 / (a11[i] + sw + 1e-12);
+                        i22[x] = 1.0 / (a22[i] + sw + 1e-12);
+                    };
+                if y == 0 || y + 1 == h || w < 3 {
+                    for x in 0..w {
+                        at(x, cu, cv, inv11, inv22);
+                    }
+                    return;
+                }
+                at(0, cu, cv, inv11, inv22);
+                at(w - 1, cu, cv, inv11, inv22);
+                // The interior, all four edges present: the same sums in
+                // the same order, as shifted slices that vectorise.
+                let n = w - 2;
+                let r = y * w + 1;
+                fn cut(p: &[f32], o: usize, n: usize) -> &[f32] {
+                    &p[o..][..n]
+                }
+                let s = |p, o| cut(p, o, n);
+                let (el, er, eu, ed) = (s(ex, r - 1), s(ex, r), s(ey, r - w), s(ey, r));
+                let (ul, uc, ur, uu, ud) =
+                    (s(u, r - 1), s(u, r), s(u, r + 1), s(u, r - w), s(u, r + w));
+                let (vl, vc, vr, vu, vd) =
+                    (s(v, r - 1), s(v, r), s(v, r + 1), s(v, r - w), s(v, r + w));
+                let (a11, a22, b1, b2) = (s(a11, r), s(a22, r), s(b1, r), s(b2, r));
+                let (cu, cv) = (&mut cu[1..][..n], &mut cv[1..][..n]);
+                let (inv11, inv22) = (&mut inv11[1..][..n], &mut inv22[1..][..n]);
+                for x in 0..n {
+                    let sw = 0.0 + el[x] + er[x] + eu[x] + ed[x];
+                    let su = 0.0
+                        + el[x] * (ul[x] - uc[x])
+                        + er[x] * (ur[x] - uc[x])
+                        + eu[x] * (uu[x] - uc[x])
+                        + ed[x] * (ud[x] - uc[x]);
+                    let sv = 0.0
+                        + el[x] * (vl[x] - vc[x])
+                        + er[x] * (vr[x] - vc[x])
+                        + eu[x] * (vu[x] - vc[x])
+                        + ed[x] * (vd[x] - vc[x]);
+                    cu[x] = su - b1[x];
+                    cv[x] = sv - b2[x];
+                    inv11[x] = 1.0 / (a11[x] + sw + 1e-12);
+                    inv22[x] = 1.0 / (a22[x] + sw + 1e-12);
+                }
+            });
     }
 
     /// The weighted sum of the neighbours' values of `d` at pixel `i`.
@@ -303,31 +440,186 @@ impl System {
         dv[i] += omega * (dv_new - dv[i]);
     }
 
-    /// One lexicographic SOR sweep; interior pixels take a branch-free path.
+    /// The update of pixel `(x, y)` with its edge checks.
+    #[inline]
+    fn update_at(&self, du: &mut [f32], dv: &mut [f32], x: usize, y: usize, omega: f32) {
+        let i = y * self.width + x;
+        let (pu, pv) = (self.pull(du, x, y, i), self.pull(dv, x, y, i));
+        self.update(du, dv, i, pu, pv, omega);
+    }
+
+    /// The update of interior pixel `i` (neither in the first or last row
+    /// nor in the first or last column): branch-free and unchecked.
+    ///
+    /// # Safety
+    /// `du`, `dv` and the system's planes hold `width * height` values and
+    /// `i` is an interior pixel, so `i - width` and `i + width` are pixels.
+    #[inline(always)]
+    unsafe fn update_interior(&self, du: *mut f32, dv: *mut f32, i: usize, omega: f32) {
+        let w = self.width;
+        // SAFETY: the caller's promise.
+        unsafe {
+            let left = (*du.add(i - 1), *dv.add(i - 1));
+            let up = (*du.add(i - w), *dv.add(i - w));
+            self.update_from(du, dv, i, left, up, omega);
+        }
+    }
+
+    /// [`System::update_interior`] with the left and upper neighbours'
+    /// values (already updated) given; returns the pixel's new values.
+    ///
+    /// # Safety
+    /// As for [`System::update_interior`].
+    #[inline(always)]
+    unsafe fn update_from(
+        &self,
+        du: *mut f32,
+        dv: *mut f32,
+        i: usize,
+        (lu, lv): (f32, f32),
+        (uu, uv): (f32, f32),
+        omega: f32,
+    ) -> (f32, f32) {
+        let w = self.width;
+        // SAFETY: every index is a pixel of planes of `width * height`
+        // values (the caller's promise).
+        unsafe {
+            let at = |p: &Vec<f32>, j: usize| *p.get_unchecked(j);
+            let (el, er, eu, ed) = (
+                at(&self.ex, i - 1),
+                at(&self.ex, i),
+                at(&self.ey, i - w),
+                at(&self.ey, i),
+            );
+            let d = |p: *mut f32, j: usize| *p.add(j);
+            let pu = el * lu + er * d(du, i + 1) + eu * uu + ed * d(du, i + w);
+            let pv = el * lv + er * d(dv, i + 1) + eu * uv + ed * d(dv, i + w);
+            let a12 = at(&self.a12, i);
+            let (u0, v0) = (d(du, i), d(dv, i));
+            let du_new = (at(&self.cu, i) + pu - a12 * v0) * at(&self.inv11, i);
+            let u1 = u0 + omega * (du_new - u0);
+            *du.add(i) = u1;
+            let dv_new = (at(&self.cv, i) + pv - a12 * u1) * at(&self.inv22, i);
+            let v1 = v0 + omega * (dv_new - v0);
+            *dv.add(i) = v1;
+            (u1, v1)
+        }
+    }
+
+    /// Steps `t0..t1` of a band of [`BAND`] rows from `y0` where every row
+    /// is in the interior: each row's last values and the row above's
+    /// stay in registers from one step to the next.
+    ///
+    /// # Safety
+    /// As for [`System::update_interior`], for every pixel of the steps.
+    unsafe fn steady(
+        &self,
+        du: *mut f32,
+        dv: *mut f32,
+        y0: usize,
+        (t0, t1): (usize, usize),
+        omega: f32,
+    ) {
+        let w = self.width;
+        let at = |k: usize, t: usize| (y0 + k) * w + 1 + t - k;
+        // SAFETY: the caller's promise.
+        unsafe {
+            let mut last = [(0f32, 0f32); BAND];
+            for (k, l) in last.iter_mut().enumerate() {
+                let i = at(k, t0) - 1;
+                *l = (*du.add(i), *dv.add(i));
+            }
+            for t in t0..t1 {
+                // Downwards, so that row k - 1's values are still those of
+                // the step before: the pixel above row k's.
+                for k in (0..BAND).rev() {
+                    let i = at(k, t);
+                    let up = if k == 0 {
+                        (*du.add(i - w), *dv.add(i - w))
+                    } else {
+                        last[k - 1]
+                    };
+                    last[k] = self.update_from(du, dv, i, last[k], up, omega);
+                }
+            }
+        }
+    }
+
+    /// One SOR sweep, the result of the lexicographic order in which each
+    /// row updates its two edge pixels and then its interior left to
+    /// right ([`System::sweep_reference`]).
+    ///
+    /// A pixel reads its left and upper neighbours as updated and its
+    /// right and lower ones as not yet, so rows may run together as long
+    /// as each stays a pixel behind the row above: the same updates from
+    /// the same values, in an order the processor overlaps.
     fn sweep(&self, du: &mut [f32], dv: &mut [f32], omega: f32) {
         let (w, h) = (self.width, self.height);
-        for y in 0..h {
-            let interior_row = y > 0 && y + 1 < h && w > 2;
-            if !interior_row {
+        let n = w * h;
+        assert!(
+            du.len() == n && dv.len() == n,
+            "increments of the system's size"
+        );
+        for p in [
+            &self.ex,
+            &self.ey,
+            &self.cu,
+            &self.cv,
+            &self.a12,
+            &self.inv11,
+            &self.inv22,
+        ] {
+            assert_eq!(p.len(), n);
+        }
+        if w < 3 || h < 3 {
+            for y in 0..h {
                 for x in 0..w {
-                    let i = y * w + x;
-                    let (pu, pv) = (self.pull(du, x, y, i), self.pull(dv, x, y, i));
-                    self.update(du, dv, i, pu, pv, omega);
+                    self.update_at(du, dv, x, y, omega);
                 }
-                continue;
             }
-            let row = y * w;
-            for x in [0, w - 1] {
-                let i = row + x;
-                let (pu, pv) = (self.pull(du, x, y, i), self.pull(dv, x, y, i));
-                self.update(du, dv, i, pu, pv, omega);
+            return;
+        }
+        for x in 0..w {
+            self.update_at(du, dv, x, 0, omega);
+        }
+        let mut y0 = 1;
+        while y0 + 1 < h {
+            let rows = BAND.min(h - 1 - y0);
+            // The edge pixels read no interior pixel of the band but their
+            // row's second and second-last, not yet updated.
+            for y in y0..y0 + rows {
+                self.update_at(du, dv, 0, y, omega);
+                self.update_at(du, dv, w - 1, y, omega);
             }
-            for i in row + 1..row + w - 1 {
-                let (el, er, eu, ed) = (self.ex[i - 1], self.ex[i], self.ey[i - w], self.ey[i]);
-                let pu = el * du[i - 1] + er * du[i + 1] + eu * du[i - w] + ed * du[i + w];
-                let pv = el * dv[i - 1] + er * dv[i + 1] + eu * dv[i - w] + ed * dv[i + w];
-                self.update(du, dv, i, pu, pv, omega);
+            // Step t updates column 1 + t - k of the band's row k.
+            let m = w - 2;
+            let (pu, pv) = (du.as_mut_ptr(), dv.as_mut_ptr());
+            let steps = m + rows - 1;
+            // Steps with every row of a whole band at work.
+            let (s0, s1) = if rows == BAND && m >= BAND {
+                (BAND - 1, m)
+            } else {
+                (steps, steps)
+            };
+            let step = |t: usize| {
+                let first = (t + 1).saturating_sub(m);
+                for k in first..=t.min(rows - 1) {
+                    let i = (y0 + k) * w + 1 + t - k;
+                    // SAFETY: row y0 + k is in 1..h - 1 and column
+                    // 1 + t - k in 1..w - 1; the lengths were checked.
+                    unsafe { self.update_interior(pu, pv, i, omega) };
+                }
+            };
+            (0..s0).for_each(step);
+            if s0 < s1 {
+                // SAFETY: as in `step`, with every row present.
+                unsafe { self.steady(pu, pv, y0, (s0, s1), omega) };
             }
+            (s1..steps).for_each(step);
+            y0 += rows;
+        }
+        for x in 0..w {
+            self.update_at(du, dv, x, h - 1, omega);
         }
     }
 }
@@ -399,6 +691,268 @@ pub fn median5(p: &Plane) -> Plane {
 mod tests {
     use super::*;
 
+    /// The per-pixel coefficients of the linearised data term.
+    struct Data {
+        ix: Vec<f32>,
+        iy: Vec<f32>,
+        it: Vec<f32>,
+        ixx: Vec<f32>,
+        ixy: Vec<f32>,
+        iyy: Vec<f32>,
+        ixt: Vec<f32>,
+        iyt: Vec<f32>,
+    }
+
+    fn data_terms(a: &Plane, b_warped: &Plane, ax: &Plane, ay: &Plane) -> Data {
+        let (bx, by) = gradient(b_warped);
+        let (bxx, bxy) = gradient(&bx);
+        let (_, byy) = gradient(&by);
+        let (axx, axy) = gradient(ax);
+        let (_, ayy) = gradient(ay);
+        let avg = |p: &Plane, q: &Plane| -> Vec<f32> {
+            p.data()
+                .iter()
+                .zip(q.data())
+                .map(|(x, y)| 0.5 * (x + y))
+                .collect()
+        };
+        let diff = |p: &Plane, q: &Plane| -> Vec<f32> {
+            p.data().iter().zip(q.data()).map(|(x, y)| x - y).collect()
+        };
+        Data {
+            ix: avg(&bx, ax),
+            iy: avg(&by, ay),
+            it: diff(b_warped, a),
+            ixx: avg(&bxx, &axx),
+            ixy: avg(&bxy, &axy),
+            iyy: avg(&byy, &ayy),
+            ixt: diff(&bx, ax),
+            iyt: diff(&by, ay),
+        }
+    }
+
+    /// The plain form of [`refine`]: its reference.
+    fn refine_reference(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
+        let (width, height) = (a.width(), a.height());
+        let n = width * height;
+        let (ax, ay) = gradient(a);
+        let mut du = vec![0f32; n];
+        let mut dv = vec![0f32; n];
+        let mut a11 = vec![0f32; n];
+        let mut a12 = vec![0f32; n];
+        let mut a22 = vec![0f32; n];
+        let mut b1 = vec![0f32; n];
+        let mut b2 = vec![0f32; n];
+        let mut phi_s = vec![0f32; n];
+        for _ in 0..p.outer {
+            let warped = warp_bicubic(b, &w.u, &w.v);
+            let d = data_terms(a, &warped, &ax, &ay);
+            du.fill(0.0);
+            dv.fill(0.0);
+            for _ in 0..p.inner {
+                // Frozen Charbonnier weights of the data terms.
+                for i in 0..n {
+                    let r = d.it[i] + d.ix[i] * du[i] + d.iy[i] * dv[i];
+                    let phi_d = 0.5 / (r * r + EPS2).sqrt();
+                    let rx = d.ixt[i] + d.ixx[i] * du[i] + d.ixy[i] * dv[i];
+                    let ry = d.iyt[i] + d.ixy[i] * du[i] + d.iyy[i] * dv[i];
+                    let phi_g = p.gamma * 0.5 / (rx * rx + ry * ry + EPS2).sqrt();
+                    a11[i] = phi_d * d.ix[i] * d.ix[i]
+                        + phi_g * (d.ixx[i] * d.ixx[i] + d.ixy[i] * d.ixy[i]);
+                    a12[i] = phi_d * d.ix[i] * d.iy[i]
+                        + phi_g * (d.ixx[i] * d.ixy[i] + d.ixy[i] * d.iyy[i]);
+                    a22[i] = phi_d * d.iy[i] * d.iy[i]
+                        + phi_g * (d.ixy[i] * d.ixy[i] + d.iyy[i] * d.iyy[i]);
+                    b1[i] = phi_d * d.ix[i] * d.it[i]
+                        + phi_g * (d.ixx[i] * d.ixt[i] + d.ixy[i] * d.iyt[i]);
+                    b2[i] = phi_d * d.iy[i] * d.it[i]
+                        + phi_g * (d.ixy[i] * d.ixt[i] + d.iyy[i] * d.iyt[i]);
+                }
+                // Smoothness weight per pixel from forward differences of w + dw;
+                // it weighs the edges to the right and below the pixel.
+                let (u, v) = (w.u.data(), w.v.data());
+                for y in 0..height {
+                    for x in 0..width {
+                        let i = y * width + x;
+                        let (mut ux, mut uy, mut vx, mut vy) = (0.0, 0.0, 0.0, 0.0);
+                        if x + 1 < width {
+                            ux = u[i + 1] + du[i + 1] - u[i] - du[i];
+                            vx = v[i + 1] + dv[i + 1] - v[i] - dv[i];
+                        }
+                        if y + 1 < height {
+                            uy = u[i + width] + du[i + width] - u[i] - du[i];
+                            vy = v[i + width] + dv[i + width] - v[i] - dv[i];
+                        }
+                        phi_s[i] =
+                            p.alpha * 0.5 / (ux * ux + uy * uy + vx * vx + vy * vy + EPS2).sqrt();
+                    }
+                }
+                let sys = System::new(width, height, u, v, &a11, &a12, &a22, &b1, &b2, &phi_s);
+                for _ in 0..p.sor {
+                    sys.sweep(&mut du, &mut dv, p.omega);
+                }
+            }
+            for (x, d) in w.u.data_mut().iter_mut().zip(&du) {
+                *x += d;
+            }
+            for (x, d) in w.v.data_mut().iter_mut().zip(&dv) {
+                *x += d;
+            }
+            if p.median {
+                w.u = median5(&w.u);
+                w.v = median5(&w.v);
+            }
+        }
+    }
+
+    /// The linear system of one IRLS step in the increments (du, dv), with
+    /// everything that stays fixed during the SOR sweeps precomputed:
+    /// `(a11 + sw) du = cu + sum_n w_n du_n - a12 dv` (and likewise for dv),
+    /// where `sw` is the sum of the pixel's edge weights and `cu` gathers the
+    /// current flow's smoothness pull and the data term's constant.
+    struct System {
+        width: usize,
+        height: usize,
+        /// Weight of the edge to the right (0 in the last column).
+        ex: Vec<f32>,
+        /// Weight of the edge below (0 in the last row).
+        ey: Vec<f32>,
+        cu: Vec<f32>,
+        cv: Vec<f32>,
+        a12: Vec<f32>,
+        inv11: Vec<f32>,
+        inv22: Vec<f32>,
+    }
+
+    impl System {
+        #[allow(clippy::too_many_arguments)]
+        fn new(
+            width: usize,
+            height: usize,
+            u: &[f32],
+            v: &[f32],
+            a11: &[f32],
+            a12: &[f32],
+            a22: &[f32],
+            b1: &[f32],
+            b2: &[f32],
+            phi_s: &[f32],
+        ) -> Self {
+            let n = width * height;
+            let mut ex = vec![0f32; n];
+            let mut ey = vec![0f32; n];
+            for y in 0..height {
+                for x in 0..width {
+                    let i = y * width + x;
+                    if x + 1 < width {
+                        ex[i] = phi_s[i];
+                    }
+                    if y + 1 < height {
+                        ey[i] = phi_s[i];
+                    }
+                }
+            }
+            let mut cu = vec![0f32; n];
+            let mut cv = vec![0f32; n];
+            let mut inv11 = vec![0f32; n];
+            let mut inv22 = vec![0f32; n];
+            for y in 0..height {
+                for x in 0..width {
+                    let i = y * width + x;
+                    let (mut sw, mut su, mut sv) = (0.0f32, 0.0f32, 0.0f32);
+                    let mut edge = |j: usize, wgt: f32| {
+                        sw += wgt;
+                        su += wgt * (u[j] - u[i]);
+                        sv += wgt * (v[j] - v[i]);
+                    };
+                    if x > 0 {
+                        edge(i - 1, ex[i - 1]);
+                    }
+                    if x + 1 < width {
+                        edge(i + 1, ex[i]);
+                    }
+                    if y > 0 {
+                        edge(i - width, ey[i - width]);
+                    }
+                    if y + 1 < height {
+                        edge(i + width, ey[i]);
+                    }
+                    cu[i] = su - b1[i];
+                    cv[i] = sv - b2[i];
+                    inv11[i] = 1.0 / (a11[i] + sw + 1e-12);
+                    inv22[i] = 1.0 / (a22[i] + sw + 1e-12);
+                }
+            }
+            System {
+                width,
+                height,
+                ex,
+                ey,
+                cu,
+                cv,
+                a12: a12.to_vec(),
+                inv11,
+                inv22,
+            }
+        }
+
+        /// The weighted sum of the neighbours' values of `d` at pixel `i`.
+        #[inline]
+        fn pull(&self, d: &[f32], x: usize, y: usize, i: usize) -> f32 {
+            let w = self.width;
+            let mut s = 0.0;
+            if x > 0 {
+                s += self.ex[i - 1] * d[i - 1];
+            }
+            if x + 1 < w {
+                s += self.ex[i] * d[i + 1];
+            }
+            if y > 0 {
+                s += self.ey[i - w] * d[i - w];
+            }
+            if y + 1 < self.height {
+                s += self.ey[i] * d[i + w];
+            }
+            s
+        }
+
+        #[inline]
+        fn update(&self, du: &mut [f32], dv: &mut [f32], i: usize, pu: f32, pv: f32, omega: f32) {
+            let du_new = (self.cu[i] + pu - self.a12[i] * dv[i]) * self.inv11[i];
+            du[i] += omega * (du_new - du[i]);
+            let dv_new = (self.cv[i] + pv - self.a12[i] * du[i]) * self.inv22[i];
+            dv[i] += omega * (dv_new - dv[i]);
+        }
+
+        /// One lexicographic SOR sweep; interior pixels take a branch-free path.
+        fn sweep(&self, du: &mut [f32], dv: &mut [f32], omega: f32) {
+            let (w, h) = (self.width, self.height);
+            for y in 0..h {
+                let interior_row = y > 0 && y + 1 < h && w > 2;
+                if !interior_row {
+                    for x in 0..w {
+                        let i = y * w + x;
+                        let (pu, pv) = (self.pull(du, x, y, i), self.pull(dv, x, y, i));
+                        self.update(du, dv, i, pu, pv, omega);
+                    }
+                    continue;
+                }
+                let row = y * w;
+                for x in [0, w - 1] {
+                    let i = row + x;
+                    let (pu, pv) = (self.pull(du, x, y, i), self.pull(dv, x, y, i));
+                    self.update(du, dv, i, pu, pv, omega);
+                }
+                for i in row + 1..row + w - 1 {
+                    let (el, er, eu, ed) = (self.ex[i - 1], self.ex[i], self.ey[i - w], self.ey[i]);
+                    let pu = el * du[i - 1] + er * du[i + 1] + eu * du[i - w] + ed * du[i + w];
+                    let pv = el * dv[i - 1] + er * dv[i + 1] + eu * dv[i - w] + ed * dv[i + w];
+                    self.update(du, dv, i, pu, pv, omega);
+                }
+            }
+        }
+    }
+
     fn blobs(dx: f32, dy: f32) -> Plane {
         Plane::from_fn(64, 48, |x, y| {
             let (x, y) = (x as f32 - dx, y as f32 - dy);
@@ -407,6 +961,68 @@ mod tests {
             };
             0.2 + 0.5 * g(20.0, 20.0, 5.0) + 0.3 * g(40.0, 28.0, 7.0) - 0.2 * g(30.0, 10.0, 4.0)
         })
+    }
+
+    /// A textured plane of any size: blobs plus a seeded ripple.
+    fn textured(w: usize, h: usize, dx: f32, dy: f32) -> Plane {
+        Plane::from_fn(w, h, |x, y| {
+            let (x, y) = (x as f32 - dx, y as f32 - dy);
+            let g = (-((x - 0.4 * w as f32).powi(2) + (y - 0.6 * h as f32).powi(2)) / 40.0).exp();
+            0.3 + 0.4 * g + 0.1 * (0.9 * x + 0.4 * y).sin() * (0.3 * x - 0.7 * y).cos()
+        })
+    }
+
+    #[test]
+    fn refine_is_its_reference_bit_for_bit() {
+        // Sizes with and without interior rows and columns, and bands of
+        // every remainder.
+        let sizes = [
+            (1, 1),
+            (2, 3),
+            (3, 2),
+            (3, 3),
+            (5, 4),
+            (4, 7),
+            (9, 6),
+            (37, 23),
+            (64, 48),
+        ];
+        let dis_like = Params {
+            outer: 2,
+            sor: 10,
+            median: false,
+            ..Params::default()
+        };
+        let longer = Params {
+            inner: 2,
+            outer: 2,
+            sor: 7,
+            ..Params::default()
+        };
+        for (w, h) in sizes {
+            let a = textured(w, h, 0.0, 0.0);
+            let b = textured(w, h, 0.7, -0.4);
+            let start = Flow {
+                u: Plane::from_fn(w, h, |x, y| 0.3 + 0.01 * x as f32 - 0.02 * y as f32),
+                v: Plane::from_fn(w, h, |x, _| -0.2 + 0.015 * x as f32),
+            };
+            for p in [dis_like, longer] {
+                let (mut fast, mut plain) = (start.clone(), start.clone());
+                refine(&a, &b, &mut fast, &p);
+                refine_reference(&a, &b, &mut plain, &p);
+                let bits = |f: &Flow| -> Vec<u32> {
+                    f.u.data()
+                        .iter()
+                        .chain(f.v.data())
+                        .map(|v| v.to_bits())
+                        .collect()
+                };
+                assert_eq!(bits(&fast), bits(&plain), "{w}x{h}, {p:?}");
+                if w * h > 1 {
+                    assert_ne!(fast, start, "{w}x{h}: the refinement moved nothing");
+                }
+            }
+        }
     }
 
     #[test]
