@@ -39,6 +39,20 @@ pub struct WeightTable {
     /// at input `stride * o + first` (an integer-factor downscale): the
     /// horizontal pass then runs as contiguous convolutions.
     uniform: Option<Uniform>,
+    /// Set when a run of outputs repeats every `period` outputs one input
+    /// further on (a transpose's interior): those run phase by phase.
+    periodic: Option<Periodic>,
+}
+
+/// Outputs `first..end` of a table in which output `o + period` has output
+/// `o`'s weights (bit for bit) at indices one greater: for each phase `p`,
+/// tap `k` of outputs `first + p + period * j` reads one contiguous run of
+/// inputs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Periodic {
+    period: usize,
+    first: usize,
+    end: usize,
 }
 
 /// The shape of a table whose outputs are all alike: output `o`, tap `k`
@@ -101,7 +115,34 @@ impl WeightTable {
                 stride: stride as usize,
                 first: lefts.first().copied().unwrap_or(0),
             }),
+            periodic: None,
         }
+    }
+
+    /// The longest run of outputs that repeats every `period` outputs one
+    /// input further on, if it spans more than two periods.
+    fn find_periodic(&self, period: usize) -> Option<Periodic> {
+        let (n, taps) = (self.len(), self.taps);
+        if period == 0 || n <= period || taps == 0 {
+            return None;
+        }
+        // Output o repeats as o + period.
+        let repeats = |o: usize| {
+            let ((i0, w0), (i1, w1)) = (self.at(o), self.at(o + period));
+            i0.iter().zip(i1).all(|(&a, &b)| b == a + 1)
+                && w0.iter().zip(w1).all(|(a, b)| a.to_bits() == b.to_bits())
+        };
+        let (mut best, mut run) = ((0, 0), 0);
+        for o in 0..n - period {
+            run = if repeats(o) { run + 1 } else { 0 };
+            if run > best.1 - best.0 {
+                best = (o + 1 - run, o + 1);
+            }
+        }
+        // Every output of first..end is one of the first period's outputs,
+        // repeated.
+        let (first, end) = (best.0, best.1 + period);
+        (best.1 - best.0 > 2 * period).then_some(Periodic { period, first, end })
     }
 
     /// Number of outputs.
@@ -143,12 +184,17 @@ impl WeightTable {
                 weight.push(w);
             }
         }
-        WeightTable {
+        let mut t = WeightTable {
             taps,
             index,
             weight,
             uniform: None,
-        }
+            periodic: None,
+        };
+        // A downscale by an integer factor transposes to rows that repeat
+        // with that factor.
+        t.periodic = self.uniform.and_then(|u| t.find_periodic(u.stride));
+        t
     }
 
     /// Input indices and weights of output `o`.
@@ -445,7 +491,7 @@ fn apply_phased_into(
                     horizontal_polyphase(line, s, ph, pad, split, acc, vector, m)
                 }
                 (None, Some(u)) => horizontal_uniform(line, tx, u, split, vector, m),
-                (None, None) => horizontal(line, tx, m),
+                (None, None) => horizontal(line, tx, acc, vector, m),
             }
         }
         for i in 0..n {
@@ -496,13 +542,39 @@ fn apply_phased_into(
     }
 }
 
-/// `row[o] = sum_k w_k * line[idx_k]` for every output column.
-fn horizontal(line: &[f32], tx: &WeightTable, row: &mut [f32]) {
+/// `row[o] = sum_k w_k * line[idx_k]` for every output column; a
+/// periodic run of outputs phase by phase (`acc` holds one phase), the
+/// same sums in the same order.
+fn horizontal(line: &[f32], tx: &WeightTable, acc: &mut Vec<f32>, vector: bool, row: &mut [f32]) {
+    let Some(per) = tx.periodic else {
+        return gather(line, tx, 0, row);
+    };
+    let (head, rest) = row.split_at_mut(per.first);
+    let (run, tail) = rest.split_at_mut(per.end - per.first);
+    gather(line, tx, 0, head);
+    gather(line, tx, per.end, tail);
+    let s = per.period;
+    for p in 0..s.min(run.len()) {
+        let outs = (run.len() - p).div_ceil(s);
+        let (idx, w) = tx.at(per.first + p);
+        acc.resize(outs, 0.0);
+        let src = |k: usize| &line[idx[k] as usize..][..outs];
+        super::taps::weighted_sum_with(acc, w, src, None, vector);
+        for (o, &a) in run[p..].iter_mut().step_by(s).zip(acc.iter()) {
+            *o = a;
+        }
+    }
+}
+
+/// [`horizontal`]'s sums for outputs `from..from + row.len()`, each
+/// gathered through its indices.
+fn gather(line: &[f32], tx: &WeightTable, from: usize, row: &mut [f32]) {
     let taps = tx.taps;
+    let r = from * taps..(from + row.len()) * taps;
     for ((o, idx), w) in row
         .iter_mut()
-        .zip(tx.index.chunks_exact(taps))
-        .zip(tx.weight.chunks_exact(taps))
+        .zip(tx.index[r.clone()].chunks_exact(taps))
+        .zip(tx.weight[r].chunks_exact(taps))
     {
         let mut acc = 0f32;
         for (&i, &wk) in idx.iter().zip(w) {
@@ -1008,6 +1080,51 @@ mod tests {
             |d| keys(d, -0.5),
         );
         assert!(up.uniform.is_none());
+    }
+
+    #[test]
+    fn transposes_run_their_periodic_interior_exactly() {
+        // The transposes of integer-factor downscales (the observation
+        // models' adjoints: Keys, a Gaussian, a box) give the same bits
+        // phase by phase as gathered output by output.
+        let src = Plane::from_fn(61, 7, |x, y| ((x * 37 + y * 11) % 23) as f32 * 0.1 - 0.7);
+        let bits = |p: &Plane| p.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let ty = WeightTable::build(7, 7, 1, 0.5, |o| o as f64, |_| 1.0);
+        for s in [2usize, 3, 4] {
+            let sf = s as f64;
+            let kernels: [(&str, usize, f64, &dyn Fn(f64) -> f64); 3] = [
+                ("keys", 4 * s - 1, 2.0 * sf, &|d| keys(d / sf, -0.5)),
+                ("gauss", 7, 3.5, &|d| (-d * d / 2.0).exp()),
+                ("box", s + 1, sf / 2.0 + 0.5, &|d| {
+                    if d.abs() <= sf / 2.0 { 1.0 } else { 0.0 }
+                }),
+            ];
+            for (name, taps, radius, kernel) in kernels {
+                for hr in [s * 3, 40, 61] {
+                    let down = WeightTable::build(
+                        hr,
+                        hr / s,
+                        taps,
+                        radius,
+                        |o| (o as f64 + 0.5) * sf - 0.5,
+                        kernel,
+                    );
+                    let up = down.transpose(hr);
+                    let lr = Plane::from_fn(hr / s, 7, |x, y| src.get(x % 61, y));
+                    let gathered = WeightTable {
+                        periodic: None,
+                        ..up.clone()
+                    };
+                    let (a, b) = (apply(&lr, &up, &ty), apply(&lr, &gathered, &ty));
+                    assert_eq!(bits(&a), bits(&b), "{name} x{s}, {hr}");
+                    if hr >= 40 {
+                        let p = up.periodic.expect("a periodic interior");
+                        assert_eq!(p.period, s);
+                        assert!(p.end - p.first > hr / 2, "{name} x{s}, {hr}: {p:?}");
+                    }
+                }
+            }
+        }
     }
 
     /// The polyphase form of an integer-factor upscale table, as
