@@ -1082,6 +1082,9 @@ mod tests {
         assert!(up.uniform.is_none());
     }
 
+    /// A named kernel with its taps and radius.
+    type Kernel<'a> = (&'a str, usize, f64, &'a dyn Fn(f64) -> f64);
+
     #[test]
     fn transposes_run_their_periodic_interior_exactly() {
         // The transposes of integer-factor downscales (the observation
@@ -1092,7 +1095,7 @@ mod tests {
         let ty = WeightTable::build(7, 7, 1, 0.5, |o| o as f64, |_| 1.0);
         for s in [2usize, 3, 4] {
             let sf = s as f64;
-            let kernels: [(&str, usize, f64, &dyn Fn(f64) -> f64); 3] = [
+            let kernels: [Kernel; 3] = [
                 ("keys", 4 * s - 1, 2.0 * sf, &|d| keys(d / sf, -0.5)),
                 ("gauss", 7, 3.5, &|d| (-d * d / 2.0).exp()),
                 ("box", s + 1, sf / 2.0 + 0.5, &|d| {
