@@ -601,9 +601,34 @@ fn horizontal_uniform(
     let len = phases.len() / s;
     let last = line.len() as i64 - 1;
     for (p, ph) in phases.chunks_exact_mut(len).enumerate() {
-        for (j, v) in ph.iter_mut().enumerate() {
-            *v = line[(u.first + (s * j + p) as i64).clamp(0, last) as usize];
+        // Sample j of phase p is input first + s * j + p, clamped: the
+        // inputs before the line repeat its first sample, those after it
+        // its last, and the rest are every s-th from the first in it.
+        let start = u.first + p as i64;
+        let si = s as i64;
+        let j0 = if start >= 0 {
+            0
+        } else {
+            (-start + si - 1) / si
+        };
+        let j0 = (j0 as usize).min(len);
+        // One past the last j with start + s * j <= last.
+        let j1 = if last >= start {
+            ((last - start) / si + 1) as usize
+        } else {
+            0
+        };
+        let j1 = j1.clamp(j0, len);
+        let (before, rest) = ph.split_at_mut(j0);
+        let (mid, after) = rest.split_at_mut(j1 - j0);
+        before.fill(line[0]);
+        if !mid.is_empty() {
+            let from = (start + si * j0 as i64) as usize;
+            for (v, &x) in mid.iter_mut().zip(line[from..].iter().step_by(s)) {
+                *v = x;
+            }
         }
+        after.fill(line[line.len() - 1]);
     }
     let src = |k: usize| &phases[(k % s) * len + k / s..(k % s + 1) * len];
     super::taps::weighted_sum_with(row, &tx.weight[..tx.taps], src, None, vector);
