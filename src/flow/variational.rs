@@ -434,10 +434,32 @@ impl System {
 
     #[inline]
     fn update(&self, du: &mut [f32], dv: &mut [f32], i: usize, pu: f32, pv: f32, omega: f32) {
-        let du_new = (self.cu[i] + pu - self.a12[i] * dv[i]) * self.inv11[i];
-        du[i] += omega * (du_new - du[i]);
-        let dv_new = (self.cv[i] + pv - self.a12[i] * du[i]) * self.inv22[i];
-        dv[i] += omega * (dv_new - dv[i]);
+        assert!(i < self.a12.len());
+        // SAFETY: `i` is a pixel (the assertion).
+        (du[i], dv[i]) = unsafe { self.relax(i, (pu, pv), (du[i], dv[i]), omega) };
+    }
+
+    /// The over-relaxed update of pixel `i` from its neighbours' pulls and
+    /// its old values: new `du`, then new `dv` from it. The one form of the
+    /// update, for edge and interior pixels alike.
+    ///
+    /// # Safety
+    /// `i` is a pixel of the system's planes.
+    #[inline(always)]
+    unsafe fn relax(
+        &self,
+        i: usize,
+        (pu, pv): (f32, f32),
+        (u0, v0): (f32, f32),
+        omega: f32,
+    ) -> (f32, f32) {
+        // SAFETY: the caller's promise.
+        let at = |p: &Vec<f32>| unsafe { *p.get_unchecked(i) };
+        let a12 = at(&self.a12);
+        let du_new = (at(&self.cu) + pu - a12 * v0) * at(&self.inv11);
+        let u1 = u0 + omega * (du_new - u0);
+        let dv_new = (at(&self.cv) + pv - a12 * u1) * at(&self.inv22);
+        (u1, v0 + omega * (dv_new - v0))
     }
 
     /// The update of pixel `(x, y)` with its edge checks.
@@ -494,13 +516,8 @@ impl System {
             let d = |p: *mut f32, j: usize| *p.add(j);
             let pu = el * lu + er * d(du, i + 1) + eu * uu + ed * d(du, i + w);
             let pv = el * lv + er * d(dv, i + 1) + eu * uv + ed * d(dv, i + w);
-            let a12 = at(&self.a12, i);
-            let (u0, v0) = (d(du, i), d(dv, i));
-            let du_new = (at(&self.cu, i) + pu - a12 * v0) * at(&self.inv11, i);
-            let u1 = u0 + omega * (du_new - u0);
+            let (u1, v1) = self.relax(i, (pu, pv), (d(du, i), d(dv, i)), omega);
             *du.add(i) = u1;
-            let dv_new = (at(&self.cv, i) + pv - a12 * u1) * at(&self.inv22, i);
-            let v1 = v0 + omega * (dv_new - v0);
             *dv.add(i) = v1;
             (u1, v1)
         }
@@ -547,7 +564,7 @@ impl System {
 
     /// One SOR sweep, the result of the lexicographic order in which each
     /// row updates its two edge pixels and then its interior left to
-    /// right ([`System::sweep_reference`]).
+    /// right (the tests' `refine_reference`).
     ///
     /// A pixel reads its left and upper neighbours as updated and its
     /// right and lower ones as not yet, so rows may run together as long
