@@ -63,12 +63,36 @@ pub struct Problem<'a> {
 
 const CHUNK: usize = 1 << 14;
 
-/// Dot product with a fixed reduction order.
+/// Dot product with a fixed reduction order: per chunk of [`CHUNK`]
+/// elements ([`chunk_dot`]), then the chunks' sums in order. A pass that
+/// makes one of the operands can fuse the dot into itself with the same
+/// two steps and get the same bits.
 pub fn dot(a: &[f32], b: &[f32]) -> f64 {
     let parts: Vec<f64> = a
         .par_chunks(CHUNK)
         .zip(b.par_chunks(CHUNK))
-        .map(|(x, y)| x.iter().zip(y).map(|(&p, &q)| p as f64 * q as f64).sum())
+        .map(|(x, y)| chunk_dot(x, y))
+        .collect();
+    parts.iter().sum()
+}
+
+/// One chunk's part of [`dot`].
+fn chunk_dot(a: &[f32], b: &[f32]) -> f64 {
+    a.iter().zip(b).map(|(&p, &q)| p as f64 * q as f64).sum()
+}
+
+/// The CG update `x += alpha p`, `r -= alpha hp`, in one pass, and
+/// `dot(r, r)` of the new residual from the same pass.
+fn cg_update(x: &mut [f32], r: &mut [f32], p: &[f32], hp: &[f32], alpha: f32) -> f64 {
+    let parts: Vec<f64> = x
+        .par_chunks_mut(CHUNK)
+        .zip(r.par_chunks_mut(CHUNK))
+        .zip(p.par_chunks(CHUNK).zip(hp.par_chunks(CHUNK)))
+        .map(|((x, r), (p, hp))| {
+            x.iter_mut().zip(p).for_each(|(x, &p)| *x += alpha * p);
+            r.iter_mut().zip(hp).for_each(|(r, &h)| *r += -alpha * h);
+            chunk_dot(r, r)
+        })
         .collect();
     parts.iter().sum()
 }
@@ -237,17 +261,26 @@ impl Problem<'_> {
     }
 
     /// `out += sum_k` (frame k's backward result, in order) `+ sum_j a_j b_j`,
-    /// one pass, each element summed in the order of separate passes.
-    fn accumulate(&self, works: &[Work], products: &[(&Plane, &Plane)], out: &mut Plane) {
+    /// one pass, each element summed in the order of separate passes; with
+    /// `dot_with`, returns `dot(dot_with, out)` of the result, made in the
+    /// same pass.
+    fn accumulate(
+        &self,
+        works: &[Work],
+        products: &[(&Plane, &Plane)],
+        out: &mut Plane,
+        dot_with: Option<&Plane>,
+    ) -> f64 {
         let parts: Vec<&[f32]> = works
             .iter()
             .enumerate()
             .map(|(k, w)| w.result(self.frames[k].warp.is_some()).data())
             .collect();
-        out.data_mut()
+        let sums: Vec<f64> = out
+            .data_mut()
             .par_chunks_mut(CHUNK)
             .enumerate()
-            .for_each(|(i, o)| {
+            .map(|(i, o)| {
                 let r = i * CHUNK..i * CHUNK + o.len();
                 for p in &parts {
                     for (o, &v) in o.iter_mut().zip(&p[r.clone()]) {
@@ -260,12 +293,16 @@ impl Problem<'_> {
                         *o += a * b;
                     }
                 }
-            });
+                dot_with.map_or(0.0, |d| chunk_dot(&d.data()[r], o))
+            })
+            .collect();
+        sums.iter().sum()
     }
 
     /// `H x` into `out` for the frozen weights `c` (per frame) and TV
     /// weights `wt`; `fx`, when given, holds `A W_k x` already. The frames
-    /// run in parallel, each in its own `works[k]`.
+    /// run in parallel, each in its own `works[k]`. Returns `dot(x, H x)`
+    /// (made in the last pass) when `fx` is not given (a CG step's).
     #[allow(clippy::too_many_arguments)]
     fn normal(
         &self,
@@ -275,7 +312,7 @@ impl Problem<'_> {
         wt: Option<&Plane>,
         works: &mut [Work],
         out: &mut Plane,
-    ) {
+    ) -> f64 {
         rayon::join(
             || match wt {
                 Some(wt) => tv_apply_into(x, wt, out),
@@ -299,7 +336,7 @@ impl Problem<'_> {
             },
         );
         let products: Vec<(&Plane, &Plane)> = self.priors.iter().map(|p| (x, &p.weight)).collect();
-        self.accumulate(works, &products, out);
+        self.accumulate(works, &products, out, fx.is_none().then_some(x))
     }
 
     /// The right-hand side for the weights `c`, into `out`.
@@ -311,7 +348,7 @@ impl Problem<'_> {
         });
         let products: Vec<(&Plane, &Plane)> =
             self.priors.iter().map(|p| (&p.x, &p.weight)).collect();
-        self.accumulate(works, &products, out);
+        self.accumulate(works, &products, out, None);
     }
 
     /// Per-frame data weights at the prediction `fx` of the current
@@ -376,15 +413,12 @@ impl Problem<'_> {
                 if rs <= stop || rs == 0.0 {
                     break;
                 }
-                self.normal(&p, None, &c, wt.as_ref(), &mut works, &mut hp);
-                let php = dot(p.data(), hp.data());
+                let php = self.normal(&p, None, &c, wt.as_ref(), &mut works, &mut hp);
                 if php <= 0.0 {
                     break;
                 }
                 let alpha = (rs / php) as f32;
-                axpy(x.data_mut(), alpha, p.data());
-                axpy(r.data_mut(), -alpha, hp.data());
-                let rs_new = dot(r.data(), r.data());
+                let rs_new = cg_update(x.data_mut(), r.data_mut(), p.data(), hp.data(), alpha);
                 let beta = (rs_new / rs) as f32;
                 rs = rs_new;
                 p.data_mut()
@@ -476,6 +510,54 @@ mod tests {
             .build()
             .unwrap();
         assert_eq!(one.install(|| dot(&a, &a)), four.install(|| dot(&a, &a)));
+    }
+
+    #[test]
+    fn fused_passes_are_the_separate_passes_bit_for_bit() {
+        // Three chunks and a remainder.
+        let n = 3 * CHUNK + 17;
+        let wave = |k: f32| -> Vec<f32> { (0..n).map(|i| (i as f32 * k).sin() * 40.0).collect() };
+        let (p, hp) = (wave(0.37), wave(0.011));
+        let (mut x, mut r) = (wave(0.05), wave(0.21));
+        let (mut x2, mut r2) = (x.clone(), r.clone());
+        let alpha = 0.37;
+        let rs = cg_update(&mut x, &mut r, &p, &hp, alpha);
+        axpy(&mut x2, alpha, &p);
+        axpy(&mut r2, -alpha, &hp);
+        assert_eq!(x, x2);
+        assert_eq!(r, r2);
+        assert_eq!(rs.to_bits(), dot(&r2, &r2).to_bits());
+
+        // The CG step's operator returns dot(p, H p) of the plane it made.
+        let (w, h) = (CHUNK / 64 + 3, 130);
+        let hr = Plane::from_fn(w, h, |x, y| ((x * 7 + y * 11) % 23) as f32 * 10.0);
+        let obs = Observation::new(w, h, 2, Blur::Bicubic);
+        let y = obs.degrade(&hr);
+        let (lw, lh) = obs.lr_size();
+        let prior = Prior {
+            x: hr.clone(),
+            weight: Plane::from_fn(w, h, |x, _| 0.01 * (x % 5) as f32),
+        };
+        let problem = Problem {
+            obs: &obs,
+            frames: vec![Observed {
+                y: &y,
+                warp: None,
+                confidence: Plane::filled(lw, lh, 1.0),
+            }],
+            priors: vec![prior],
+        };
+        let mut works = vec![Work::new(&obs)];
+        let c = vec![Plane::from_fn(lw, lh, |x, y| {
+            0.5 + 0.1 * ((x + y) % 4) as f32
+        })];
+        let wt = tv_weights(&hr, 0.5, 1.0);
+        let pl = Plane::from_fn(w, h, |x, y| (x as f32 * 0.3).cos() * 9.0 + y as f32 * 0.1);
+        let mut out = Plane::new(w, h);
+        let php = problem.normal(&pl, None, &c, Some(&wt), &mut works, &mut out);
+        assert!(out.data().len() > 2 * CHUNK);
+        assert_eq!(php.to_bits(), dot(pl.data(), out.data()).to_bits());
+        assert_ne!(php, 0.0);
     }
 
     #[test]
