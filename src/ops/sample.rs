@@ -285,8 +285,14 @@ pub fn warp_bicubic(p: &Plane, u: &Plane, v: &Plane) -> Plane {
     warp_with(p, u, v, sample_bicubic)
 }
 
-/// Backward warping with the given point sampler.
-fn warp_with(p: &Plane, u: &Plane, v: &Plane, sample: fn(&Plane, f32, f32) -> f32) -> Plane {
+/// Backward warping with the given point sampler (a type parameter, not
+/// a function pointer, so the sampler is inlined into the row loop).
+fn warp_with<S: Fn(&Plane, f32, f32) -> f32 + Sync>(
+    p: &Plane,
+    u: &Plane,
+    v: &Plane,
+    sample: S,
+) -> Plane {
     let w = p.width();
     let mut out = Plane::new(w, p.height());
     out.data_mut()
