@@ -63,8 +63,8 @@ pub struct Problem<'a> {
 
 const CHUNK: usize = 1 << 14;
 
-/// Dot product with a fixed reduction order: per chunk of [`CHUNK`]
-/// elements ([`chunk_dot`]), then the chunks' sums in order. A pass that
+/// Dot product with a fixed reduction order: per chunk of `CHUNK`
+/// elements (`chunk_dot`), then the chunks' sums in order. A pass that
 /// makes one of the operands can fuse the dot into itself with the same
 /// two steps and get the same bits.
 pub fn dot(a: &[f32], b: &[f32]) -> f64 {
