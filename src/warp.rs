@@ -175,8 +175,8 @@ impl WarpOp {
             for k in 0..4 {
                 // SAFETY: `b + off[k] < o.len()` for every valid base
                 // ([`Self::offsets`]), and `out` has the source size
-                // (asserted). Unchecked, the four updates cost about 8%
-                // less.
+                // (asserted). Unchecked, the adjoint took 0.94-0.98x the
+                // time.
                 unsafe { *o.get_unchecked_mut(b + off[k]) += w[k] * v };
             }
         }
