@@ -624,14 +624,34 @@ fn horizontal_uniform(
         before.fill(line[0]);
         if !mid.is_empty() {
             let from = (start + si * j0 as i64) as usize;
-            for (v, &x) in mid.iter_mut().zip(line[from..].iter().step_by(s)) {
-                *v = x;
-            }
+            every_nth(&line[from..], s, mid);
         }
         after.fill(line[line.len() - 1]);
     }
     let src = |k: usize| &phases[(k % s) * len + k / s..(k % s + 1) * len];
     super::taps::weighted_sum_with(row, &tx.weight[..tx.taps], src, None, vector);
+}
+
+/// `out[j] = src[s * j]` for every `j` of `out` (`src` holds them). At
+/// `s = 2` the whole pairs go through `chunks_exact`, which the compiler
+/// turns into vector shuffles; a strided iterator copies one element at a
+/// time.
+fn every_nth(src: &[f32], s: usize, out: &mut [f32]) {
+    let done = if s == 2 {
+        let pairs = out.len().min(src.len() / 2);
+        for (v, pair) in out[..pairs].iter_mut().zip(src.chunks_exact(2)) {
+            *v = pair[0];
+        }
+        pairs
+    } else {
+        0
+    };
+    for (v, &x) in out[done..]
+        .iter_mut()
+        .zip(src[s * done..].iter().step_by(s))
+    {
+        *v = x;
+    }
 }
 
 /// The same sums as [`horizontal`], phase by phase over an edge-padded copy
@@ -975,6 +995,24 @@ fn blend_columns(r: &[f32], cols: &[(usize, usize, f32)], pattern: Pattern, out:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_nth_copies_every_nth() {
+        for s in 1..5 {
+            for n in 0..40 {
+                let src: Vec<f32> = (0..n).map(|i| i as f32 * 1.5 - 7.0).collect();
+                // Every count that `src` holds, including one ending on
+                // its last element (a pair cut short at s = 2).
+                let most = if n == 0 { 0 } else { (n - 1) / s + 1 };
+                for len in 0..=most {
+                    let mut out = vec![f32::NAN; len];
+                    every_nth(&src, s, &mut out);
+                    let want: Vec<f32> = (0..len).map(|j| src[s * j]).collect();
+                    assert_eq!(out, want, "s {s}, {n} inputs, {len} outputs");
+                }
+            }
+        }
+    }
     use crate::ops::kernel::keys;
     use crate::ops::sample::sample_bilinear;
 
