@@ -554,6 +554,30 @@ fn horizontal(line: &[f32], tx: &WeightTable, acc: &mut Vec<f32>, vector: bool, 
     gather(line, tx, 0, head);
     gather(line, tx, per.end, tail);
     let s = per.period;
+    if s == 2 && run.len() >= 2 {
+        // Both phases, then interleaved at once (whole pairs through
+        // `chunks_exact_mut`, which vectorises; a strided store does not).
+        let outs = run.len().div_ceil(2);
+        acc.resize(2 * outs, 0.0);
+        let (even, odd) = acc.split_at_mut(outs);
+        let odd = &mut odd[..run.len() / 2];
+        for (p, acc) in [(0, even), (1, odd)] {
+            let (idx, w) = tx.at(per.first + p);
+            let n = acc.len();
+            let src = |k: usize| &line[idx[k] as usize..][..n];
+            super::taps::weighted_sum_with(acc, w, src, None, vector);
+        }
+        let (even, odd) = acc.split_at(outs);
+        let mut pairs = run.chunks_exact_mut(2);
+        for ((pair, &a), &b) in pairs.by_ref().zip(even).zip(odd) {
+            pair[0] = a;
+            pair[1] = b;
+        }
+        if let [last] = pairs.into_remainder() {
+            *last = even[outs - 1];
+        }
+        return;
+    }
     for p in 0..s.min(run.len()) {
         let outs = (run.len() - p).div_ceil(s);
         let (idx, w) = tx.at(per.first + p);
