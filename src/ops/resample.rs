@@ -1019,6 +1019,8 @@ fn blend_columns(r: &[f32], cols: &[(usize, usize, f32)], pattern: Pattern, out:
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ops::kernel::keys;
+    use crate::ops::sample::sample_bilinear;
 
     #[test]
     fn every_nth_copies_every_nth() {
@@ -1037,9 +1039,6 @@ mod tests {
             }
         }
     }
-    use crate::ops::kernel::keys;
-    use crate::ops::sample::sample_bilinear;
-
     #[test]
     fn resize_bilinear_is_sample_bilinear_at_each_centre() {
         // Doubling and halving (the contiguous loops), either axis alone,
