@@ -95,6 +95,11 @@ struct Warped {
 
 /// Refines `w` on one level.
 pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
+    refine_on(a, b, w, p, crate::ops::sample::has_avx2());
+}
+
+/// [`refine`], its SOR sweeps in AVX2 if `avx2` (which the CPU has).
+fn refine_on(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, avx2: bool) {
     let (width, height) = (a.width(), a.height());
     let n = width * height;
     if n == 0 || p.outer == 0 {
@@ -113,7 +118,7 @@ pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
     let mut wb = Warped::default();
     let mut du = vec![0f32; n];
     let mut dv = vec![0f32; n];
-    let mut sys = System::new(width, height);
+    let mut sys = System::new(width, height, avx2);
     for _ in 0..p.outer {
         wb.b = warp_bicubic(b, &w.u, &w.v);
         gradient_into(&wb.b, &mut wb.bx, &mut wb.by);
@@ -167,15 +172,23 @@ struct System {
     cv: Vec<f32>,
     inv11: Vec<f32>,
     inv22: Vec<f32>,
+    /// Whether sweeps may use AVX2 (the CPU has it).
+    avx2: bool,
+    /// The coefficients the vector sweep reads, as it reads them
+    /// ([`System::arrange`]); empty where sweeps are scalar.
+    lanes: Vec<f32>,
 }
 
 /// Rows a sweep updates together (on a wavefront, each a pixel behind
 /// the row above): independent updates the processor overlaps, where one
-/// row at a time waits on each pixel's predecessor.
-const BAND: usize = 4;
+/// row at a time waits on each pixel's predecessor. Eight, the lanes of an
+/// AVX2 vector: the vector path updates a whole band in a step.
+const BAND: usize = 8;
+/// The coefficients [`System::arrange`] keeps for each vector step.
+const LANES: usize = 7;
 
 impl System {
-    fn new(width: usize, height: usize) -> Self {
+    fn new(width: usize, height: usize, avx2: bool) -> Self {
         let n = width * height;
         let z = || vec![0f32; n];
         System {
@@ -192,7 +205,70 @@ impl System {
             cv: z(),
             inv11: z(),
             inv22: z(),
+            avx2,
+            lanes: Vec::new(),
         }
+    }
+
+    /// Whether sweeps take the vector path: where AVX2 is allowed, with
+    /// whole bands of interior pixels wide enough for its steps, and
+    /// indices that fit its gathers.
+    fn vector(&self) -> bool {
+        let (w, h) = (self.width, self.height);
+        cfg!(target_arch = "x86_64")
+            && self.avx2
+            && w >= 2 + BAND
+            && h >= 2 + BAND
+            && w * h < i32::MAX as usize
+    }
+
+    /// Copies what the vector sweep reads of the fixed coefficients into
+    /// [`System::lanes`], for each whole band the steps its vector path
+    /// makes ([`BAND`] - 1 to `width - 2`), and in each step [`LANES`]
+    /// (the right and lower edge weights, `cu`, `cv`, `a12`, `inv11`,
+    /// `inv22`) each as the band's rows' values at that step: read
+    /// whole, where the pixels of a step are `width - 1` apart. Made once
+    /// for the SOR sweeps that follow.
+    fn arrange(&mut self) {
+        self.lanes.clear();
+        if !self.vector() {
+            return;
+        }
+        let (w, h) = (self.width, self.height);
+        let System {
+            ex,
+            ey,
+            cu,
+            cv,
+            a12,
+            inv11,
+            inv22,
+            lanes,
+            ..
+        } = self;
+        let fields = [&*ex, &*ey, &*cu, &*cv, &*a12, &*inv11, &*inv22];
+        let per_band = (w - 2 - (BAND - 1)) * LANES * BAND;
+        lanes.resize((h - 2) / BAND * per_band, 0.0);
+        lanes
+            .par_chunks_mut(per_band)
+            .enumerate()
+            .for_each(|(b, out)| {
+                // Row y0 + k from column BAND - k (the first step, BAND - 1,
+                // at lane k), one value a step.
+                let steps = out.len() / (LANES * BAND);
+                let fields: [[&[f32]; BAND]; LANES] = std::array::from_fn(|j| {
+                    std::array::from_fn(|k| {
+                        &fields[j][(1 + b * BAND + k) * w + BAND - k..][..steps]
+                    })
+                });
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `lanes` is filled only where the CPU has AVX2.
+                unsafe {
+                    avx2::arrange(&fields, out)
+                };
+                #[cfg(not(target_arch = "x86_64"))]
+                unreachable!("vector sweeps on x86-64 only");
+            });
     }
 
     /// The frozen Charbonnier weights of the data terms, and the tensor
@@ -410,6 +486,7 @@ impl System {
                     inv22[x] = 1.0 / (a22[x] + sw + 1e-12);
                 }
             });
+        self.arrange();
     }
 
     /// The weighted sum of the neighbours' values of `d` at pixel `i`.
@@ -599,6 +676,8 @@ impl System {
         for x in 0..w {
             self.update_at(du, dv, x, 0, omega);
         }
+        #[cfg(target_arch = "x86_64")]
+        let vector = !self.lanes.is_empty();
         let mut y0 = 1;
         while y0 + 1 < h {
             let rows = BAND.min(h - 1 - y0);
@@ -629,14 +708,202 @@ impl System {
             };
             (0..s0).for_each(step);
             if s0 < s1 {
-                // SAFETY: as in `step`, with every row present.
-                unsafe { self.steady(pu, pv, y0, (s0, s1), omega) };
+                // SAFETY: as in `step`, with every row present; the vector
+                // path only where the CPU has AVX2 and indices fit in i32.
+                unsafe {
+                    #[cfg(target_arch = "x86_64")]
+                    if vector {
+                        let per_band = (s1 - s0) * LANES * BAND;
+                        let band = &self.lanes[(y0 - 1) / BAND * per_band..][..per_band];
+                        avx2::steady(self, pu, pv, y0, (s0, s1), omega, band);
+                    } else {
+                        self.steady(pu, pv, y0, (s0, s1), omega);
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
+                    self.steady(pu, pv, y0, (s0, s1), omega);
+                }
             }
             (s1..steps).for_each(step);
             y0 += rows;
         }
         for x in 0..w {
             self.update_at(du, dv, x, h - 1, omega);
+        }
+    }
+}
+
+/// [`System::steady`] in AVX2.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{BAND, LANES, System};
+
+    const _: () = assert!(BAND == 8, "a band is a vector's lanes");
+
+    /// [`System::arrange`] of one band: `out`'s step `t` holds value `t`
+    /// of each of `fields`' rows, a field's rows in its lanes. Eight steps
+    /// at a time as 8x8 transposes, the rest one value at a time.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn arrange(fields: &[[&[f32]; BAND]; LANES], out: &mut [f32]) {
+        let step = LANES * BAND;
+        let steps = out.len() / step;
+        assert_eq!(out.len(), steps * step);
+        assert!(fields.iter().flatten().all(|r| r.len() == steps));
+        let whole = steps / 8 * 8;
+        for t in (0..whole).step_by(8) {
+            for (j, rows) in fields.iter().enumerate() {
+                // SAFETY: every row holds `steps` values and `out` `steps`
+                // steps of `step` values (the assertions); t + 8 <= steps.
+                unsafe {
+                    let r: [__m256; 8] =
+                        std::array::from_fn(|k| _mm256_loadu_ps(rows[k].as_ptr().add(t)));
+                    let a0 = _mm256_unpacklo_ps(r[0], r[1]);
+                    let a1 = _mm256_unpackhi_ps(r[0], r[1]);
+                    let a2 = _mm256_unpacklo_ps(r[2], r[3]);
+                    let a3 = _mm256_unpackhi_ps(r[2], r[3]);
+                    let a4 = _mm256_unpacklo_ps(r[4], r[5]);
+                    let a5 = _mm256_unpackhi_ps(r[4], r[5]);
+                    let a6 = _mm256_unpacklo_ps(r[6], r[7]);
+                    let a7 = _mm256_unpackhi_ps(r[6], r[7]);
+                    let b0 = _mm256_shuffle_ps::<0x44>(a0, a2);
+                    let b1 = _mm256_shuffle_ps::<0xEE>(a0, a2);
+                    let b2 = _mm256_shuffle_ps::<0x44>(a1, a3);
+                    let b3 = _mm256_shuffle_ps::<0xEE>(a1, a3);
+                    let b4 = _mm256_shuffle_ps::<0x44>(a4, a6);
+                    let b5 = _mm256_shuffle_ps::<0xEE>(a4, a6);
+                    let b6 = _mm256_shuffle_ps::<0x44>(a5, a7);
+                    let b7 = _mm256_shuffle_ps::<0xEE>(a5, a7);
+                    let cols = [
+                        _mm256_permute2f128_ps::<0x20>(b0, b4),
+                        _mm256_permute2f128_ps::<0x20>(b1, b5),
+                        _mm256_permute2f128_ps::<0x20>(b2, b6),
+                        _mm256_permute2f128_ps::<0x20>(b3, b7),
+                        _mm256_permute2f128_ps::<0x31>(b0, b4),
+                        _mm256_permute2f128_ps::<0x31>(b1, b5),
+                        _mm256_permute2f128_ps::<0x31>(b2, b6),
+                        _mm256_permute2f128_ps::<0x31>(b3, b7),
+                    ];
+                    for (i, c) in cols.into_iter().enumerate() {
+                        _mm256_storeu_ps(out.as_mut_ptr().add((t + i) * step + j * BAND), c);
+                    }
+                }
+            }
+        }
+        for t in whole..steps {
+            for (j, rows) in fields.iter().enumerate() {
+                for (k, row) in rows.iter().enumerate() {
+                    out[t * step + j * BAND + k] = row[t];
+                }
+            }
+        }
+    }
+
+    /// [`System::steady`] with the band's rows in the lanes of a vector:
+    /// each step updates its wavefront of eight pixels at once, by the same
+    /// operations in the same order, so the same bits.
+    ///
+    /// Lane `k` of step `t` is pixel `i_k = (y0 + k) w + 1 + t - k`: the
+    /// lanes are `w - 1` apart. Their coefficients are read whole from
+    /// `band` (the band's part of [`System::lanes`]), their values by
+    /// gathers. The step before left in registers what the scalar steps
+    /// carry: a lane's new left value and left edge weight, its own old
+    /// value (the step before's right), and, one lane up, the new value
+    /// and lower edge weight of the pixel above. Lane 0 reads the row
+    /// above the band and lane 7 the row below it. No pixel a step reads
+    /// is one it writes.
+    ///
+    /// # Safety
+    /// As for [`System::steady`]; the CPU has AVX2, and the planes hold
+    /// fewer than `i32::MAX` values.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn steady(
+        s: &System,
+        du: *mut f32,
+        dv: *mut f32,
+        y0: usize,
+        (t0, t1): (usize, usize),
+        omega: f32,
+        band: &[f32],
+    ) {
+        let w = s.width;
+        assert!(t0 == BAND - 1 && band.len() == (t1 - t0) * LANES * BAND);
+        // SAFETY: every lane's index is a pixel (the caller's promise).
+        unsafe {
+            let idx = _mm256_mullo_epi32(
+                _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+                _mm256_set1_epi32((w - 1) as i32),
+            );
+            macro_rules! gather {
+                ($p:expr, $i:expr) => {
+                    _mm256_i32gather_ps::<4>(($p as *const f32).add($i), idx)
+                };
+            }
+            // Lane k takes lane k - 1's value (lane 0 is then replaced),
+            // or lane k + 1's (lane 7 replaced).
+            let from_above = _mm256_setr_epi32(0, 0, 1, 2, 3, 4, 5, 6);
+            let from_below = _mm256_setr_epi32(1, 2, 3, 4, 5, 6, 7, 7);
+            let above = |v: __m256, first: f32| {
+                _mm256_blend_ps::<1>(
+                    _mm256_permutevar8x32_ps(v, from_above),
+                    _mm256_set1_ps(first),
+                )
+            };
+            let below = |v: __m256, last: f32| {
+                _mm256_blend_ps::<0x80>(
+                    _mm256_permutevar8x32_ps(v, from_below),
+                    _mm256_set1_ps(last),
+                )
+            };
+            let (ex, ey) = (s.ex.as_ptr(), s.ey.as_ptr());
+            let at = |t: usize| y0 * w + 1 + t;
+            // The step before t0 as if it had been made here.
+            let i = at(t0);
+            let (mut u1, mut v1) = (gather!(du, i - 1), gather!(dv, i - 1));
+            let (mut er, mut ed) = (gather!(ex, i - 1), gather!(ey, i - 1));
+            let (mut ru, mut rv) = (gather!(du, i), gather!(dv, i));
+            let omega = _mm256_set1_ps(omega);
+            let (mut ou, mut ov) = ([0f32; 8], [0f32; 8]);
+            for (t, c) in (t0..t1).zip(band.chunks_exact(LANES * BAND)) {
+                let i = at(t);
+                let c = |f: usize| _mm256_loadu_ps(c[f * BAND..][..BAND].as_ptr());
+                let (up, down) = (i - w, i + 7 * (w - 1) + w);
+                let (lu, lv, el) = (u1, v1, er);
+                let eu = above(ed, *ey.add(up));
+                let (uu, uv) = (above(u1, *du.add(up)), above(v1, *dv.add(up)));
+                let (u0, v0) = (ru, rv);
+                er = c(0);
+                ed = c(1);
+                ru = gather!(du, i + 1);
+                rv = gather!(dv, i + 1);
+                let (du_below, dv_below) = (below(ru, *du.add(down)), below(rv, *dv.add(down)));
+                let pull = |l: __m256, r: __m256, u: __m256, d: __m256| {
+                    let s = _mm256_add_ps(_mm256_mul_ps(el, l), _mm256_mul_ps(er, r));
+                    let s = _mm256_add_ps(s, _mm256_mul_ps(eu, u));
+                    _mm256_add_ps(s, _mm256_mul_ps(ed, d))
+                };
+                let pu = pull(lu, ru, uu, du_below);
+                let pv = pull(lv, rv, uv, dv_below);
+                let a = c(4);
+                let relax = |c: __m256, p: __m256, other: __m256, inv: __m256, old: __m256| {
+                    let new = _mm256_mul_ps(
+                        _mm256_sub_ps(_mm256_add_ps(c, p), _mm256_mul_ps(a, other)),
+                        inv,
+                    );
+                    _mm256_add_ps(old, _mm256_mul_ps(omega, _mm256_sub_ps(new, old)))
+                };
+                u1 = relax(c(2), pu, v0, c(5), u0);
+                v1 = relax(c(3), pv, u1, c(6), v0);
+                _mm256_storeu_ps(ou.as_mut_ptr(), u1);
+                _mm256_storeu_ps(ov.as_mut_ptr(), v1);
+                for k in 0..8 {
+                    *du.add(i + k * (w - 1)) = ou[k];
+                    *dv.add(i + k * (w - 1)) = ov[k];
+                }
+            }
         }
     }
 }
@@ -991,8 +1258,11 @@ mod tests {
 
     #[test]
     fn refine_is_its_reference_bit_for_bit() {
-        // Sizes with and without interior rows and columns, and bands of
-        // every remainder.
+        // Sizes with and without interior rows and columns, bands of
+        // every remainder, and for the vector path the narrowest and
+        // shortest it takes (one band of one step), a band one step
+        // wider, bands of rows just too short or too narrow for it, and
+        // whole bands with none left over.
         let sizes = [
             (1, 1),
             (2, 3),
@@ -1001,6 +1271,11 @@ mod tests {
             (5, 4),
             (4, 7),
             (9, 6),
+            (10, 10),
+            (11, 10),
+            (9, 18),
+            (10, 9),
+            (40, 26),
             (37, 23),
             (64, 48),
         ];
@@ -1023,9 +1298,13 @@ mod tests {
                 u: Plane::from_fn(w, h, |x, y| 0.3 + 0.01 * x as f32 - 0.02 * y as f32),
                 v: Plane::from_fn(w, h, |x, _| -0.2 + 0.015 * x as f32),
             };
-            for p in [dis_like, longer] {
+            let paths = [false, crate::ops::sample::has_avx2()];
+            let runs = [dis_like, longer]
+                .into_iter()
+                .flat_map(|p| paths.map(|a| (p, a)));
+            for (p, avx2) in runs {
                 let (mut fast, mut plain) = (start.clone(), start.clone());
-                refine(&a, &b, &mut fast, &p);
+                refine_on(&a, &b, &mut fast, &p, avx2);
                 refine_reference(&a, &b, &mut plain, &p);
                 let bits = |f: &Flow| -> Vec<u32> {
                     f.u.data()
@@ -1034,7 +1313,7 @@ mod tests {
                         .map(|v| v.to_bits())
                         .collect()
                 };
-                assert_eq!(bits(&fast), bits(&plain), "{w}x{h}, {p:?}");
+                assert_eq!(bits(&fast), bits(&plain), "{w}x{h}, avx2 {avx2}, {p:?}");
                 if w * h > 1 {
                     assert_ne!(fast, start, "{w}x{h}: the refinement moved nothing");
                 }
