@@ -230,8 +230,8 @@ impl System {
     /// whole, where the pixels of a step are `width - 1` apart. Made once
     /// for the SOR sweeps that follow.
     fn arrange(&mut self) {
-        self.lanes.clear();
         if !self.vector() {
+            self.lanes.clear();
             return;
         }
         let (w, h) = (self.width, self.height);
@@ -248,6 +248,8 @@ impl System {
         } = self;
         let fields = [&*ex, &*ey, &*cu, &*cv, &*a12, &*inv11, &*inv22];
         let per_band = (w - 2 - (BAND - 1)) * LANES * BAND;
+        // Every value is written below: the size is the same for every
+        // IRLS step of a refinement, so only the first fills it.
         lanes.resize((h - 2) / BAND * per_band, 0.0);
         lanes
             .par_chunks_mut(per_band)
