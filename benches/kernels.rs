@@ -15,6 +15,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use flowsr::Plane;
 use flowsr::flow::{self, Flow, Solver, block, dis, fourier, global, hs, lk, variational};
 use flowsr::observe::{Blur, Observation};
+use flowsr::ops::sample::warp_bicubic;
 use flowsr::reconstruct::solver::{self, Observed, Problem, Settings};
 use flowsr::reconstruct::{Fusion, fusion};
 use flowsr::warp::WarpOp;
@@ -70,6 +71,10 @@ fn flows(c: &mut Criterion) {
             |w| variational::refine(black_box(&a), &b, w, &vp),
             criterion::BatchSize::LargeInput,
         )
+    });
+    // The refinement's warp of the second image by the current flow.
+    g.bench_function("warp_bicubic", |x| {
+        x.iter(|| warp_bicubic(black_box(&b), &dense.u, &dense.v))
     });
     g.bench_function("global_fit_homography", |x| {
         x.iter(|| global::fit(black_box(&dense), global::Model::Homography, None))

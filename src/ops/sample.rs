@@ -243,6 +243,135 @@ pub mod avx2 {
             }
         }
     }
+    /// Whether [`bicubic_row`] takes planes of `w` x `h`: four samples
+    /// each way (so that some points need no clamped tap), indices that
+    /// fit in `i32` and columns that are exact in `f32`.
+    pub(super) fn bicubic_fits(w: usize, h: usize) -> bool {
+        w >= 4 && h >= 4 && w < 1 << 24 && w * h < i32::MAX as usize
+    }
+
+    /// Row `y` of [`super::warp_bicubic`] into `out`, eight pixels at a
+    /// time where all eight read no clamped tap (the point's cell at
+    /// least one sample from the top and left edges and two from the
+    /// others), by the operations of [`super::sample_bicubic`]'s inside
+    /// case in the same order; the other pixels through it.
+    ///
+    /// Each of the eight points' four samples of a tap row is one 16-byte
+    /// load, and two 4x4 transposes make them four vectors, a tap each.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    ///
+    /// # Panics
+    /// If the plane does not suit ([`bicubic_fits`]) or the rows are not
+    /// of its width.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn bicubic_row(p: &Plane, y: usize, ur: &[f32], vr: &[f32], out: &mut [f32]) {
+        let (w, h) = (p.width(), p.height());
+        assert!(bicubic_fits(w, h) && y < h);
+        assert!(ur.len() == w && vr.len() == w && out.len() == w);
+        let d = p.data();
+        let scalar = |x: usize| super::sample_bicubic(p, x as f32 + ur[x], y as f32 + vr[x]);
+        let keys = |t: __m256| {
+            // [`keys4`], each polynomial as it is written there.
+            let (t2, half) = (_mm256_mul_ps(t, t), _mm256_set1_ps(0.5));
+            let t3 = _mm256_mul_ps(t2, t);
+            let c = _mm256_set1_ps;
+            [
+                _mm256_sub_ps(
+                    _mm256_add_ps(_mm256_mul_ps(c(-0.5), t3), t2),
+                    _mm256_mul_ps(half, t),
+                ),
+                _mm256_add_ps(
+                    _mm256_sub_ps(_mm256_mul_ps(c(1.5), t3), _mm256_mul_ps(c(2.5), t2)),
+                    c(1.0),
+                ),
+                _mm256_add_ps(
+                    _mm256_add_ps(_mm256_mul_ps(c(-1.5), t3), _mm256_mul_ps(c(2.0), t2)),
+                    _mm256_mul_ps(half, t),
+                ),
+                _mm256_sub_ps(_mm256_mul_ps(half, t3), _mm256_mul_ps(half, t2)),
+            ]
+        };
+        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let (zero, yf) = (_mm256_setzero_ps(), _mm256_set1_ps(y as f32));
+        let (maxx, maxy) = (
+            _mm256_set1_ps((w - 1) as f32),
+            _mm256_set1_ps((h - 1) as f32),
+        );
+        let whole = w / 8 * 8;
+        for x in (0..whole).step_by(8) {
+            // SAFETY: x + 8 <= w, the rows' length.
+            let (u, v) = unsafe { (load(ur, x), load(vr, x)) };
+            // The clamp keeps a NaN, whose truncation (i32::MIN) fails the
+            // test below.
+            let xs = _mm256_add_ps(_mm256_add_ps(_mm256_set1_ps(x as f32), lanes), u);
+            let xc = _mm256_min_ps(maxx, _mm256_max_ps(zero, xs));
+            let yc = _mm256_min_ps(maxy, _mm256_max_ps(zero, _mm256_add_ps(yf, v)));
+            let (x0, y0) = (_mm256_cvttps_epi32(xc), _mm256_cvttps_epi32(yc));
+            let inside = |i: __m256i, n: usize| {
+                let low = _mm256_cmpgt_epi32(i, _mm256_setzero_si256());
+                _mm256_and_si256(low, _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32 - 2), i))
+            };
+            let both = _mm256_and_si256(inside(x0, w), inside(y0, h));
+            if _mm256_movemask_ps(_mm256_castsi256_ps(both)) != 0xFF {
+                for (k, o) in out[x..x + 8].iter_mut().enumerate() {
+                    *o = scalar(x + k);
+                }
+                continue;
+            }
+            let wx = keys(_mm256_sub_ps(xc, _mm256_cvtepi32_ps(x0)));
+            let wy = keys(_mm256_sub_ps(yc, _mm256_cvtepi32_ps(y0)));
+            let wv = _mm256_set1_epi32(w as i32);
+            let first = _mm256_sub_epi32(
+                _mm256_add_epi32(
+                    _mm256_mullo_epi32(_mm256_sub_epi32(y0, _mm256_set1_epi32(1)), wv),
+                    x0,
+                ),
+                _mm256_set1_epi32(1),
+            );
+            let mut at = [0i32; 8];
+            // SAFETY: eight i32, written unaligned.
+            unsafe { _mm256_storeu_si256(at.as_mut_ptr().cast(), first) };
+            let mut acc = zero;
+            for (j, &wyj) in wy.iter().enumerate() {
+                let four = |k: usize| {
+                    let i = at[k] as usize + j * w;
+                    // SAFETY: the cell is inside (tested), so the four
+                    // samples from its tap row's first are in the plane.
+                    assert!(i + 4 <= d.len());
+                    unsafe { _mm_loadu_ps(d.as_ptr().add(i)) }
+                };
+                // Lane k's four samples in the low half, lane k + 4's in
+                // the high half; then transposed, a tap per vector.
+                let q: [__m256; 4] =
+                    std::array::from_fn(|k| _mm256_setr_m128(four(k), four(k + 4)));
+                let (a, b) = (
+                    _mm256_unpacklo_ps(q[0], q[1]),
+                    _mm256_unpackhi_ps(q[0], q[1]),
+                );
+                let (c, e) = (
+                    _mm256_unpacklo_ps(q[2], q[3]),
+                    _mm256_unpackhi_ps(q[2], q[3]),
+                );
+                let r = [
+                    _mm256_shuffle_ps::<0x44>(a, c),
+                    _mm256_shuffle_ps::<0xEE>(a, c),
+                    _mm256_shuffle_ps::<0x44>(b, e),
+                    _mm256_shuffle_ps::<0xEE>(b, e),
+                ];
+                let s = _mm256_add_ps(_mm256_mul_ps(wx[0], r[0]), _mm256_mul_ps(wx[1], r[1]));
+                let s = _mm256_add_ps(s, _mm256_mul_ps(wx[2], r[2]));
+                let s = _mm256_add_ps(s, _mm256_mul_ps(wx[3], r[3]));
+                acc = _mm256_add_ps(acc, _mm256_mul_ps(wyj, s));
+            }
+            // SAFETY: x + 8 <= w, the row's length.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(x), acc) };
+        }
+        for (x, o) in out.iter_mut().enumerate().skip(whole) {
+            *o = scalar(x);
+        }
+    }
 }
 
 /// Keys bicubic (a = -0.5, [`keys4`]) sample at (x, y), coordinates clamped.
@@ -280,8 +409,20 @@ pub fn sample_bicubic(p: &Plane, x: f32, y: f32) -> f32 {
     acc
 }
 
-/// `p(x + u(x), y + v(x))` with bicubic interpolation.
+/// `p(x + u(x), y + v(x))` with bicubic interpolation ([`sample_bicubic`]
+/// at every pixel; in AVX2 where the CPU has it, the same bits).
 pub fn warp_bicubic(p: &Plane, u: &Plane, v: &Plane) -> Plane {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() && avx2::bicubic_fits(p.width(), p.height()) {
+        let w = p.width();
+        let mut out = Plane::new(w, p.height());
+        out.data_mut()
+            .par_chunks_mut(w)
+            .enumerate()
+            // SAFETY: the CPU has AVX2 and the plane suits the rows.
+            .for_each(|(y, row)| unsafe { avx2::bicubic_row(p, y, u.row(y), v.row(y), row) });
+        return out;
+    }
     warp_with(p, u, v, sample_bicubic)
 }
 
@@ -331,6 +472,26 @@ mod tests {
         for &(x, y) in &[(4.3f32, 5.6f32), (6.5, 6.5), (5.0, 4.25)] {
             let want = 0.1 * x * x - 0.2 * x * y + 0.3 * y;
             assert!((sample_bicubic(&p, x, y) - want).abs() < 1e-4, "{x} {y}");
+        }
+    }
+
+    #[test]
+    fn bicubic_warp_is_the_sampler_bit_for_bit() {
+        // Sizes below, at and above the vector rows' minimum, widths with
+        // and without a remainder of eight; flows that stay inside, reach
+        // each edge and leave the plane, so that every group of eight is
+        // whole, mixed or outside.
+        for (w, h) in [(3, 5), (4, 4), (8, 4), (9, 7), (16, 5), (37, 23), (64, 9)] {
+            let p = Plane::from_fn(w, h, |x, y| ((x * 29 + y * 13) % 31) as f32 * 0.37 - 4.0);
+            for reach in [0.3f32, 1.7, 6.0] {
+                let u = Plane::from_fn(w, h, |x, y| reach * ((x * 3 + y) as f32 * 0.61).sin());
+                let v =
+                    Plane::from_fn(w, h, |x, y| reach * ((x + 2 * y) as f32 * 0.43).cos() - 0.1);
+                let got = warp_bicubic(&p, &u, &v);
+                let want = warp_with(&p, &u, &v, sample_bicubic);
+                let bits = |q: &Plane| q.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "{w}x{h}, reach {reach}");
+            }
         }
     }
 
