@@ -165,6 +165,10 @@ fn solve(c: &mut Criterion) {
     g.bench_function("one_cg_step_two_frames", |b| {
         b.iter(|| problem.solve(black_box(x0.clone()), &one_step))
     });
+    // The reduction of every CG step (twice a step).
+    g.bench_function("dot", |b| {
+        b.iter(|| solver::dot(black_box(x0.data()), x0.data()))
+    });
     g.finish();
 }
 

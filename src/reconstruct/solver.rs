@@ -76,10 +76,29 @@ pub fn dot(a: &[f32], b: &[f32]) -> f64 {
     parts.iter().sum()
 }
 
-/// One chunk's part of [`dot`].
+/// One chunk's part of [`dot`]: element `i` into running sum `i % 8`
+/// (then the eight in order, then the remainder's sum), so that the
+/// additions of a vector's lanes overlap where one sum would wait on each.
+/// The products are exact in `f64`.
 fn chunk_dot(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(&p, &q)| p as f64 * q as f64).sum()
+    let (a8, b8) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let rest: f64 = a8
+        .remainder()
+        .iter()
+        .zip(b8.remainder())
+        .map(|(&p, &q)| p as f64 * q as f64)
+        .sum();
+    let mut sums = [0f64; LANES];
+    for (p, q) in a8.zip(b8) {
+        for ((s, &p), &q) in sums.iter_mut().zip(p).zip(q) {
+            *s += p as f64 * q as f64;
+        }
+    }
+    sums.iter().sum::<f64>() + rest
 }
+
+/// The running sums of [`chunk_dot`].
+const LANES: usize = 8;
 
 /// The CG update `x += alpha p`, `r -= alpha hp`, in one pass, and
 /// `dot(r, r)` of the new residual from the same pass.
@@ -496,6 +515,24 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn chunk_dot_is_the_dot_product() {
+        // Exact in f64 for these (small integers): every length's
+        // remainder, and the lanes' sums in their place.
+        for n in [0, 1, 7, 8, 9, 23, 64, 1001] {
+            let a: Vec<f32> = (0..n).map(|i| (i % 11) as f32 - 4.0).collect();
+            let b: Vec<f32> = (0..n).map(|i| (i * 7 % 5) as f32 + 1.0).collect();
+            let want: f64 = a.iter().zip(&b).map(|(&p, &q)| (p * q) as f64).sum();
+            assert_eq!(chunk_dot(&a, &b), want, "{n}");
+        }
+        // Rounding: lane 0 cancels before the ones of the other lanes are
+        // added to it (one running sum would lose the first seven ones to
+        // 1e17 and give 10).
+        let mut a = [1f32; 17];
+        (a[0], a[8], a[16]) = (1e17, -1e17, 3.0);
+        assert_eq!(chunk_dot(&a, &[1.0; 17]), 17.0);
     }
 
     #[test]
