@@ -48,13 +48,19 @@ impl WarpOp {
     /// The warp reading a `src_w` x `src_h` plane at `q + flow(q)` for every
     /// pixel `q` of the flow's grid.
     pub fn new(flow: &Flow, src_w: usize, src_h: usize) -> Self {
+        Self::new_on(flow, src_w, src_h, crate::ops::sample::has_avx2())
+    }
+
+    /// [`WarpOp::new`], its rows in AVX2 if `avx2` (which the CPU has).
+    fn new_on(flow: &Flow, src_w: usize, src_h: usize, avx2: bool) -> Self {
         let (w, h) = (flow.width(), flow.height());
         let n = w * h;
         assert!(src_w * src_h < INVALID as usize, "warp source too large");
         let mut base = vec![INVALID; n];
         let mut frac = vec![[0f32; 2]; n];
-        let (maxx, maxy) = (src_w as f32 - 1.0, src_h as f32 - 1.0);
         let rows = w.max(1);
+        // The vector rows' indices are i32 and their columns exact in f32.
+        let avx2 = avx2 && src_w * src_h < i32::MAX as usize && w < 1 << 24;
         base.par_chunks_mut(rows)
             .zip(frac.par_chunks_mut(rows))
             .zip(
@@ -65,17 +71,16 @@ impl WarpOp {
             )
             .enumerate()
             .for_each(|(y, ((brow, frow), (ur, vr)))| {
-                for (x, (&u, &v)) in ur.iter().zip(vr).enumerate() {
-                    let sx = x as f32 + u;
-                    let sy = y as f32 + v;
-                    // Half a pixel of tolerance at the edges, clamped there.
-                    if !(sx >= -0.5 && sy >= -0.5 && sx <= maxx + 0.5 && sy <= maxy + 0.5) {
-                        continue;
+                let mut from = 0;
+                #[cfg(target_arch = "x86_64")]
+                if avx2 {
+                    // SAFETY: the CPU has AVX2 and the sizes suit (above).
+                    from = unsafe { avx2::cells(y, ur, vr, (src_w, src_h), brow, frow) };
+                }
+                for x in from..ur.len() {
+                    if let Some((b, f)) = cell(x as f32 + ur[x], y as f32 + vr[x], src_w, src_h) {
+                        (brow[x], frow[x]) = (b, f);
                     }
-                    let (x0, fx) = bilinear_cell(sx, src_w);
-                    let (y0, fy) = bilinear_cell(sy, src_h);
-                    brow[x] = (y0 * src_w + x0) as u32;
-                    frow[x] = [fx, fy];
                 }
             });
         WarpOp {
@@ -180,6 +185,98 @@ impl WarpOp {
                 unsafe { *o.get_unchecked_mut(b + off[k]) += w[k] * v };
             }
         }
+    }
+}
+
+/// The footprint of the source position (sx, sy) in a `w` x `h` source:
+/// its top-left index and fractions, or `None` more than half a pixel
+/// outside the source (or at a NaN). Half a pixel of tolerance at the
+/// edges, clamped there.
+#[inline]
+fn cell(sx: f32, sy: f32, w: usize, h: usize) -> Option<(u32, [f32; 2])> {
+    let (maxx, maxy) = (w as f32 - 1.0, h as f32 - 1.0);
+    if !(sx >= -0.5 && sy >= -0.5 && sx <= maxx + 0.5 && sy <= maxy + 0.5) {
+        return None;
+    }
+    let (x0, fx) = bilinear_cell(sx, w);
+    let (y0, fy) = bilinear_cell(sy, h);
+    Some(((y0 * w + x0) as u32, [fx, fy]))
+}
+
+/// [`WarpOp::new`]'s rows in AVX2.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::INVALID;
+    use crate::ops::sample::avx2::axis;
+
+    /// Row `y`'s footprints eight at a time, as [`super::cell`] makes
+    /// them lane by lane (the same comparisons, the same clamps and
+    /// truncations: the same bits); returns where the scalar rest begins.
+    /// Lanes outside the source are written as [`INVALID`] and zero
+    /// fractions, as the tables start.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2; the source has fewer than `i32::MAX`
+    /// samples and the row fewer than `2^24`.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn cells(
+        y: usize,
+        ur: &[f32],
+        vr: &[f32],
+        (w, h): (usize, usize),
+        base: &mut [u32],
+        frac: &mut [[f32; 2]],
+    ) -> usize {
+        let n = ur.len();
+        assert!(vr.len() == n && base.len() == n && frac.len() == n);
+        let whole = n / 8 * 8;
+        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+        let yf = _mm256_set1_ps(y as f32);
+        let (lo, hix, hiy) = (
+            _mm256_set1_ps(-0.5),
+            _mm256_set1_ps((w as f32 - 1.0) + 0.5),
+            _mm256_set1_ps((h as f32 - 1.0) + 0.5),
+        );
+        let wv = _mm256_set1_epi32(w as i32);
+        for x in (0..whole).step_by(8) {
+            // SAFETY: x + 8 <= n, the length of every row (asserted).
+            unsafe {
+                let sx = _mm256_add_ps(
+                    _mm256_add_ps(_mm256_set1_ps(x as f32), lanes),
+                    _mm256_loadu_ps(ur.as_ptr().add(x)),
+                );
+                let sy = _mm256_add_ps(yf, _mm256_loadu_ps(vr.as_ptr().add(x)));
+                // Ordered comparisons: false at a NaN, as in `cell`.
+                let inside = _mm256_and_ps(
+                    _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_GE_OQ>(sx, lo),
+                        _mm256_cmp_ps::<_CMP_GE_OQ>(sy, lo),
+                    ),
+                    _mm256_and_ps(
+                        _mm256_cmp_ps::<_CMP_LE_OQ>(sx, hix),
+                        _mm256_cmp_ps::<_CMP_LE_OQ>(sy, hiy),
+                    ),
+                );
+                let (x0, fx, _) = axis(sx, w);
+                let (y0, fy, _) = axis(sy, h);
+                let b = _mm256_add_epi32(_mm256_mullo_epi32(y0, wv), x0);
+                let b = _mm256_blendv_epi8(
+                    _mm256_set1_epi32(INVALID as i32),
+                    b,
+                    _mm256_castps_si256(inside),
+                );
+                _mm256_storeu_si256(base.as_mut_ptr().add(x).cast(), b);
+                let (fx, fy) = (_mm256_and_ps(fx, inside), _mm256_and_ps(fy, inside));
+                // [fx, fy] pairs: lanes 0-1 and 4-5, then 2-3 and 6-7.
+                let (a, c) = (_mm256_unpacklo_ps(fx, fy), _mm256_unpackhi_ps(fx, fy));
+                let out = frac.as_mut_ptr().add(x).cast::<f32>();
+                _mm256_storeu_ps(out, _mm256_permute2f128_ps::<0x20>(a, c));
+                _mm256_storeu_ps(out.add(8), _mm256_permute2f128_ps::<0x31>(a, c));
+            }
+        }
+        whole
     }
 }
 
@@ -288,6 +385,45 @@ mod tests {
             }
             assert_eq!(op.apply(&x), fwd, "{w}x{h} warp");
             assert_eq!(op.adjoint(&r), adj, "{w}x{h} adjoint");
+        }
+    }
+
+    #[test]
+    fn vector_tables_are_the_scalar_tables() {
+        // Widths with and without a remainder of eight, sources of one
+        // column or row and of other sizes than the target, flows inside,
+        // at the half-pixel tolerance and past it, and NaNs.
+        let cases = [
+            (8, 3, 8, 3),
+            (17, 5, 17, 5),
+            (37, 9, 20, 12),
+            (16, 4, 1, 4),
+            (24, 2, 24, 1),
+        ];
+        for (w, h, sw, sh) in cases {
+            for reach in [0.2f32, 2.0, 9.0] {
+                let mut f = Flow {
+                    u: Plane::from_fn(w, h, |x, y| reach * ((x * 5 + y) as f32 * 0.77).sin()),
+                    v: Plane::from_fn(w, h, |x, y| reach * ((x + 3 * y) as f32 * 0.53).cos()),
+                };
+                f.u.set(3, 1, f32::NAN);
+                f.v.set(w - 1, h - 1, f32::NAN);
+                f.u.set(5, 0, -0.5);
+                f.u.set(6, 0, sw as f32 - 6.5);
+                let vector = WarpOp::new_on(&f, sw, sh, crate::ops::sample::has_avx2());
+                let scalar = WarpOp::new_on(&f, sw, sh, false);
+                assert_eq!(vector.base, scalar.base, "{w}x{h} from {sw}x{sh}, {reach}");
+                let bits = |op: &WarpOp| -> Vec<[u32; 2]> {
+                    op.frac.iter().map(|f| f.map(f32::to_bits)).collect()
+                };
+                assert_eq!(
+                    bits(&vector),
+                    bits(&scalar),
+                    "{w}x{h} from {sw}x{sh}, {reach}"
+                );
+                assert!(scalar.base.contains(&INVALID));
+                assert!(scalar.base.iter().any(|&b| b != INVALID));
+            }
         }
     }
 

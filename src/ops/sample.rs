@@ -156,9 +156,13 @@ pub mod avx2 {
     /// which keeps it where it equals a bound, as `clamp` does), the left
     /// sample at most n - 2 (and 0 for a NaN, as `as u32`), the fraction,
     /// and the right sample.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 (a call from code not built for it is
+    /// unsafe).
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn axis(t: __m256, n: usize) -> (__m256i, __m256, __m256i) {
+    pub fn axis(t: __m256, n: usize) -> (__m256i, __m256, __m256i) {
         let c = _mm256_min_ps(
             _mm256_set1_ps((n - 1) as f32),
             _mm256_max_ps(_mm256_setzero_ps(), t),
