@@ -2,6 +2,8 @@
 //! the initial HR estimate of the seed report's scheme (interpolate, warp
 //! the neighbours onto the current frame, fuse).
 
+use rayon::prelude::*;
+
 use crate::frame::Plane;
 
 /// How warped estimates are combined.
@@ -43,41 +45,57 @@ pub fn fuse(
 ) -> Plane {
     let sigma = robust_sigma * peak / 255.0;
     let k = 1.0 / (2.0 * sigma * sigma);
-    Plane::from_fn(cur.width(), cur.height(), |x, y| {
-        let c = cur.get(x, y);
-        match mode {
-            Fusion::Mean | Fusion::Robust => {
-                let (mut num, mut den) = (c, 1.0);
-                for (est, conf) in others {
-                    let e = est.get(x, y);
-                    let mut w = conf.get(x, y);
-                    if mode == Fusion::Robust {
-                        w *= (-(e - c) * (e - c) * k).exp();
+    let (w, h) = (cur.width(), cur.height());
+    for (est, conf) in others {
+        assert!(
+            est.width() == w && est.height() == h && conf.width() == w && conf.height() == h,
+            "estimates and confidences of the current frame's size"
+        );
+    }
+    let mut out = Plane::new(w, h);
+    // Rows in parallel: each pixel is its own.
+    out.data_mut()
+        .par_chunks_mut(w.max(1))
+        .enumerate()
+        .for_each(|(y, row)| {
+            let theirs: Vec<(&[f32], &[f32])> =
+                others.iter().map(|(e, c)| (e.row(y), c.row(y))).collect();
+            for (x, (o, &c)) in row.iter_mut().zip(cur.row(y)).enumerate() {
+                *o = match mode {
+                    Fusion::Mean | Fusion::Robust => {
+                        let (mut num, mut den) = (c, 1.0);
+                        for &(est, conf) in &theirs {
+                            let e = est[x];
+                            let mut w = conf[x];
+                            if mode == Fusion::Robust {
+                                w *= (-(e - c) * (e - c) * k).exp();
+                            }
+                            num += w * e;
+                            den += w;
+                        }
+                        num / den
                     }
-                    num += w * e;
-                    den += w;
-                }
-                num / den
-            }
-            Fusion::Median => {
-                let mut v = [c, 0.0, 0.0, 0.0, 0.0];
-                let mut n = 1;
-                for (est, conf) in others.iter().take(4) {
-                    if conf.get(x, y) >= 0.5 {
-                        v[n] = est.get(x, y);
-                        n += 1;
+                    Fusion::Median => {
+                        let mut v = [c, 0.0, 0.0, 0.0, 0.0];
+                        let mut n = 1;
+                        for &(est, conf) in theirs.iter().take(4) {
+                            if conf[x] >= 0.5 {
+                                v[n] = est[x];
+                                n += 1;
+                            }
+                        }
+                        let s = &mut v[..n];
+                        s.sort_by(f32::total_cmp);
+                        if n % 2 == 1 {
+                            s[n / 2]
+                        } else {
+                            0.5 * (s[n / 2 - 1] + s[n / 2])
+                        }
                     }
-                }
-                let s = &mut v[..n];
-                s.sort_by(f32::total_cmp);
-                if n % 2 == 1 {
-                    s[n / 2]
-                } else {
-                    0.5 * (s[n / 2 - 1] + s[n / 2])
-                }
+                };
             }
-        }
-    })
+        });
+    out
 }
 
 #[cfg(test)]
@@ -97,6 +115,67 @@ mod tests {
                 8.0,
             );
             assert_eq!(f, truth, "{mode:?}");
+        }
+    }
+
+    #[test]
+    fn rows_fuse_as_each_pixel_alone() {
+        // The definition pixel by pixel, on a plane of many rows, with
+        // three estimates of mixed confidence.
+        let (w, h) = (37, 23);
+        let wave = |k: f32, a: f32| {
+            Plane::from_fn(w, h, move |x, y| {
+                a + 30.0 * ((x * 3 + y * 7) as f32 * k).sin()
+            })
+        };
+        let cur = wave(0.11, 120.0);
+        let others: Vec<(Plane, Plane)> = (0..3)
+            .map(|i| {
+                let conf = Plane::from_fn(w, h, |x, y| ((x + y * 5 + i) % 7) as f32 / 6.0);
+                (wave(0.13 + 0.02 * i as f32, 118.0 + i as f32), conf)
+            })
+            .collect();
+        let k = 1.0 / (2.0 * 8.0f32 * 8.0);
+        for mode in [Fusion::Mean, Fusion::Median, Fusion::Robust] {
+            let got = fuse(&cur, &others, mode, 255.0, 8.0);
+            for y in 0..h {
+                for x in 0..w {
+                    let c = cur.get(x, y);
+                    let want = if mode == Fusion::Median {
+                        let mut v = vec![c];
+                        v.extend(
+                            others
+                                .iter()
+                                .filter(|o| o.1.get(x, y) >= 0.5)
+                                .map(|o| o.0.get(x, y)),
+                        );
+                        v.sort_by(f32::total_cmp);
+                        let n = v.len();
+                        if n % 2 == 1 {
+                            v[n / 2]
+                        } else {
+                            0.5 * (v[n / 2 - 1] + v[n / 2])
+                        }
+                    } else {
+                        let (mut num, mut den) = (c, 1.0);
+                        for (est, conf) in &others {
+                            let e = est.get(x, y);
+                            let mut wt = conf.get(x, y);
+                            if mode == Fusion::Robust {
+                                wt *= (-(e - c) * (e - c) * k).exp();
+                            }
+                            num += wt * e;
+                            den += wt;
+                        }
+                        num / den
+                    };
+                    assert_eq!(
+                        got.get(x, y).to_bits(),
+                        want.to_bits(),
+                        "{mode:?} at {x},{y}"
+                    );
+                }
+            }
         }
     }
 
