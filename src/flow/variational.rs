@@ -179,11 +179,16 @@ struct System {
     lanes: Vec<f32>,
 }
 
-/// Rows a sweep updates together (on a wavefront, each a pixel behind
-/// the row above): independent updates the processor overlaps, where one
-/// row at a time waits on each pixel's predecessor. Eight, the lanes of an
-/// AVX2 vector: the vector path updates a whole band in a step.
+/// Rows a vector sweep updates together (on a wavefront, each a pixel
+/// behind the row above): eight, the lanes of an AVX2 vector, so that a
+/// step updates a whole band.
 const BAND: usize = 8;
+/// Rows a scalar sweep updates together on the same wavefront:
+/// independent updates the processor overlaps, where one row at a time
+/// waits on each pixel's predecessor. Four: bands of eight spilled their
+/// registers (14 ns an update against 8.2, measured before the vector
+/// path).
+const SCALAR_BAND: usize = 4;
 /// The coefficients [`System::arrange`] keeps for each vector step.
 const LANES: usize = 7;
 
@@ -602,13 +607,13 @@ impl System {
         }
     }
 
-    /// Steps `t0..t1` of a band of [`BAND`] rows from `y0` where every row
+    /// Steps `t0..t1` of a band of `ROWS` rows from `y0` where every row
     /// is in the interior: each row's last values and the row above's
     /// stay in registers from one step to the next.
     ///
     /// # Safety
     /// As for [`System::update_interior`], for every pixel of the steps.
-    unsafe fn steady(
+    unsafe fn steady<const ROWS: usize>(
         &self,
         du: *mut f32,
         dv: *mut f32,
@@ -620,7 +625,7 @@ impl System {
         let at = |k: usize, t: usize| (y0 + k) * w + 1 + t - k;
         // SAFETY: the caller's promise.
         unsafe {
-            let mut last = [(0f32, 0f32); BAND];
+            let mut last = [(0f32, 0f32); ROWS];
             for (k, l) in last.iter_mut().enumerate() {
                 let i = at(k, t0) - 1;
                 *l = (*du.add(i), *dv.add(i));
@@ -628,7 +633,7 @@ impl System {
             for t in t0..t1 {
                 // Downwards, so that row k - 1's values are still those of
                 // the step before: the pixel above row k's.
-                for k in (0..BAND).rev() {
+                for k in (0..ROWS).rev() {
                     let i = at(k, t);
                     let up = if k == 0 {
                         (*du.add(i - w), *dv.add(i - w))
@@ -678,11 +683,11 @@ impl System {
         for x in 0..w {
             self.update_at(du, dv, x, 0, omega);
         }
-        #[cfg(target_arch = "x86_64")]
         let vector = !self.lanes.is_empty();
+        let band = if vector { BAND } else { SCALAR_BAND };
         let mut y0 = 1;
         while y0 + 1 < h {
-            let rows = BAND.min(h - 1 - y0);
+            let rows = band.min(h - 1 - y0);
             // The edge pixels read no interior pixel of the band but their
             // row's second and second-last, not yet updated.
             for y in y0..y0 + rows {
@@ -694,8 +699,8 @@ impl System {
             let (pu, pv) = (du.as_mut_ptr(), dv.as_mut_ptr());
             let steps = m + rows - 1;
             // Steps with every row of a whole band at work.
-            let (s0, s1) = if rows == BAND && m >= BAND {
-                (BAND - 1, m)
+            let (s0, s1) = if rows == band && m >= band {
+                (band - 1, m)
             } else {
                 (steps, steps)
             };
@@ -716,13 +721,13 @@ impl System {
                     #[cfg(target_arch = "x86_64")]
                     if vector {
                         let per_band = (s1 - s0) * LANES * BAND;
-                        let band = &self.lanes[(y0 - 1) / BAND * per_band..][..per_band];
-                        avx2::steady(self, pu, pv, y0, (s0, s1), omega, band);
+                        let lanes = &self.lanes[(y0 - 1) / BAND * per_band..][..per_band];
+                        avx2::steady(self, pu, pv, y0, (s0, s1), omega, lanes);
                     } else {
-                        self.steady(pu, pv, y0, (s0, s1), omega);
+                        self.steady::<SCALAR_BAND>(pu, pv, y0, (s0, s1), omega);
                     }
                     #[cfg(not(target_arch = "x86_64"))]
-                    self.steady(pu, pv, y0, (s0, s1), omega);
+                    self.steady::<SCALAR_BAND>(pu, pv, y0, (s0, s1), omega);
                 }
             }
             (s1..steps).for_each(step);
