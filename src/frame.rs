@@ -369,10 +369,18 @@ impl<T: Copy + Default> Plane<T> {
 
     /// Makes this a `width` x `height` plane in the memory it holds: a
     /// buffer kept from frame to frame. Samples are left as they are (the
-    /// caller overwrites them all); a plane that grows is filled past its
-    /// old samples with `T::default()`.
+    /// caller overwrites them all); a plane that grows within its memory
+    /// is filled past its old samples with `T::default()`, and one that
+    /// outgrows it is made anew of `T::default()` (for a zero default,
+    /// memory the allocator hands out zeroed without writing it, where a
+    /// fill would write every sample before the caller does).
     pub fn reshape(&mut self, width: usize, height: usize) {
-        self.data.resize(width * height, T::default());
+        let n = width * height;
+        if n > self.data.capacity() {
+            self.data = vec![T::default(); n];
+        } else {
+            self.data.resize(n, T::default());
+        }
         self.width = width;
         self.height = height;
     }

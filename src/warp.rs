@@ -56,7 +56,9 @@ impl WarpOp {
         let (w, h) = (flow.width(), flow.height());
         let n = w * h;
         assert!(src_w * src_h < INVALID as usize, "warp source too large");
-        let mut base = vec![INVALID; n];
+        // Zeroed memory, written below in full (a fill with INVALID would
+        // write it twice).
+        let mut base = vec![0u32; n];
         let mut frac = vec![[0f32; 2]; n];
         let rows = w.max(1);
         // The vector rows' indices are i32 and their columns exact in f32.
@@ -78,9 +80,8 @@ impl WarpOp {
                     from = unsafe { avx2::cells(y, ur, vr, (src_w, src_h), brow, frow) };
                 }
                 for x in from..ur.len() {
-                    if let Some((b, f)) = cell(x as f32 + ur[x], y as f32 + vr[x], src_w, src_h) {
-                        (brow[x], frow[x]) = (b, f);
-                    }
+                    let c = cell(x as f32 + ur[x], y as f32 + vr[x], src_w, src_h);
+                    (brow[x], frow[x]) = c.unwrap_or((INVALID, [0.0; 2]));
                 }
             });
         WarpOp {
@@ -215,7 +216,7 @@ mod avx2 {
     /// them lane by lane (the same comparisons, the same clamps and
     /// truncations: the same bits); returns where the scalar rest begins.
     /// Lanes outside the source are written as [`INVALID`] and zero
-    /// fractions, as the tables start.
+    /// fractions, as the scalar rest writes them.
     ///
     /// # Safety
     /// The CPU must have AVX2; the source has fewer than `i32::MAX`

@@ -253,9 +253,13 @@ impl System {
         } = self;
         let fields = [&*ex, &*ey, &*cu, &*cv, &*a12, &*inv11, &*inv22];
         let per_band = (w - 2 - (BAND - 1)) * LANES * BAND;
-        // Every value is written below: the size is the same for every
-        // IRLS step of a refinement, so only the first fills it.
-        lanes.resize((h - 2) / BAND * per_band, 0.0);
+        // Every value is written below; the size is the same for every
+        // IRLS step of a refinement, so only the first allocates, zeroed
+        // memory that is not written twice.
+        let len = (h - 2) / BAND * per_band;
+        if lanes.len() != len {
+            *lanes = vec![0.0; len];
+        }
         lanes
             .par_chunks_mut(per_band)
             .enumerate()
