@@ -4,8 +4,9 @@
 //! degraded frame) and the true HR frame. For every pixel the filter of
 //! its key and phase should map the picture's patch `p` around it to the
 //! true value `t`; each filter's normal equations `sum p p^T`, `sum p t`
-//! are accumulated over every pixel of its (key, phase) and solved with a
-//! pull towards a fallback,
+//! are accumulated over every pixel of its (key, phase), each pair's
+//! pixels weighed as [`Weigh`] says, and solved with a pull towards a
+//! fallback,
 //!
 //! `(sum p p^T + mu I) w = sum p t + mu w_0`,
 //!
@@ -50,7 +51,26 @@ pub struct Params {
     pub sigma: f32,
     /// The pull towards the fallback, in samples ([`super::train`]).
     pub prior: f64,
+    /// How much each pair counts.
+    pub weigh: Weigh,
 }
+
+/// How much each training pair's pixels count in the sums.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Weigh {
+    /// Every pixel alike: the fit minimises the squared error summed over
+    /// all pairs, where the pairs with the largest errors dominate.
+    Equal,
+    /// Each pair by the inverse of its picture's mean squared error
+    /// against the truth (floored at 50 dB): the first-order fit of the
+    /// mean PSNR over pairs, which is what the protocol scores, so a clip
+    /// of hard texture does not outweigh the rest.
+    Error,
+}
+
+/// The smallest mean squared error (unit range) [`Weigh::Error`] divides
+/// by: 50 dB, so a flat or static picture does not take every weight.
+const ERROR_FLOOR: f64 = 1e-5;
 
 /// One accumulated filter.
 #[derive(Clone)]
@@ -59,6 +79,8 @@ struct Sums {
     ata: Vec<f64>,
     atb: Vec<f64>,
     n: u64,
+    /// The samples' summed weights.
+    weight: f64,
 }
 
 impl Sums {
@@ -67,6 +89,7 @@ impl Sums {
             ata: vec![0.0; taps * taps],
             atb: vec![0.0; taps],
             n: 0,
+            weight: 0.0,
         }
     }
 
@@ -80,6 +103,7 @@ impl Sums {
             .zip(&other.atb)
             .for_each(|(a, b)| *a += b);
         self.n += other.n;
+        self.weight += other.weight;
     }
 }
 
@@ -120,9 +144,10 @@ impl Trainer {
     }
 
     /// Adds the pair (`cheap`, `truth`), same size, with the keys of its
-    /// guide (row-major, `guide_width` wide: see [`Filters::apply`]).
-    /// Pixels within `border` of the edge are left out (they see the clamp
-    /// of the upscale).
+    /// guide (row-major, `guide_width` wide: see [`Filters::apply`]),
+    /// weighed as [`Params::weigh`] says (`unit`: 1 / the format's
+    /// maximum). Pixels within `border` of the edge are left out (they see
+    /// the clamp of the upscale).
     pub fn add(
         &mut self,
         cheap: &Plane,
@@ -130,6 +155,7 @@ impl Trainer {
         keys: &[u16],
         guide_width: usize,
         border: usize,
+        unit: f32,
     ) {
         let (w, h) = (cheap.width(), cheap.height());
         debug_assert_eq!((w, h), (truth.width(), truth.height()));
@@ -137,6 +163,10 @@ impl Trainer {
         if w <= 2 * border || h <= 2 * border {
             return;
         }
+        let weight = match self.p.weigh {
+            Weigh::Equal => 1.0,
+            Weigh::Error => 1.0 / error(cheap, truth, border, unit).max(ERROR_FLOOR),
+        };
         let s = self.p.scale;
         let n = self.sums.len();
         // Every pixel's filter, then the pixels grouped by filter (in
@@ -185,12 +215,14 @@ impl Trainer {
                 let t = truth.get(x, y) as f64;
                 for (i, &pi) in patch.iter().enumerate() {
                     let row = &mut sums.ata[i * taps..][..taps];
+                    let pi = weight * pi;
                     for (a, &pj) in row.iter_mut().zip(&patch) {
                         *a += pi * pj;
                     }
                     sums.atb[i] += pi * t;
                 }
                 sums.n += 1;
+                sums.weight += weight;
             }
         });
     }
@@ -248,7 +280,7 @@ fn solve_towards(s: &Sums, w0: &[f64], prior: f64) -> Vec<f64> {
     // patches' summed energy, `1^T A 1 / taps` that of their means.
     let trace: f64 = (0..taps).map(|i| s.ata[i * taps + i]).sum();
     let means: f64 = s.ata.iter().sum::<f64>() / taps as f64;
-    let variance = (trace - means).max(0.0) / (s.n as f64 * taps as f64);
+    let variance = (trace - means).max(0.0) / (s.weight * taps as f64);
     let mu = prior * variance.max(1e-12) + 1e-9;
     let mut a = DMatrix::from_row_slice(taps, taps, &s.ata);
     for i in 0..taps {
@@ -266,7 +298,25 @@ fn solve_towards(s: &Sums, w0: &[f64], prior: f64) -> Vec<f64> {
 pub fn add_pair(t: &mut Trainer, cheap: &Plane, truth: &Plane, guide: &Plane, unit: f32) {
     let keys = t.layout.keys_of(guide, unit);
     let border = t.p.patch / 2 + 2;
-    t.add(cheap, truth, &keys, guide.width(), border);
+    t.add(cheap, truth, &keys, guide.width(), border, unit);
+}
+
+/// The mean squared error of `a` against `b` in unit range, `border`
+/// pixels in from every edge.
+fn error(a: &Plane, b: &Plane, border: usize, unit: f32) -> f64 {
+    let (w, h) = (a.width(), a.height());
+    let mut sum = 0f64;
+    for y in border..h - border {
+        for (&p, &q) in a.row(y)[border..w - border]
+            .iter()
+            .zip(&b.row(y)[border..w - border])
+        {
+            let d = (p - q) as f64;
+            sum += d * d;
+        }
+    }
+    let n = ((w - 2 * border) * (h - 2 * border)) as f64;
+    sum / n * (unit as f64 * unit as f64)
 }
 
 /// One training pair: the picture the filters will see and the truth.
@@ -414,6 +464,7 @@ mod tests {
             coherences: 2,
             sigma: 1.0,
             prior: 1e-3,
+            weigh: Weigh::Equal,
         }
     }
 
@@ -471,6 +522,62 @@ mod tests {
             }
         }
         assert!(seen >= 8, "{seen} filters with samples");
+    }
+
+    #[test]
+    fn pairs_count_by_the_inverse_of_their_error() {
+        // One tap and one key: each filter is the gain `sum w p t / sum w
+        // p^2`. Pair A's truth is 1.1 times its flat picture, pair B's
+        // 1.5 times: equal weights follow B (more energy), error weights
+        // follow A, whose error is 25 times smaller.
+        let one = Layout {
+            angles: 1,
+            strength: vec![],
+            coherence: vec![],
+            sigma: 1.0,
+        };
+        let (a, b, unit) = (100f64, 120f64, 1.0 / 255.0);
+        let gain = |weigh| {
+            let p = Params {
+                patch: 1,
+                angles: 1,
+                strengths: 1,
+                coherences: 1,
+                weigh,
+                ..params()
+            };
+            let mut t = Trainer::new(p, one.clone()).unwrap();
+            for (v, g) in [(a, 1.1), (b, 1.5)] {
+                let cheap = Plane::filled(20, 16, v as f32);
+                let truth = Plane::filled(20, 16, (v * g) as f32);
+                add_pair(&mut t, &cheap, &truth, &cheap, unit as f32);
+            }
+            let f = t.solve().unwrap();
+            assert!(f.weights().windows(2).all(|w| w[0] == w[1]), "{f:?}");
+            f.weights()[0] as f64
+        };
+        let u2 = unit * unit;
+        let (wa, wb) = (1.0 / (0.01 * a * a * u2), 1.0 / (0.25 * b * b * u2));
+        let want =
+            |wa: f64, wb: f64| (wa * 1.1 * a * a + wb * 1.5 * b * b) / (wa * a * a + wb * b * b);
+        let (equal, error) = (gain(Weigh::Equal), gain(Weigh::Error));
+        assert!((equal - want(1.0, 1.0)).abs() < 1e-5, "{equal}");
+        assert!((error - want(wa, wb)).abs() < 1e-5, "{error}");
+        assert!(error < 1.13 && equal > 1.3, "{error} {equal}");
+        // A pair at the truth counts as one at the 50 dB floor.
+        let mut t = Trainer::new(
+            Params {
+                weigh: Weigh::Error,
+                ..params()
+            },
+            one.clone(),
+        )
+        .unwrap();
+        let flat = Plane::filled(20, 16, 90.0);
+        add_pair(&mut t, &flat, &flat, &flat, unit as f32);
+        let n = t.sums.iter().map(|s| s.n).sum::<u64>() as f64;
+        let w: f64 = t.sums.iter().map(|s| s.weight).sum();
+        assert!((w / n - 1.0 / ERROR_FLOOR).abs() < 1e-6, "{}", w / n);
     }
 
     #[test]

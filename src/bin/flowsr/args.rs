@@ -117,6 +117,13 @@ pub struct TrainArgs {
     /// samples.
     #[arg(long, value_name = "N", default_value_t = 100.0, value_parser = parse_weight_f64)]
     pub prior: f64,
+    /// How much each training picture counts: error (by the inverse of
+    /// its mean squared error before filtering, so the fit follows the
+    /// mean PSNR and a clip of hard texture does not outweigh the rest) or
+    /// equal (every pixel alike: the summed squared error, as sets before
+    /// 2026-12-22 were trained).
+    #[arg(long, value_enum, default_value_t = WeighArg::Error)]
+    pub weigh: WeighArg,
     /// Worker threads (0: one per core; at most 256). The weights do not
     /// depend on it.
     #[arg(short, long, default_value_t = 0, value_parser = parse_threads)]
@@ -124,6 +131,22 @@ pub struct TrainArgs {
     /// No progress or summary on stderr.
     #[arg(short, long)]
     pub quiet: bool,
+}
+
+/// How much each training picture counts (`flowsr train --weigh`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum WeighArg {
+    Error,
+    Equal,
+}
+
+impl From<WeighArg> for flowsr::learned::train::Weigh {
+    fn from(w: WeighArg) -> Self {
+        match w {
+            WeighArg::Error => Self::Error,
+            WeighArg::Equal => Self::Equal,
+        }
+    }
 }
 
 /// The cheap upscale under learned filters.

@@ -43,6 +43,7 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         coherences: args.coherences,
         sigma: args.sigma,
         prior: args.prior,
+        weigh: args.weigh.into(),
     };
     if args.patch % 2 == 0 || args.patch > flowsr::learned::MAX_PATCH {
         return Err(Error::InvalidArgument(format!(
