@@ -164,6 +164,53 @@ fn a_refinement_trained_on_fast_output_improves_fast_on_held_out_frames() {
 }
 
 #[test]
+fn a_refinement_trains_on_pans_across_still_pictures() {
+    let dir = temp_dir("learned-pan");
+    // Two sample frames as grey still pictures.
+    let stills = dir.join("stills");
+    std::fs::create_dir_all(&stills).unwrap();
+    for k in [0, 15] {
+        let f = sample_frame(k, k as u64, |_, x| x);
+        let y = f.luma();
+        let img = image::GrayImage::from_fn(176, 144, |x, yy| {
+            image::Luma([y.get(x as usize, yy as usize) as u8])
+        });
+        img.save(stills.join(format!("f{k}.png"))).unwrap();
+    }
+    let refine = ["--refine", "fast"];
+    let single = train(&dir, &stills, "single.lf", &refine);
+    let pan = train(
+        &dir,
+        &stills,
+        "pan.lf",
+        &[&refine[..], &["--pan", "8"]].concat(),
+    );
+    assert_ne!(single, pan, "a pan is not the single frame");
+    // Deterministic, and the same wherever the pictures are.
+    let again = dir.join("again");
+    std::fs::create_dir_all(&again).unwrap();
+    for k in [0, 15] {
+        let name = format!("f{k}.png");
+        std::fs::copy(stills.join(&name), again.join(&name)).unwrap();
+    }
+    let extra = [&refine[..], &["--pan", "8", "-t", "1"]].concat();
+    assert_eq!(train(&dir, &again, "pan1.lf", &extra), pan);
+    let set = format::decode(&pan).unwrap();
+    assert_eq!(set.stage, Stage::Refine(Some(Preset::Fast)));
+    // A video is not panned: the same set with and without --pan.
+    let input = frames_file(&dir, 6);
+    assert_eq!(
+        train(&dir, &input, "v.lf", &refine),
+        train(
+            &dir,
+            &input,
+            "vp.lf",
+            &[&refine[..], &["--pan", "8"]].concat()
+        )
+    );
+}
+
+#[test]
 fn the_cli_upscales_with_a_trained_set_and_refuses_bad_ones() {
     let dir = temp_dir("learned-cli");
     let input = frames_file(&dir, 6);
@@ -243,6 +290,22 @@ fn the_built_in_sets_load_and_say_what_they_are_for() {
         };
         assert!(config.with_blur(blur).engine().is_ok());
     }
+    // Balanced and quality under --blur none take the set trained on
+    // fast; the real-time tier takes no other preset's set.
+    let dec = shipped::builtin(2, Blur::None, Stage::Refine(Some(Preset::Quality))).unwrap();
+    assert_eq!(dec.stage, Stage::Refine(Some(Preset::Fast)));
+    let bi = shipped::builtin(2, Blur::Bicubic, Stage::Refine(Some(Preset::Quality))).unwrap();
+    assert_eq!(bi.stage, Stage::Refine(Some(Preset::Quality)));
+    assert!(!shipped::has(
+        2,
+        Blur::Bicubic,
+        Stage::Refine(Some(Preset::Realtime))
+    ));
+    assert!(!shipped::has(
+        3,
+        Blur::Bicubic,
+        Stage::Refine(Some(Preset::Fast))
+    ));
     // A scale with no set: a clear error naming the ones there are.
     let err = Config::new(7)
         .with_interp(Some(Method::Learned))
@@ -270,5 +333,25 @@ fn the_built_in_x2_set_beats_lanczos_on_the_sample() {
     assert!(
         learned > lanczos + 0.5,
         "learned {learned:.3}, Lanczos {lanczos:.3}"
+    );
+}
+
+#[test]
+fn the_built_in_refinement_improves_fast_on_the_sample() {
+    // Sample frames 0 to 9 in order (carphone; the built-in refinements
+    // were trained on pans across photographs, none on it).
+    let truth: Vec<_> = (0..10)
+        .map(|k| sample_frame(k, k as u64, |_, x| x))
+        .collect();
+    let lr: Vec<_> = truth.iter().map(|t| degrade(t, 2, Blur::Bicubic)).collect();
+    let fast = Config::new(2).with_preset(Preset::Fast);
+    let plain = upscale_all(&fast, &lr).unwrap();
+    let refined = upscale_all(&fast.clone().with_refine(true), &lr).unwrap();
+    let (p_plain, _) = score(&truth, &plain).unwrap();
+    let (p_refined, _) = score(&truth, &refined).unwrap();
+    eprintln!("built-in refinement: fast {p_plain:.3}, refined {p_refined:.3}");
+    assert!(
+        p_refined > p_plain + 0.3,
+        "fast {p_plain:.3}, refined {p_refined:.3}"
     );
 }

@@ -7,6 +7,7 @@ use std::sync::Arc;
 use super::{Filters, Stage, format};
 use crate::error::{Error, Result};
 use crate::observe::Blur;
+use crate::presets::Preset;
 
 /// (scale, model, stage, the file's bytes).
 const SETS: &[(usize, Blur, Stage, &[u8])] = &[
@@ -34,6 +35,32 @@ const SETS: &[(usize, Blur, Stage, &[u8])] = &[
         Stage::Interp,
         include_bytes!("sets/x2_dec.lf"),
     ),
+    // Refinements, one per preset (each measured better on its own
+    // preset than the others' sets: README, "Learned refinement").
+    (
+        2,
+        Blur::Bicubic,
+        Stage::Refine(Some(Preset::Fast)),
+        include_bytes!("sets/x2_bi_fast.lf"),
+    ),
+    (
+        2,
+        Blur::Bicubic,
+        Stage::Refine(Some(Preset::Balanced)),
+        include_bytes!("sets/x2_bi_balanced.lf"),
+    ),
+    (
+        2,
+        Blur::Bicubic,
+        Stage::Refine(Some(Preset::Quality)),
+        include_bytes!("sets/x2_bi_quality.lf"),
+    ),
+    (
+        2,
+        Blur::None,
+        Stage::Refine(Some(Preset::Fast)),
+        include_bytes!("sets/x2_dec_fast.lf"),
+    ),
 ];
 
 /// The (scale, model, stage) of every built-in set.
@@ -43,7 +70,10 @@ pub fn list() -> impl Iterator<Item = (usize, Blur, Stage)> {
 
 /// The built-in set for `scale` under `blur` at `stage`: for a
 /// refinement, the set trained on that preset if there is one, else one
-/// trained on several.
+/// trained on several, else (for balanced and quality) the one trained on
+/// fast, which measured better than none on each (README, "Learned
+/// refinement"). The real-time tier takes none but its own: fast's set
+/// lost 1.5 dB on a tuning clip there.
 pub fn builtin(scale: usize, blur: Blur, stage: Stage) -> Result<Arc<Filters>> {
     match find(scale, blur, stage) {
         Some(bytes) => Ok(Arc::new(format::decode(bytes)?)),
@@ -73,7 +103,10 @@ fn find(scale: usize, blur: Blur, stage: Stage) -> Option<&'static [u8]> {
             .map(|(_, _, _, bytes)| *bytes)
     };
     of(stage).or_else(|| match stage {
-        Stage::Refine(Some(_)) => of(Stage::Refine(None)),
+        Stage::Refine(Some(Preset::Realtime)) => of(Stage::Refine(None)),
+        Stage::Refine(Some(_)) => {
+            of(Stage::Refine(None)).or_else(|| of(Stage::Refine(Some(Preset::Fast))))
+        }
         _ => None,
     })
 }

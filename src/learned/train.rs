@@ -370,6 +370,51 @@ pub fn degraded(hr: &Plane, max: f32, p: &Params, shrink: usize) -> Option<(Plan
     Some((truth, lr))
 }
 
+/// A still picture as the frames of a camera panning across it, for
+/// training a refinement on photographs: `n` crops of `p`, `3 * step`
+/// pixels smaller on every side, whose offsets walk by up to `step` whole
+/// pixels a frame on each axis (a deterministic walk from `seed`, turned
+/// back at the margin). Whole-pixel offsets keep every view exact; once
+/// reduced (`--shrink`) and degraded, the views differ by sub-pixel
+/// amounts, as a video's frames do. Empty if `p` is too small.
+pub fn pan(p: &Plane, n: usize, step: usize, seed: u64) -> Vec<Plane> {
+    let margin = 3 * step;
+    let (w, h) = (p.width(), p.height());
+    if w <= 2 * margin || h <= 2 * margin {
+        return Vec::new();
+    }
+    let (cw, ch) = (w - 2 * margin, h - 2 * margin);
+    let mut state = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    let mut next = |span: usize| {
+        // xorshift64*: deterministic on every platform.
+        state ^= state >> 12;
+        state ^= state << 25;
+        state ^= state >> 27;
+        (state.wrapping_mul(0x2545_f491_4f6c_dd1d) >> 33) as usize % span
+    };
+    let walk = |at: usize, d: usize| {
+        // `at + d - step`, turned back inside [0, 2 margin].
+        let to = (at + d) as isize - step as isize;
+        let top = 2 * margin as isize;
+        let to = if to < 0 {
+            -to
+        } else if to > top {
+            2 * top - to
+        } else {
+            to
+        };
+        to as usize
+    };
+    let (mut x, mut y) = (margin, margin);
+    let mut views = Vec::with_capacity(n);
+    for _ in 0..n {
+        views.push(Plane::from_fn(cw, ch, |i, j| p.get(x + i, y + j)));
+        x = walk(x, next(2 * step + 1));
+        y = walk(y, next(2 * step + 1));
+    }
+    views
+}
+
 fn crop(p: &Plane, w: usize, h: usize) -> Plane {
     if (w, h) == (p.width(), p.height()) {
         return p.clone();
@@ -522,6 +567,34 @@ mod tests {
             }
         }
         assert!(seen >= 8, "{seen} filters with samples");
+    }
+
+    #[test]
+    fn a_pan_is_exact_crops_that_move_within_their_margin() {
+        let p = texture(50, 40, 0.5);
+        let views = pan(&p, 30, 2, 7);
+        assert_eq!(views.len(), 30);
+        assert_eq!(pan(&p, 30, 2, 7), views, "deterministic");
+        let mut moves = std::collections::HashSet::new();
+        let mut last = None;
+        for v in &views {
+            assert_eq!((v.width(), v.height()), (38, 28));
+            // Each view is the crop at one offset within the margin.
+            let at = (0..=12)
+                .flat_map(|y| (0..=12).map(move |x| (x, y)))
+                .find(|&(x, y)| {
+                    (0..28).all(|j| (0..38).all(|i| v.get(i, j) == p.get(x + i, y + j)))
+                })
+                .expect("an exact crop");
+            if let Some((lx, ly)) = last {
+                let (dx, dy) = (at.0 as isize - lx as isize, at.1 as isize - ly as isize);
+                assert!(dx.abs() <= 2 && dy.abs() <= 2, "{dx}, {dy}");
+                moves.insert((dx, dy));
+            }
+            last = Some(at);
+        }
+        assert!(moves.len() > 8, "{} distinct moves", moves.len());
+        assert!(pan(&Plane::new(12, 40), 5, 2, 1).is_empty());
     }
 
     #[test]

@@ -80,6 +80,12 @@ pub struct TrainArgs {
     /// Take every K-th frame of a video.
     #[arg(long, value_name = "K", default_value_t = 10, value_parser = parse_frames)]
     pub every: u64,
+    /// With --refine: each still picture becomes N frames of a camera
+    /// panning across it (whole-pixel steps of up to 4 pixels before
+    /// --shrink, so sub-pixel after it), run through the preset like a
+    /// video; 1 keeps it a single frame.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = parse_frames)]
+    pub pan: u64,
     /// At most N frames (after --every) from each input.
     #[arg(long, value_name = "N", value_parser = parse_frames)]
     pub frames: Option<u64>,

@@ -11,10 +11,11 @@ use std::collections::VecDeque;
 
 use flowsr::engine::{Config, Preset};
 use flowsr::eval::{self, Protocol};
+use flowsr::frame::{Chroma, FrameMeta, PixelFormat};
 use flowsr::learned::{Stage, format, train};
 use flowsr::observe::Blur;
 use flowsr::window::Pop;
-use flowsr::{Error, Limits, Plane, Result, interp, io};
+use flowsr::{Error, Frame, Limits, Plane, Result, interp, io};
 
 use crate::args::TrainArgs;
 
@@ -159,9 +160,20 @@ fn each_picture(
     if !presets.is_empty() {
         // Each preset reads the video again from its start.
         for &preset in presets {
-            let src = io::open_source(&name, Limits::default())?;
+            let mut src = io::open_source(&name, Limits::default())?;
             let run = full.then_some(preset);
-            pool.install(|| refine_pictures(src, args, params, run, &mut *f))?;
+            let still = src.info().frame_count == Some(1) && args.pan > 1;
+            let mut views = Vec::new();
+            if still && let Some(frame) = src.read_frame()? {
+                let base = file.file_name().unwrap_or_default().to_string_lossy();
+                views = pan_frames(&frame, args.pan as usize, hash_name(&base))?;
+            }
+            let mut views = views.into_iter();
+            let mut next = || match still {
+                true => Ok(views.next()),
+                false => src.read_frame(),
+            };
+            pool.install(|| refine_pictures(&mut next, args, params, run, &mut *f))?;
             if !full {
                 // The LR frames are the same for every preset.
                 break;
@@ -220,7 +232,7 @@ fn each_picture(
 /// Frames are streamed through the engine, so memory does not grow with
 /// the video.
 fn refine_pictures(
-    mut src: Box<dyn io::Source>,
+    next: &mut dyn FnMut() -> Result<Option<Frame>>,
     args: &TrainArgs,
     p: &train::Params,
     preset: Option<Preset>,
@@ -258,7 +270,7 @@ fn refine_pictures(
             }
         }
         let frame = if limit.is_none_or(|k| read < k) {
-            src.read_frame()?
+            next()?
         } else {
             None
         };
@@ -299,6 +311,37 @@ fn refine_pictures(
         }
     }
     Ok(())
+}
+
+/// The whole-pixel step of `--pan`, before `--shrink`.
+const PAN_STEP: usize = 4;
+
+/// A still picture's luma as `n` mono frames of a pan across it
+/// ([`train::pan`]), the walk seeded by `seed`.
+fn pan_frames(frame: &Frame, n: usize, seed: u64) -> Result<Vec<Frame>> {
+    let format = PixelFormat::new(Chroma::Mono, frame.format.depth())?;
+    Ok(train::pan(frame.luma(), n, PAN_STEP, seed)
+        .into_iter()
+        .enumerate()
+        .map(|(i, view)| Frame {
+            format,
+            width: view.width(),
+            height: view.height(),
+            planes: vec![view],
+            meta: FrameMeta {
+                index: i as u64,
+                pts: None,
+            },
+        })
+        .collect())
+}
+
+/// FNV-1a of a file's name (not its path): each picture's pan walks its
+/// own way, the same wherever the file is.
+fn hash_name(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 /// The inputs, with each directory replaced by the files in it that
