@@ -63,6 +63,20 @@ pub fn psnr(a: &Plane, b: &Plane, peak: f64, crop: usize) -> f64 {
 /// # Panics
 /// If the planes differ in size or the crop leaves no pixels.
 pub fn psnr_xy(a: &Plane, b: &Plane, peak: f64, crop_x: usize, crop_y: usize) -> f64 {
+    let mse = mse_xy(a, b, crop_x, crop_y);
+    if mse == 0.0 {
+        f64::INFINITY
+    } else {
+        10.0 * (peak * peak / mse).log10()
+    }
+}
+
+/// The mean squared error of `b` against `a` with separate horizontal and
+/// vertical crops (as [`psnr_xy`]), summed in f64 in raster order.
+///
+/// # Panics
+/// If the planes differ in size or the crop leaves no pixels.
+pub fn mse_xy(a: &Plane, b: &Plane, crop_x: usize, crop_y: usize) -> f64 {
     let (w, h) = cropped_size(a, b, crop_x, crop_y);
     assert!(
         w > 0 && h > 0,
@@ -74,21 +88,12 @@ pub fn psnr_xy(a: &Plane, b: &Plane, peak: f64, crop_x: usize, crop_y: usize) ->
     for y in crop_y..crop_y + h {
         let ra = &a.row(y)[crop_x..crop_x + w];
         let rb = &b.row(y)[crop_x..crop_x + w];
-        sum += ra
-            .iter()
-            .zip(rb)
-            .map(|(&p, &q)| {
-                let d = p as f64 - q as f64;
-                d * d
-            })
-            .sum::<f64>();
+        for (&p, &q) in ra.iter().zip(rb) {
+            let d = (p - q) as f64;
+            sum += d * d;
+        }
     }
-    let mse = sum / (w * h) as f64;
-    if mse == 0.0 {
-        f64::INFINITY
-    } else {
-        10.0 * (peak * peak / mse).log10()
-    }
+    sum / (w * h) as f64
 }
 
 /// Mean SSIM of `b` against `a` with `crop` pixels removed from each side.

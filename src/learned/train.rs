@@ -304,19 +304,7 @@ pub fn add_pair(t: &mut Trainer, cheap: &Plane, truth: &Plane, guide: &Plane, un
 /// The mean squared error of `a` against `b` in unit range, `border`
 /// pixels in from every edge.
 fn error(a: &Plane, b: &Plane, border: usize, unit: f32) -> f64 {
-    let (w, h) = (a.width(), a.height());
-    let mut sum = 0f64;
-    for y in border..h - border {
-        for (&p, &q) in a.row(y)[border..w - border]
-            .iter()
-            .zip(&b.row(y)[border..w - border])
-        {
-            let d = (p - q) as f64;
-            sum += d * d;
-        }
-    }
-    let n = ((w - 2 * border) * (h - 2 * border)) as f64;
-    sum / n * (unit as f64 * unit as f64)
+    crate::metrics::mse_xy(a, b, border, border) * (unit as f64 * unit as f64)
 }
 
 /// One training pair: the picture the filters will see and the truth.
