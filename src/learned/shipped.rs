@@ -61,6 +61,12 @@ const SETS: &[(usize, Blur, Stage, &[u8])] = &[
         Stage::Refine(Some(Preset::Fast)),
         include_bytes!("sets/x2_dec_fast.lf"),
     ),
+    (
+        4,
+        Blur::Bicubic,
+        Stage::Refine(Some(Preset::Quality)),
+        include_bytes!("sets/x4_bi_quality.lf"),
+    ),
 ];
 
 /// The (scale, model, stage) of every built-in set.
