@@ -153,6 +153,14 @@ fn a_refinement_trained_on_fast_output_improves_fast_on_held_out_frames() {
         ]),
         "interp",
     );
+    // --pan is for a refinement.
+    let o = bin()
+        .arg("train")
+        .arg(&input)
+        .args(["-o", "x.lf", "--pan", "8"])
+        .output()
+        .unwrap();
+    assert_clean_failure(&o, "--refine");
     // --augment is for pictures.
     let o = bin()
         .arg("train")

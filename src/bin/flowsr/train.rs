@@ -33,6 +33,11 @@ pub fn run(args: &TrainArgs) -> Result<()> {
             "--augment is for single pictures; a refinement trains on each video as it is".into(),
         ));
     }
+    if presets.is_empty() && args.pan > 1 {
+        return Err(Error::InvalidArgument(
+            "--pan makes videos of still pictures for a refinement; add --refine PRESET".into(),
+        ));
+    }
     let params = train::Params {
         scale: args.scale,
         blur: protocol.blur(args.scale),
@@ -169,9 +174,12 @@ fn each_picture(
                 views = pan_frames(&frame, args.pan as usize, hash_name(&base))?;
             }
             let mut views = views.into_iter();
-            let mut next = || match still {
-                true => Ok(views.next()),
-                false => src.read_frame(),
+            let mut next = || {
+                if still {
+                    Ok(views.next())
+                } else {
+                    src.read_frame()
+                }
             };
             pool.install(|| refine_pictures(&mut next, args, params, run, &mut *f))?;
             if !full {
