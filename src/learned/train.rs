@@ -197,32 +197,45 @@ impl Trainer {
         let padded = pad(cheap, r);
         let pw = w + 2 * r;
         let k = self.p.patch;
+        let taps = k * k;
+        let vector = crate::ops::sample::has_avx2();
         self.sums.par_iter_mut().enumerate().for_each(|(f, sums)| {
             let pixels = &order[starts[f]..starts[f + 1]];
             if pixels.is_empty() {
                 return;
             }
-            let mut patch = vec![0f64; k * k];
-            let taps = k * k;
-            for &px in pixels {
-                let (x, y) = (px as usize % w, px as usize / w);
-                for row in 0..k {
-                    let src = &padded[(y + row) * pw + x..][..k];
-                    for (d, &v) in patch[row * k..][..k].iter_mut().zip(src) {
-                        *d = v as f64;
+            // A batch of patches, weighed (`u`) and not (`p`), and truths.
+            let mut u = vec![0f64; BATCH * taps];
+            let mut p = vec![0f64; BATCH * taps];
+            let mut t = [0f64; BATCH];
+            for batch in pixels.chunks(BATCH) {
+                for (b, &px) in batch.iter().enumerate() {
+                    let (x, y) = (px as usize % w, px as usize / w);
+                    let (ub, pb) = (&mut u[b * taps..][..taps], &mut p[b * taps..][..taps]);
+                    for row in 0..k {
+                        let src = &padded[(y + row) * pw + x..][..k];
+                        for ((d, e), &v) in pb[row * k..][..k]
+                            .iter_mut()
+                            .zip(&mut ub[row * k..][..k])
+                            .zip(src)
+                        {
+                            *d = v as f64;
+                            *e = weight * v as f64;
+                        }
+                    }
+                    t[b] = truth.get(x, y) as f64;
+                }
+                let n = batch.len();
+                add_products(&mut sums.ata, &u[..n * taps], &p[..n * taps], taps, vector);
+                for (i, a) in sums.atb.iter_mut().enumerate() {
+                    for (b, &tb) in t[..n].iter().enumerate() {
+                        *a += u[b * taps + i] * tb;
                     }
                 }
-                let t = truth.get(x, y) as f64;
-                for (i, &pi) in patch.iter().enumerate() {
-                    let row = &mut sums.ata[i * taps..][..taps];
-                    let pi = weight * pi;
-                    for (a, &pj) in row.iter_mut().zip(&patch) {
-                        *a += pi * pj;
-                    }
-                    sums.atb[i] += pi * t;
+                for _ in 0..n {
+                    sums.n += 1;
+                    sums.weight += weight;
                 }
-                sums.n += 1;
-                sums.weight += weight;
             }
         });
     }
@@ -265,6 +278,96 @@ impl Trainer {
             self.p.patch,
             weights,
         )
+    }
+}
+
+/// Pixels a filter's sums take at once ([`add_products`]).
+const BATCH: usize = 16;
+
+/// `ata[i][j] += u[b][i] * p[b][j]` for each patch `b` of a batch in turn
+/// (`u`, `p`: patches of `taps`, one after another; `ata`: `taps x taps`,
+/// row-major), with AVX2 if `vector`. Each element takes the batch's
+/// products in order, rounded as one pixel at a time would round them (a
+/// product, then a sum: no fused multiply-add), so the sums are the same
+/// bits as adding each pixel's outer product in turn, while each element
+/// is loaded and stored once a batch rather than once a pixel.
+fn add_products(ata: &mut [f64], u: &[f64], p: &[f64], taps: usize, vector: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if vector {
+        // SAFETY: `vector` is only set where the CPU has AVX2.
+        return unsafe { add_products_avx2(ata, u, p, taps) };
+    }
+    let _ = vector;
+    products(ata, u, p, taps);
+}
+
+/// [`products`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn add_products_avx2(ata: &mut [f64], u: &[f64], p: &[f64], taps: usize) {
+    products(ata, u, p, taps);
+}
+
+/// [`add_products`]: blocks of two rows by sixteen columns (eight vector
+/// sums in flight), then of one row by four, then single elements.
+#[inline(always)]
+fn products(ata: &mut [f64], u: &[f64], p: &[f64], taps: usize) {
+    let wide = taps / 16 * 16;
+    let narrow = taps / 4 * 4;
+    let mut i = 0;
+    while i < taps {
+        let rows = if i + 1 < taps { 2 } else { 1 };
+        let mut j = 0;
+        while j < wide {
+            if rows == 2 {
+                block::<2, 16>(ata, u, p, taps, i, j);
+            } else {
+                block::<1, 16>(ata, u, p, taps, i, j);
+            }
+            j += 16;
+        }
+        for r in i..i + rows {
+            let mut j = wide;
+            while j < narrow {
+                block::<1, 4>(ata, u, p, taps, r, j);
+                j += 4;
+            }
+            for j in narrow..taps {
+                block::<1, 1>(ata, u, p, taps, r, j);
+            }
+        }
+        i += rows;
+    }
+}
+
+/// The batch's products added to rows `i..i + R`, columns `j..j + W`.
+#[inline(always)]
+fn block<const R: usize, const W: usize>(
+    ata: &mut [f64],
+    u: &[f64],
+    p: &[f64],
+    taps: usize,
+    i: usize,
+    j: usize,
+) {
+    let mut acc = [[0f64; W]; R];
+    for (r, a) in acc.iter_mut().enumerate() {
+        a.copy_from_slice(&ata[(i + r) * taps + j..][..W]);
+    }
+    for (ub, pb) in u.chunks_exact(taps).zip(p.chunks_exact(taps)) {
+        let pj: &[f64; W] = pb[j..j + W].try_into().expect("W columns");
+        for (r, a) in acc.iter_mut().enumerate() {
+            let ui = ub[i + r];
+            for (a, &v) in a.iter_mut().zip(pj) {
+                *a += ui * v;
+            }
+        }
+    }
+    for (r, a) in acc.iter().enumerate() {
+        ata[(i + r) * taps + j..][..W].copy_from_slice(a);
     }
 }
 
@@ -555,6 +658,45 @@ mod tests {
             }
         }
         assert!(seen >= 8, "{seen} filters with samples");
+    }
+
+    #[test]
+    fn batched_products_are_the_bits_of_one_pixel_at_a_time() {
+        // Every tap count the blocks split differently: below four, one
+        // past a block of sixteen (81), blocks of four left over (121).
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 * 255.0 - 40.0
+        };
+        for taps in [1, 3, 9, 25, 49, 81, 121] {
+            for n in [1, 7, BATCH] {
+                let start: Vec<f64> = (0..taps * taps).map(|_| next()).collect();
+                let p: Vec<f64> = (0..n * taps).map(|_| next()).collect();
+                let weight = 1.0 / (1.0 + next().abs());
+                let u: Vec<f64> = p.iter().map(|v| weight * v).collect();
+                let mut want = start.clone();
+                for b in 0..n {
+                    for i in 0..taps {
+                        let ui = u[b * taps + i];
+                        for j in 0..taps {
+                            want[i * taps + j] += ui * p[b * taps + j];
+                        }
+                    }
+                }
+                for vector in [false, crate::ops::sample::has_avx2()] {
+                    let mut got = start.clone();
+                    add_products(&mut got, &u, &p, taps, vector);
+                    let same = got
+                        .iter()
+                        .zip(&want)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "{taps} taps, {n} patches, vector {vector}");
+                }
+            }
+        }
     }
 
     #[test]
