@@ -304,6 +304,11 @@ fn the_built_in_sets_load_and_say_what_they_are_for() {
     assert_eq!(dec.stage, Stage::Refine(Some(Preset::Fast)));
     let bi = shipped::builtin(2, Blur::Bicubic, Stage::Refine(Some(Preset::Quality))).unwrap();
     assert_eq!(bi.stage, Stage::Refine(Some(Preset::Quality)));
+    // At x4 fast and balanced take quality's (the only x4 refinement).
+    for p in [Preset::Fast, Preset::Balanced] {
+        let x4 = shipped::builtin(4, Blur::Bicubic, Stage::Refine(Some(p))).unwrap();
+        assert_eq!(x4.stage, Stage::Refine(Some(Preset::Quality)));
+    }
     assert!(!shipped::has(
         2,
         Blur::Bicubic,

@@ -76,8 +76,9 @@ pub fn list() -> impl Iterator<Item = (usize, Blur, Stage)> {
 
 /// The built-in set for `scale` under `blur` at `stage`: for a
 /// refinement, the set trained on that preset if there is one, else one
-/// trained on several, else (for balanced and quality) the one trained on
-/// fast, which measured better than none on each (README, "Learned
+/// trained on several, else the one trained on fast, else the one trained
+/// on quality (x4: fast and balanced take quality's), each of which
+/// measured better than none on every clip (README, "Learned
 /// refinement"). The real-time tier takes none but its own: fast's set
 /// lost 1.5 dB on a tuning clip there.
 pub fn builtin(scale: usize, blur: Blur, stage: Stage) -> Result<Arc<Filters>> {
@@ -110,9 +111,9 @@ fn find(scale: usize, blur: Blur, stage: Stage) -> Option<&'static [u8]> {
     };
     of(stage).or_else(|| match stage {
         Stage::Refine(Some(Preset::Realtime)) => of(Stage::Refine(None)),
-        Stage::Refine(Some(_)) => {
-            of(Stage::Refine(None)).or_else(|| of(Stage::Refine(Some(Preset::Fast))))
-        }
+        Stage::Refine(Some(_)) => of(Stage::Refine(None))
+            .or_else(|| of(Stage::Refine(Some(Preset::Fast))))
+            .or_else(|| of(Stage::Refine(Some(Preset::Quality)))),
         _ => None,
     })
 }

@@ -531,8 +531,8 @@ pub struct SrArgs {
     /// Conjugate-gradient steps per outer iteration.
     #[arg(long, value_name = "N")]
     pub cg: Option<usize>,
-    /// Total-variation weight (0 turns the TV prior off). Default 0.5
-    /// (0.1 with --blur none).
+    /// Total-variation weight (0 turns the TV prior off). Default 0.5 at
+    /// x2, 0.1 above x2 and with --blur none.
     #[arg(long, value_name = "LAMBDA", value_parser = parse_weight)]
     pub tv: Option<f32>,
     /// Scale (8-bit codes) of the robust data weight; 0 makes the data term
