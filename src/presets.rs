@@ -203,21 +203,21 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         Preset::Balanced => (3, 5, 2),
         Preset::Quality | Preset::Realtime => (4, 8, 4),
     };
+    // Less TV keeps more of the detail the neighbours bring, on real
+    // footage too above x2. On the tuning clips (bikes, realshort and 30
+    // frames of each sam2 train video, halved; quality, mean Y-PSNR): x4
+    // 0.5: 28.395, 0.25: 28.613, 0.1: 28.740, 0.05: 28.764 (bedroom below
+    // 0.1), 0: 27.720; x3 0.5: 30.007, 0.22: 30.258, 0.1: 30.387. At x4
+    // 0.1 gains in fast (+0.44 dB), balanced (+0.38) and under `bd` (+0.50)
+    // too, and under the realistic degradation (EVAL.md 5, at x4: fast
+    // +0.08 on the tuning clips, +0.25 on the evaluation clips). At x2 the
+    // exact model asks for as little (fast 0.5: 33.285, 0.25: 33.598, 0.1:
+    // 33.848), but the realistic one does not: fast 31.021 at 0.5, 31.020
+    // at 0.25, 30.982 at 0.1 (tuning clips; balanced and quality lose 0.08
+    // at 0.1), so x2 takes 0.25, the lightest that loses nothing there.
+    let tv = if scale > 2 { 0.1 } else { 0.25 };
     // (tv, anchor, dynamic, robust, re-registration passes of the next frame)
-    let (mut tv, mut anchor, mut dynamic, mut robust, mut register) = (0.5, 0.0, 0.05, 6.0, 0);
-    if scale > 2 {
-        // Less TV keeps more of the detail the neighbours bring. On the
-        // tuning clips (bikes, realshort and 30 frames of each sam2 train
-        // video, halved; quality, mean Y-PSNR): x4 0.5: 28.395, 0.25:
-        // 28.613, 0.1: 28.740, 0.05: 28.764 (bedroom below 0.1), 0:
-        // 27.720; x3 0.5: 30.007, 0.22: 30.258, 0.1: 30.387. At x4 0.1
-        // gains in fast (+0.44 dB), balanced (+0.38) and under `bd`
-        // (+0.50) too. x2 gains as well (fast 0.5: 33.285, 0.25: 33.598,
-        // 0.1: 33.848; quality 33.409 -> 33.823), but its built-in
-        // refinement sets, goldens and tables are of 0.5: that change
-        // comes with them retrained.
-        tv = 0.1;
-    }
+    let (mut tv, mut anchor, mut dynamic, mut robust, mut register) = (tv, 0.0, 0.05, 6.0, 0);
     if blur == Blur::None {
         // Without blur the current frame pins its own samples exactly and
         // longer solves only fit the neighbours' misregistration (dec,

@@ -531,7 +531,7 @@ pub struct SrArgs {
     /// Conjugate-gradient steps per outer iteration.
     #[arg(long, value_name = "N")]
     pub cg: Option<usize>,
-    /// Total-variation weight (0 turns the TV prior off). Default 0.5 at
+    /// Total-variation weight (0 turns the TV prior off). Default 0.25 at
     /// x2, 0.1 above x2 and with --blur none.
     #[arg(long, value_name = "LAMBDA", value_parser = parse_weight)]
     pub tv: Option<f32>,
