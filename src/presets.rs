@@ -214,7 +214,10 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
     // exact model asks for as little (fast 0.5: 33.285, 0.25: 33.598, 0.1:
     // 33.848), but the realistic one does not: fast 31.021 at 0.5, 31.020
     // at 0.25, 30.982 at 0.1 (tuning clips; balanced and quality lose 0.08
-    // at 0.1), so x2 takes 0.25, the lightest that loses nothing there.
+    // at 0.1). So x2 takes 0.25: under the exact model +0.29 (fast and
+    // balanced) and +0.21 dB (quality) on the evaluation clips, under the
+    // realistic one fast +0.02, balanced 0.00, quality -0.05 there
+    // (tuning clips 0.00, -0.02, -0.03).
     let tv = if scale > 2 { 0.1 } else { 0.25 };
     // (tv, anchor, dynamic, robust, re-registration passes of the next frame)
     let (mut tv, mut anchor, mut dynamic, mut robust, mut register) = (tv, 0.0, 0.05, 6.0, 0);
