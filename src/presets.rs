@@ -218,9 +218,9 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
     // balanced) and +0.21 dB (quality) on the evaluation clips, under the
     // realistic one fast +0.02, balanced 0.00, quality -0.05 there
     // (tuning clips 0.00, -0.02, -0.03).
-    let tv = if scale > 2 { 0.1 } else { 0.25 };
     // (tv, anchor, dynamic, robust, re-registration passes of the next frame)
-    let (mut tv, mut anchor, mut dynamic, mut robust, mut register) = (tv, 0.0, 0.05, 6.0, 0);
+    let (mut tv, mut anchor, mut dynamic, mut robust, mut register) =
+        (if scale > 2 { 0.1 } else { 0.25 }, 0.0, 0.05, 6.0, 0);
     if blur == Blur::None {
         // Without blur the current frame pins its own samples exactly and
         // longer solves only fit the neighbours' misregistration (dec,

@@ -1,46 +1,22 @@
 //! Image input and output through the library API: stills, numbered
 //! sequences, bit depths, grey, and RGB round trips.
 
+mod common;
+
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
+
+use common::temp_dir;
 
 use flowsr::io::color::RgbToYuv;
 use flowsr::io::{ColorInfo, ColorRange, Matrix, StreamInfo, open_sink, open_source};
 use flowsr::{Chroma, Error, Frame, FrameMeta, Limits, PixelFormat, Plane};
 use image::{GrayImage, ImageBuffer, Luma, Rgb, RgbImage, Rgba, RgbaImage};
 
-/// The committed sample clip, whose first frame is used as a real photo.
-fn sample() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("samples/carphone_qcif_30f.y4m")
-}
-
 const FULL601: ColorInfo = ColorInfo {
     matrix: Matrix::Bt601,
     range: ColorRange::Full,
 };
-
-/// A fresh, empty directory for one test, removed when dropped.
-struct TempDir(PathBuf);
-
-impl std::ops::Deref for TempDir {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
-    }
-}
-
-fn temp_dir(name: &str) -> TempDir {
-    let dir = std::env::temp_dir().join(format!("flowsr-image-io-{}-{name}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
-    fs::create_dir_all(&dir).unwrap();
-    TempDir(dir)
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -290,7 +266,8 @@ fn photo_frame() -> Frame {
     let f420 = PixelFormat::new(Chroma::C420, 8).unwrap();
     let (w, h) = (176, 144);
     let sizes = f420.plane_sizes(w, h);
-    let bytes = fs::read(sample()).unwrap_or_else(|e| panic!("{}: {e}", sample().display()));
+    let bytes = fs::read(common::sample_path())
+        .unwrap_or_else(|e| panic!("{}: {e}", common::sample_path().display()));
     let header_end = bytes.iter().position(|&b| b == b'\n').unwrap() + 1;
     let frame_start = header_end + b"FRAME\n".len();
     assert_eq!(&bytes[header_end..frame_start], b"FRAME\n");

@@ -232,8 +232,9 @@ impl Trainer {
                         *a += u[b * taps + i] * tb;
                     }
                 }
+                sums.n += n as u64;
+                // One addition a pixel, as the weights have always been summed.
                 for _ in 0..n {
-                    sums.n += 1;
                     sums.weight += weight;
                 }
             }
