@@ -52,9 +52,11 @@ fn interpolators(c: &mut Criterion) {
     });
 }
 
-/// A whole 4:2:0 frame at vtest's size through Lanczos x2 (the
-/// `--interp lanczos` path), as `f32` planes made in a frame given back
-/// and straight to codes made in codes given back, on the global pool.
+/// A whole 4:2:0 frame at vtest's size through Lanczos x2, as `f32`
+/// planes made in a frame given back (the library's `f32` path), and
+/// straight to 8-bit codes made in codes given back (the `--interp
+/// lanczos` path: the fixed-point passes of `ops::fixed`), on the global
+/// pool.
 fn frames(c: &mut Criterion) {
     let fmt = flowsr::PixelFormat::YUV420P8;
     let planes = fmt

@@ -658,21 +658,26 @@ impl Packed {
 
     /// The frame these codes stand for (each sample its code).
     pub fn unpack(&self) -> Frame {
+        self.unpack_in(None)
+    }
+
+    /// [`Packed::unpack`], made in the planes of `spare` (every sample
+    /// written), so a video's steady state allocates no plane.
+    pub fn unpack_in(&self, spare: Option<Frame>) -> Frame {
         let bps = self.format.bytes_per_sample();
+        let sizes = self.format.plane_sizes(self.width, self.height);
+        let mut planes = spare.map(|f| f.planes).unwrap_or_default();
+        planes.resize_with(sizes.len(), Plane::default);
         let mut at = 0;
-        let planes = (self.format.plane_sizes(self.width, self.height))
-            .into_iter()
-            .map(|(w, h)| {
-                let mut plane = Plane::new(w, h);
-                unpack_codes(
-                    &self.bytes[at..][..w * h * bps],
-                    self.format,
-                    plane.data_mut(),
-                );
-                at += w * h * bps;
-                plane
-            })
-            .collect();
+        for (plane, (w, h)) in planes.iter_mut().zip(sizes) {
+            plane.reshape(w, h);
+            unpack_codes(
+                &self.bytes[at..][..w * h * bps],
+                self.format,
+                plane.data_mut(),
+            );
+            at += w * h * bps;
+        }
         Frame {
             format: self.format,
             width: self.width,

@@ -134,7 +134,16 @@ impl SingleFrame {
 }
 
 impl Reconstruct for SingleFrame {
+    /// The separable methods' frame is their packed output's codes (the
+    /// fixed-point passes at 8 bits: [`interp::upscale_frame_packed`]), so
+    /// what is scored is what is written.
     fn reconstruct(&mut self, w: &Triple) -> Result<Frame> {
+        if self.makes_packed() {
+            let packed = self.reconstruct_packed(w)?;
+            let frame = packed.unpack_in(self.spare.take());
+            self.recycle_packed(packed);
+            return Ok(frame);
+        }
         Ok(self.timed(|s| {
             let spare = s.spare.take();
             interp::upscale_frame_in(&w.cur, s.scale, s.method, s.grid, spare)

@@ -144,9 +144,11 @@ pub fn upscale_frame_in(
 }
 
 /// [`upscale_frame`] straight to codes, made in the memory of `spare` (a
-/// packed output given back): the codes of packing [`upscale_frame`]'s
-/// frame, without its `f32` planes (the separable methods pack each row as
-/// it is made; NEDI, built in stages, makes its planes and packs them).
+/// packed output given back), without its `f32` planes. The separable
+/// methods make 8-bit codes in fixed point ([`crate::ops::fixed`]: each
+/// within one of packing [`upscale_frame`]'s frame) and other depths as
+/// the codes of packing that frame, each row as it is made; NEDI, built in
+/// stages, makes its planes and packs them.
 pub fn upscale_frame_packed(
     frame: &Frame,
     scale: usize,
@@ -218,6 +220,8 @@ mod tests {
         }
     }
 
+    /// (At 8 bits the separable methods' codes are the fixed-point
+    /// passes', each within one of the packed frame's.)
     #[test]
     fn packed_upscales_are_the_packed_frames() {
         // Edges from 0 to the top code, so the kernels overshoot both ways
@@ -266,11 +270,37 @@ mod tests {
                     let mut spare = Packed::pack(&Frame::new(fmt, 40, 10, FrameMeta::default()));
                     spare.meta.index = 99;
                     let got = upscale_frame_packed(&f, scale, method, Grid::Centred, Some(spare));
-                    assert_eq!(got, want, "{method:?} x{scale} {depth}-bit");
+                    let what = format!("{method:?} x{scale} {depth}-bit");
+                    if depth == 8 && method != Method::Nedi {
+                        // The fixed-point passes: within one code.
+                        assert_within_one(&got, &want, &what);
+                    } else {
+                        assert_eq!(got, want, "{what}");
+                    }
                     assert_eq!(got.meta, f.meta);
                 }
             }
         }
+    }
+
+    /// `got` has `want`'s format, size and meta, and each code within one
+    /// of `want`'s, with at most one in 20 off (the fixed-point passes
+    /// against the `f32` frame, packed).
+    fn assert_within_one(got: &Packed, want: &Packed, what: &str) {
+        assert_eq!(
+            (got.format(), got.width(), got.height(), got.meta),
+            (want.format(), want.width(), want.height(), want.meta),
+            "{what}"
+        );
+        let (a, b) = (got.bytes(), want.bytes());
+        assert_eq!(a.len(), b.len(), "{what}");
+        let off = a.iter().zip(b).filter(|(x, y)| x != y).count();
+        assert!(a.iter().zip(b).all(|(&x, &y)| x.abs_diff(y) <= 1), "{what}");
+        assert!(
+            off * 20 <= a.len(),
+            "{what}: {off} of {} codes off",
+            a.len()
+        );
     }
 
     #[test]
@@ -291,10 +321,8 @@ mod tests {
             pool.install(|| upscale_frame_packed(&f, 2, Method::Lanczos3, Grid::Centred, None))
         };
         let one = on(1);
-        assert_eq!(
-            one,
-            Packed::pack(&upscale_frame(&f, 2, Method::Lanczos3, Grid::Centred))
-        );
+        let float = Packed::pack(&upscale_frame(&f, 2, Method::Lanczos3, Grid::Centred));
+        assert_within_one(&one, &float, "Lanczos x2");
         for threads in [3, 8] {
             assert_eq!(on(threads), one, "{threads} threads");
         }

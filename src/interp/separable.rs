@@ -7,6 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use super::{Grid, Method};
 use crate::frame::{PixelFormat, Plane};
+use crate::ops::fixed::{Fixed, resample_u8};
 use crate::ops::resample::{
     Phase, Phases, WeightTable, apply_phased_packed, apply_phased_strided, apply_phased_to,
 };
@@ -104,8 +105,10 @@ pub fn resize_into(
 }
 
 /// [`resize_into`] with outputs clamped to `format`'s range, straight to
-/// its codes in `out` ([`apply_phased_packed`]): the codes of packing
-/// [`resize_clamped`]'s plane.
+/// its codes in `out`. 8-bit codes at an integer factor come from the
+/// fixed-point passes ([`resample_u8`]: each code within one of packing
+/// [`resize_clamped`]'s plane, about one in 500 off); other depths and
+/// factors are the codes of packing that plane ([`apply_phased_packed`]).
 pub fn resize_packed(
     src: &Plane,
     scale: f64,
@@ -121,6 +124,9 @@ pub fn resize_packed(
         return;
     }
     let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
+    if let (Some(fixed), 8) = (&t.fixed, format.depth()) {
+        return resample_u8(src, fixed, out);
+    }
     let max = Some(format.max_value());
     apply_phased_packed(src, &t.tx, &t.ty, t.phases.as_ref(), max, format, out)
 }
@@ -154,6 +160,8 @@ struct Tables {
     tx: WeightTable,
     ty: WeightTable,
     phases: Option<Phases>,
+    /// The fixed-point form, at integer factors.
+    fixed: Option<Fixed>,
 }
 
 /// (input and output sizes, scale bits, method, grid).
@@ -180,7 +188,13 @@ fn tables(
     let tx = table(in_w, out_w, scale, method, grid);
     let ty = table(in_h, out_h, scale, method, grid);
     let phases = phases(&tx, scale, method, grid);
-    let t = Arc::new(Tables { tx, ty, phases });
+    let fixed = phases.as_ref().and_then(|p| Fixed::new(p, tx.len(), &ty));
+    let t = Arc::new(Tables {
+        tx,
+        ty,
+        phases,
+        fixed,
+    });
     if cache.len() == CACHE_LEN {
         cache.remove(0);
     }

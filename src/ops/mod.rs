@@ -8,6 +8,7 @@
 //! | [`resample`] | separable weight tables (`WeightTable`, `apply`, polyphase `apply_phased`, exact transposes) and `resize_bilinear` for any size ratio |
 //! | [`blur`] | separable Gaussian blur (`gaussian_blur`) |
 //! | [`taps`] | weighted sums of rows (`weighted_sum`), the inner loop of the separable passes, in AVX2 where the CPU has it |
+//! | [`fixed`] | integer-factor resampling of 8-bit codes in fixed point (`resample_u8`, Q14 weights, `vpmulhrsw` sums), the single-frame upscalers' output path |
 //! | [`exp`] | the exponential of a row in place (`exp_in_place`), vectorised and bit-identical to `f32::exp` (glibc) |
 //! | [`gradient`] | 5-point central differences (`gradient`) |
 //! | [`local`] | per-worker buffers kept from frame to frame (`with`) |
@@ -28,6 +29,7 @@
 
 pub mod blur;
 pub mod exp;
+pub mod fixed;
 pub mod gradient;
 pub mod kernel;
 pub mod local;
