@@ -80,7 +80,7 @@ fn q14(w: &[f32]) -> Option<Vec<i16>> {
 impl Fixed {
     /// The fixed-point form of resampling by `phases` (horizontally, to
     /// `out_w` columns) and `ty` (vertically); `None` when a weight set is
-    /// out of range ([`MAX_GAIN`]).
+    /// out of range (absolute sum 1.9 or more: sums could overflow 16 bits).
     pub fn new(phases: &Phases, out_w: usize, ty: &WeightTable) -> Option<Fixed> {
         let (factor, ref ph) = *phases;
         let phases = ph
