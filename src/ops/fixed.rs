@@ -27,7 +27,7 @@
 
 use rayon::prelude::*;
 
-use super::resample::{Phases, WeightTable};
+use super::resample::{Phases, WeightTable, band_reads};
 use crate::frame::{Plane, quantize};
 
 /// The weight of one, Q14.
@@ -188,12 +188,7 @@ fn resample_u8_with(src: &Plane, t: &Fixed, vector: bool, out: &mut [u8]) {
             super::local::with(&SCRATCH, |s| {
                 let y0 = b * band;
                 let n = rows.len() / out_w;
-                let idx = &t.rows[y0 * t.taps..(y0 + n) * t.taps];
-                let lo = idx.iter().copied().min().unwrap_or(0) as usize;
-                let hi = idx.iter().copied().max().unwrap_or(0) as usize;
-                s.read.clear();
-                s.read.resize(hi + 1 - lo, false);
-                idx.iter().for_each(|&i| s.read[i as usize - lo] = true);
+                let (lo, hi) = band_reads(&t.rows[y0 * t.taps..(y0 + n) * t.taps], &mut s.read);
                 // Grown, never shrunk: luma and chroma bands alternate on
                 // a thread, and each growth fills (every sample read is
                 // written first).

@@ -424,6 +424,18 @@ fn band_rows(out_h: usize) -> usize {
     out_h.div_ceil(8 * rayon::current_num_threads()).max(8)
 }
 
+/// The input rows a band of outputs reads, by its tables' indices `idx`:
+/// `lo..=hi`, returned, and in `read` which of them (`read[i]` for row
+/// `lo + i`).
+pub(crate) fn band_reads(idx: &[u32], read: &mut Vec<bool>) -> (usize, usize) {
+    let lo = idx.iter().copied().min().unwrap_or(0) as usize;
+    let hi = idx.iter().copied().max().unwrap_or(0) as usize;
+    read.clear();
+    read.resize(hi + 1 - lo, false);
+    idx.iter().for_each(|&i| read[i as usize - lo] = true);
+    (lo, hi)
+}
+
 /// Each band of output rows makes the horizontal rows it reads (input
 /// rows, each through `tx`), then its vertical sums from them: no
 /// intermediate plane, and the result does not depend on the band size
@@ -453,12 +465,7 @@ fn apply_phased_into(
             (0..n).for_each(|i| put(i, &mut s.sums, &mut |row| row.fill(0.0)));
             return;
         }
-        let idx = &ty.index[y0 * ty.taps..(y0 + n) * ty.taps];
-        let lo = idx.iter().copied().min().unwrap_or(0) as usize;
-        let hi = idx.iter().copied().max().unwrap_or(0) as usize;
-        s.read.clear();
-        s.read.resize(hi + 1 - lo, false);
-        idx.iter().for_each(|&i| s.read[i as usize - lo] = true);
+        let (lo, hi) = band_reads(&ty.index[y0 * ty.taps..(y0 + n) * ty.taps], &mut s.read);
         s.mid.resize((hi + 1 - lo) * out_w, 0.0);
         let Scratch {
             mid,
