@@ -235,7 +235,7 @@ pub fn unpack_u8(codes: &[u8], out: &mut [f32]) {
 }
 
 #[cfg(target_arch = "x86_64")]
-mod avx2 {
+pub(crate) mod avx2 {
     use std::arch::x86_64::*;
 
     use crate::ops::sample::avx2::load;
@@ -266,6 +266,17 @@ mod avx2 {
         n
     }
 
+    /// [`super::quantize`] of eight samples, as 32-bit codes (`zero`,
+    /// `top` and `half` splat 0, the clamped `max` and 0.5). maxps(v, 0)
+    /// is v when v > 0 and 0 otherwise (NaN too), minps(v, max) is v when
+    /// v < max and max otherwise: `quantize`'s tests, in its order.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn codes8(v: __m256, zero: __m256, top: __m256, half: __m256) -> __m256i {
+        let v = _mm256_min_ps(_mm256_max_ps(v, zero), top);
+        _mm256_cvttps_epi32(_mm256_add_ps(v, half))
+    }
+
     /// [`super::quantize_u8`] of the first samples, 32 at a time: the
     /// same comparisons in the same order; returns how many were done.
     ///
@@ -280,13 +291,9 @@ mod avx2 {
             _mm256_set1_ps(max),
             _mm256_set1_ps(0.5),
         );
-        // maxps(v, 0) is v when v > 0 and 0 otherwise (NaN too), minps(v,
-        // max) is v when v < max and max otherwise: `quantize`'s tests.
         let code = |at: usize| {
             // SAFETY: AVX2 is enabled here.
-            let v = unsafe { load(src, at) };
-            let v = _mm256_min_ps(_mm256_max_ps(v, zero), top);
-            _mm256_cvttps_epi32(_mm256_add_ps(v, half))
+            codes8(unsafe { load(src, at) }, zero, top, half)
         };
         // After the two packs the 4-byte groups are a0 b0 c0 d0 a1 b1 c1 d1
         // (x0 = codes 0..4 of vector x, x1 = codes 4..8).

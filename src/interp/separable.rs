@@ -3,7 +3,7 @@
 //! for integer factors, then vertical). Rows are independent, so they run
 //! in parallel and the result is the same for any number of threads.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use super::{Grid, Method};
 use crate::frame::{PixelFormat, Plane};
@@ -107,7 +107,7 @@ pub fn resize_into(
 /// [`resize_into`] with outputs clamped to `format`'s range, straight to
 /// its codes in `out`. 8-bit codes at an integer factor come from the
 /// fixed-point passes ([`resample_u8`]: each code within one of packing
-/// [`resize_clamped`]'s plane, about one in 500 off); other depths and
+/// [`resize_clamped`]'s plane, about one in 50 off); other depths and
 /// factors are the codes of packing that plane ([`apply_phased_packed`]).
 pub fn resize_packed(
     src: &Plane,
@@ -124,8 +124,14 @@ pub fn resize_packed(
         return;
     }
     let t = tables((in_w, in_h, out_w, out_h), scale, method, grid);
-    if let (Some(fixed), 8) = (&t.fixed, format.depth()) {
-        return resample_u8(src, fixed, out);
+    if format.depth() == 8 {
+        let fixed = t.fixed.get_or_init(|| {
+            let p = t.phases.as_ref()?;
+            Fixed::new(p, t.tx.len(), &t.ty)
+        });
+        if let Some(fixed) = fixed {
+            return resample_u8(src, fixed, out);
+        }
     }
     let max = Some(format.max_value());
     apply_phased_packed(src, &t.tx, &t.ty, t.phases.as_ref(), max, format, out)
@@ -160,8 +166,9 @@ struct Tables {
     tx: WeightTable,
     ty: WeightTable,
     phases: Option<Phases>,
-    /// The fixed-point form, at integer factors.
-    fixed: Option<Fixed>,
+    /// The fixed-point form at integer factors, made by the first 8-bit
+    /// packed resize (the `f32` users never need it).
+    fixed: OnceLock<Option<Fixed>>,
 }
 
 /// (input and output sizes, scale bits, method, grid).
@@ -188,12 +195,11 @@ fn tables(
     let tx = table(in_w, out_w, scale, method, grid);
     let ty = table(in_h, out_h, scale, method, grid);
     let phases = phases(&tx, scale, method, grid);
-    let fixed = phases.as_ref().and_then(|p| Fixed::new(p, tx.len(), &ty));
     let t = Arc::new(Tables {
         tx,
         ty,
         phases,
-        fixed,
+        fixed: OnceLock::new(),
     });
     if cache.len() == CACHE_LEN {
         cache.remove(0);

@@ -338,6 +338,7 @@ mod avx2 {
     use std::arch::x86_64::*;
 
     use super::{FixedPhase, IN_SHIFT, OUT_SHIFT};
+    use crate::frame::avx2::codes8;
 
     /// Taps the vector sums take; beyond, the portable loops do it all.
     pub const MAX_TAPS: usize = 16;
@@ -357,11 +358,7 @@ mod avx2 {
             _mm256_set1_ps(255.0),
             _mm256_set1_ps(0.5),
         );
-        let code = |v: __m256| {
-            // maxps(v, 0) is 0 for a NaN, as `quantize`'s `v > 0` test.
-            let v = _mm256_min_ps(_mm256_max_ps(v, zero), top);
-            _mm256_cvttps_epi32(_mm256_add_ps(v, half))
-        };
+        let code = |v: __m256| codes8(v, zero, top, half);
         for (r, o) in row[..n].chunks_exact(16).zip(out[..n].chunks_exact_mut(16)) {
             // SAFETY: `r` holds 16 samples and `o` 16 codes.
             unsafe {
