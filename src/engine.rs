@@ -17,7 +17,7 @@ use crate::learned::{Filters, Learned, Refined, Stage};
 use crate::merge::Realtime;
 use crate::observe::Blur;
 pub use crate::presets::{FlowChoice, Preset, Tuning};
-use crate::reconstruct::{ChromaMode, MultiFrame, Params};
+use crate::reconstruct::{ChromaMode, MultiFrame, Params, Upscaler};
 pub use crate::strategy::{Reconstruct, SingleFrame, StageTimes};
 use crate::window::{Pop, Repeats, Triple, Window};
 
@@ -188,6 +188,19 @@ impl Config {
             ));
         }
         let t = &self.tuning;
+        if t.upscaler == Some(Upscaler::Learned)
+            && !crate::learned::shipped::has(self.scale, self.blur, Stage::Interp)
+        {
+            return Err(ConfigError::new(
+                "upscaler",
+                format!(
+                    "no built-in single-frame learned filters for x{} under --blur {} (built in: {})",
+                    self.scale,
+                    self.blur,
+                    crate::learned::shipped::available()
+                ),
+            ));
+        }
         for (field, v) in [
             ("tv", t.tv),
             ("robust", t.robust),
@@ -244,6 +257,7 @@ impl Config {
                 knob(t.denoise.is_some(), "denoise"),
                 knob(t.register.is_some(), "register"),
                 knob(t.anchor.is_some(), "anchor"),
+                knob(t.upscaler.is_some(), "upscaler"),
             ];
             if let Some(name) = unused.into_iter().flatten().next() {
                 return Err(ConfigError::new(

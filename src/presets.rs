@@ -7,10 +7,11 @@
 
 use crate::flow::global::Model;
 use crate::flow::{Solver, block, dis, fourier, global, hs, lk, variational};
+use crate::learned::{Stage, shipped};
 use crate::merge;
 use crate::merge::shape::ShapeParams;
 use crate::observe::Blur;
-use crate::reconstruct::{ChromaMode, Fusion, Params, SampleCheck, Settings};
+use crate::reconstruct::{ChromaMode, Fusion, Params, SampleCheck, Settings, Upscaler};
 
 /// Quality/speed trade-off chosen on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -187,6 +188,7 @@ pub struct Tuning {
     /// Re-registration passes of the next frame (0 turns re-registration off).
     pub register: Option<usize>,
     pub anchor: Option<f32>,
+    pub upscaler: Option<Upscaler>,
 }
 
 /// The multi-frame parameters of the preset, with the overrides applied.
@@ -201,6 +203,13 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
     let (mut outer, mut cg, mut refine) = match preset {
         Preset::Fast => (2, 4, 2),
         Preset::Balanced => (3, 5, 2),
+        // Above x2 under a blur quality's longer solves and flow refinement
+        // no longer pay (tuning clips, mean Y-PSNR; x4: 4 x 8 and 4 warps
+        // 28.740, 3 x 5 and 4 warps 28.739, 3 x 5 and 2 warps, balanced's,
+        // 28.768; x3: 30.387 against 30.422, and with the learned start
+        // below 30.414 against 30.468), so quality solves as balanced does
+        // there and keeps its motion-compensated chroma.
+        Preset::Quality if scale > 2 && blur != Blur::None => (3, 5, 2),
         Preset::Quality | Preset::Realtime => (4, 8, 4),
     };
     // Less TV keeps more of the detail the neighbours bring, on real
@@ -242,6 +251,18 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
             Preset::Quality | Preset::Realtime => 3,
         };
     }
+    // Above x2 the luma's single-frame pictures (the fusion's base, each
+    // neighbour's picture, the anchor) are `--interp learned`'s where its
+    // filters are built in: on every tuning clip every preset gained
+    // (mean over the six; x3 fast 30.402 -> 30.504, balanced 30.422 ->
+    // 30.468, quality 30.387 -> 30.414; x4 fast 28.745 -> 28.823,
+    // balanced 28.768 -> 28.805). At x2 the refinement sets were trained
+    // on the Lanczos start, so it stays there.
+    let upscaler = if scale > 2 && blur != Blur::None && shipped::has(scale, blur, Stage::Interp) {
+        Upscaler::Learned
+    } else {
+        Upscaler::Interp
+    };
     let dis = dis::Params {
         refine_outer: refine,
         ..dis::Params::default()
@@ -307,6 +328,7 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         denoise: t.denoise.unwrap_or(None),
         register: Some(t.register.unwrap_or(register)).filter(|&n| n > 0),
         anchor: t.anchor.unwrap_or(anchor),
+        upscaler: t.upscaler.unwrap_or(upscaler),
         // The prior and each neighbour trusted only as far as they predict
         // the current frame's own samples (`reconstruct::SampleCheck`),
         // tuned on the tuning clips (dec x2, fast, gain over bicubic on
@@ -419,6 +441,32 @@ pub fn realtime(scale: usize, blur: Blur, t: &Tuning) -> merge::Params {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn above_x2_the_luma_starts_from_the_built_in_learned_filters() {
+        let t = Tuning::default();
+        let up = |s, b| multi_frame(s, Preset::Balanced, b, &t).upscaler;
+        assert_eq!(up(2, Blur::Bicubic), Upscaler::Interp);
+        assert_eq!(up(4, Blur::Bicubic), Upscaler::Learned);
+        // No set for the model: the interpolation.
+        assert_eq!(up(4, Blur::None), Upscaler::Interp);
+        assert_eq!(up(4, Blur::Gaussian(1.6)), Upscaler::Interp);
+        assert_eq!(up(7, Blur::Bicubic), Upscaler::Interp);
+        let forced = Tuning {
+            upscaler: Some(Upscaler::Interp),
+            ..t
+        };
+        let p = multi_frame(4, Preset::Balanced, Blur::Bicubic, &forced);
+        assert_eq!(p.upscaler, Upscaler::Interp);
+        // Above x2 quality solves as balanced does.
+        let q = multi_frame(4, Preset::Quality, Blur::Bicubic, &t);
+        let b = multi_frame(4, Preset::Balanced, Blur::Bicubic, &t);
+        assert_eq!((q.solver, q.flow), (b.solver, b.flow));
+        assert_ne!(
+            multi_frame(2, Preset::Quality, Blur::Bicubic, &t).solver,
+            multi_frame(2, Preset::Balanced, Blur::Bicubic, &t).solver
+        );
+    }
 
     #[test]
     fn flow_names_parse_back() {

@@ -7,11 +7,12 @@ mod common;
 
 use std::sync::Arc;
 
-use flowsr::engine::{Config, Preset};
+use flowsr::engine::{Config, Preset, Tuning};
 use flowsr::eval::{degrade, score, upscale_all};
 use flowsr::interp::{Grid, Method, upscale_frame};
 use flowsr::learned::{Learned, Stage, format, shipped};
 use flowsr::observe::Blur;
+use flowsr::reconstruct::Upscaler;
 
 use common::{assert_clean_failure, bin, sample, sample_frame, temp_dir};
 
@@ -366,5 +367,64 @@ fn the_built_in_refinement_improves_fast_on_the_sample() {
     assert!(
         p_refined > p_plain + 0.3,
         "fast {p_plain:.3}, refined {p_refined:.3}"
+    );
+}
+
+#[test]
+fn above_x2_the_presets_start_from_the_learned_upscale() {
+    // Sample frames 0 to 5 at x4: with no solve and no fusion the output's
+    // luma is the start itself, which is `--interp learned`'s luma.
+    let truth: Vec<_> = (0..6)
+        .map(|k| sample_frame(k, k as u64, |_, x| x))
+        .collect();
+    let lr: Vec<_> = truth.iter().map(|t| degrade(t, 4, Blur::Bicubic)).collect();
+    let bare = Tuning {
+        outer: Some(0),
+        fusion: Some(None),
+        ..Tuning::default()
+    };
+    let fast = Config::new(4).with_preset(Preset::Fast);
+    let started = upscale_all(&fast.clone().with_tuning(bare), &lr).unwrap();
+    let set = shipped::builtin(4, Blur::Bicubic, Stage::Interp).unwrap();
+    let learned = Learned::new(set);
+    for (out, lr) in started.iter().zip(&lr) {
+        assert_eq!(out.luma(), learned.upscale(lr).luma());
+    }
+    let interp = Tuning {
+        upscaler: Some(Upscaler::Interp),
+        ..bare
+    };
+    let lanczos = upscale_all(&fast.clone().with_tuning(interp), &lr).unwrap();
+    assert_ne!(lanczos[0].luma(), started[0].luma());
+    // The whole preset gains from it.
+    let interp = Tuning {
+        upscaler: Some(Upscaler::Interp),
+        ..Tuning::default()
+    };
+    let (p_learned, _) = score(&truth, &upscale_all(&fast, &lr).unwrap()).unwrap();
+    let (p_interp, _) = score(
+        &truth,
+        &upscale_all(&fast.with_tuning(interp), &lr).unwrap(),
+    )
+    .unwrap();
+    eprintln!("x4 fast: learned start {p_learned:.3}, Lanczos start {p_interp:.3}");
+    assert!(
+        p_learned > p_interp + 0.1,
+        "learned start {p_learned:.3}, Lanczos start {p_interp:.3}"
+    );
+    // Asked for where there is no built-in set: a clear error.
+    let err = Config::new(2)
+        .with_blur(Blur::Gaussian(0.8))
+        .with_tuning(Tuning {
+            upscaler: Some(Upscaler::Learned),
+            ..Tuning::default()
+        })
+        .engine()
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("upscaler") && err.contains("built in"),
+        "{err}"
     );
 }

@@ -7,6 +7,7 @@ use super::motion::{Neighbour, resize_conf, resize_flow};
 use super::{ChromaMode, MultiFrame, Settings, fusion, solver};
 use crate::frame::{Frame, Plane};
 use crate::interp::{Grid, Method, resize_plane};
+use crate::learned;
 use crate::warp::{WarpOp, upscale_flow};
 
 impl MultiFrame {
@@ -38,7 +39,12 @@ impl MultiFrame {
         } else {
             Method::Lanczos3
         };
-        let interp = |pl: &Plane| resize_plane(pl, s, phw, phh, interp_method, grid);
+        // The luma's single-frame pictures: learned filters or interpolation.
+        let filters = self.learned.clone().filter(|_| pi == 0);
+        let interp = |pl: &Plane| match &filters {
+            Some(f) => f.apply(&learned::cheap_upscale(pl, s, f.base, f.blur), pl, max),
+            None => resize_plane(pl, s, phw, phh, interp_method, grid),
+        };
         // A weight plane on the LR grid, upscaled and masked by a warp's validity.
         let hr_weight = |c: &Plane, back: &WarpOp, k: f32| {
             let c = upscale_plain(&resize_conf(c, lw, lh), s, phw, phh, grid);

@@ -5,8 +5,9 @@
 //! 1. dense flow between the current LR frame and each neighbour, both
 //!    directions (the pair towards the next frame is kept for the next
 //!    step), and a forward-backward confidence per pixel;
-//! 2. an initial HR estimate: the current frame interpolated, fused with the
-//!    neighbours interpolated and warped onto it ([`fusion`]);
+//! 2. an initial HR estimate: the current frame interpolated (or upscaled
+//!    by the single-frame learned filters, [`Upscaler::Learned`]), fused with
+//!    the neighbours upscaled the same way and warped onto it ([`fusion`]);
 //! 3. reconstruction ([`solver`]): consistency with all three LR frames
 //!    under the observation model, weighted by confidence and a robust
 //!    residual weight, a total-variation prior, and the dynamic-SR prior —
@@ -47,6 +48,7 @@ use std::time::{Duration, Instant};
 use crate::error::Result;
 use crate::flow::{self, Flow, Solver};
 use crate::frame::Frame;
+use crate::learned::{Filters, Stage, shipped};
 use crate::observe::{Blur, Observation};
 use crate::strategy::StageTimes;
 use crate::window::Triple;
@@ -65,6 +67,19 @@ pub enum ChromaMode {
     Motion,
 }
 
+/// What the luma's single-frame pictures (the initial estimate's base,
+/// each neighbour's picture on the current grid, the anchor) are made by.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Upscaler {
+    /// Lanczos-3 on the model's grid (bicubic on the decimation grid).
+    Interp,
+    /// The built-in single-frame learned filters for the scale and model
+    /// (`--interp learned`); where there are none, as [`Upscaler::Interp`]
+    /// (`Config::validate` refuses to ask for them there).
+    Learned,
+}
+
 /// Everything the multi-frame strategy can be told.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Params {
@@ -73,6 +88,8 @@ pub struct Params {
     pub flow: Solver,
     /// Initial-estimate fusion; `None` starts from the interpolated frame.
     pub fusion: Option<Fusion>,
+    /// What the single-frame pictures are made by.
+    pub upscaler: Upscaler,
     pub solver: Settings,
     /// Use the previous and next frames in the data term.
     pub neighbours: bool,
@@ -120,6 +137,8 @@ pub struct MultiFrame {
     ahead_pair: Option<(Arc<Frame>, Arc<Frame>, Flow, Flow)>,
     /// The previous HR output.
     prev_hr: Option<Frame>,
+    /// The filters of [`Upscaler::Learned`], if asked for and built in.
+    learned: Option<Arc<Filters>>,
     models: HashMap<(usize, usize, usize, usize), Observation>,
     /// The antialiasing model of re-registration's views, per HR size.
     views: HashMap<(usize, usize), Observation>,
@@ -136,6 +155,9 @@ impl MultiFrame {
             next_pair: None,
             ahead_pair: None,
             prev_hr: None,
+            learned: (p.upscaler == Upscaler::Learned)
+                .then(|| shipped::builtin(p.scale, p.blur, Stage::Interp).ok())
+                .flatten(),
             models: HashMap::new(),
             views: HashMap::new(),
             flow_time: Cell::new(Duration::ZERO),

@@ -8,7 +8,7 @@ use flowsr::interp::Method;
 use flowsr::io::trim::Start;
 use flowsr::observe::Blur;
 use flowsr::reconstruct::post::{DEFAULT_K, DEFAULT_MEDIAN_RADIUS, MAX_MEDIAN_RADIUS};
-use flowsr::reconstruct::{ChromaMode, Fusion};
+use flowsr::reconstruct::{ChromaMode, Fusion, Upscaler};
 use flowsr::window::Repeats;
 use flowsr::{Error, Result};
 
@@ -569,6 +569,13 @@ pub struct SrArgs {
     /// else 0.
     #[arg(long, value_name = "WEIGHT", value_parser = parse_weight)]
     pub anchor: Option<f32>,
+    /// What the luma's single-frame pictures (the initial estimate, each
+    /// neighbour's picture, the anchor) are made by: interp (Lanczos-3;
+    /// bicubic with --blur none) or learned (the built-in --interp learned
+    /// filters). Default learned above x2 where they are built in, else
+    /// interp.
+    #[arg(long, value_enum)]
+    pub upscaler: Option<UpscalerArg>,
 }
 
 /// A weight: a finite number, zero or more.
@@ -608,6 +615,10 @@ impl SrArgs {
             denoise: self.denoise.map(Some),
             register: self.register,
             anchor: self.anchor,
+            upscaler: self.upscaler.map(|c| match c {
+                UpscalerArg::Interp => Upscaler::Interp,
+                UpscalerArg::Learned => Upscaler::Learned,
+            }),
         }
     }
 }
@@ -640,6 +651,12 @@ impl From<RepeatsArg> for Repeats {
             RepeatsArg::Near => Repeats::Near,
         }
     }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum UpscalerArg {
+    Interp,
+    Learned,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
