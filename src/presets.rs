@@ -188,6 +188,7 @@ pub struct Tuning {
     /// Re-registration passes of the next frame (0 turns re-registration off).
     pub register: Option<usize>,
     pub anchor: Option<f32>,
+    /// What the luma's single-frame pictures are made by (`--upscaler`).
     pub upscaler: Option<Upscaler>,
 }
 
