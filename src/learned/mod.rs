@@ -195,6 +195,19 @@ impl Filters {
         out
     }
 
+    /// A single-frame set's upscale of the LR plane `p` (values up to
+    /// `max`): `apply(&cheap_upscale(p, ..), p, max)`, the cheap upscale
+    /// made straight into `buf`, padded by half the patch (a buffer reused from
+    /// call to call is neither zeroed nor copied).
+    pub fn upscale(&self, p: &Plane, max: f32, buf: &mut Vec<f32>) -> Plane {
+        let s = self.scale;
+        cheap_upscale_padded(p, s, self.base, self.blur, self.patch / 2, buf);
+        let keys = self.layout.keys_of(p, 1.0 / max);
+        let mut out = Plane::new(p.width() * s, p.height() * s);
+        self.apply_keys_padded(buf, &keys, p.width(), max, &mut out);
+        out
+    }
+
     /// [`Filters::apply`] with the keys given (row-major on a grid
     /// `key_width` wide, each key covering `c x c` pixels of `p`), rows in
     /// parallel; each pixel is `dot` of its patch and its filter.
@@ -632,14 +645,9 @@ impl Learned {
             .enumerate()
             .map(|(k, (p, (pw, ph)))| {
                 if k == 0 {
-                    // `f.apply(&cheap_upscale(..), p, max)`, the upscale
-                    // made straight into a reused padded buffer.
                     let taken = self.padded.lock().map(|mut v| v.pop());
                     let mut buf = taken.ok().flatten().unwrap_or_default();
-                    cheap_upscale_padded(p, s, f.base, f.blur, f.patch / 2, &mut buf);
-                    let keys = f.layout.keys_of(p, 1.0 / max);
-                    let mut out = Plane::new(pw, ph);
-                    f.apply_keys_padded(&buf, &keys, p.width(), max, &mut out);
+                    let out = f.upscale(p, max, &mut buf);
                     if let Ok(mut pool) = self.padded.lock() {
                         pool.push(buf);
                     }

@@ -7,7 +7,6 @@ use super::motion::{Neighbour, resize_conf, resize_flow};
 use super::{ChromaMode, MultiFrame, Settings, fusion, solver};
 use crate::frame::{Frame, Plane};
 use crate::interp::{Grid, Method, resize_plane};
-use crate::learned;
 use crate::warp::{WarpOp, upscale_flow};
 
 impl MultiFrame {
@@ -42,7 +41,7 @@ impl MultiFrame {
         // The luma's single-frame pictures: learned filters or interpolation.
         let filters = self.learned.clone().filter(|_| pi == 0);
         let interp = |pl: &Plane| match &filters {
-            Some(f) => f.apply(&learned::cheap_upscale(pl, s, f.base, f.blur), pl, max),
+            Some(f) => f.upscale(pl, max, &mut Vec::new()),
             None => resize_plane(pl, s, phw, phh, interp_method, grid),
         };
         // A weight plane on the LR grid, upscaled and masked by a warp's validity.
