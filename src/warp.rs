@@ -345,15 +345,34 @@ mod tests {
         // Per pixel, with checked indexing: the cell and weights of each
         // target pixel, its sum, and its spread, in target order. Sources
         // of one row or column, flows reaching past every edge.
-        for (w, h) in [(1, 1), (1, 5), (6, 1), (2, 2), (9, 7), (16, 3)] {
-            let f = Flow {
-                u: Plane::from_fn(w, h, |x, y| 1.7 * ((x * 3 + y) as f32 * 0.9).sin() - 0.2),
-                v: Plane::from_fn(w, h, |x, y| 1.3 * ((x + 2 * y) as f32 * 0.7).cos() + 0.1),
+        // Smooth flows too, whose footprints overlap their neighbours'
+        // along long runs (as on real video), broken by a jump, invalid
+        // pixels and zero residuals.
+        let sizes = [(1, 1), (1, 5), (6, 1), (2, 2), (9, 7), (16, 3), (40, 9)];
+        for ((w, h), smooth) in sizes.into_iter().flat_map(|s| [(s, false), (s, true)]) {
+            let f = if smooth {
+                Flow {
+                    u: Plane::from_fn(w, h, |x, y| {
+                        0.4 + 0.02 * x as f32 + if x == 17 && y == 4 { 3.0 } else { 0.0 }
+                    }),
+                    v: Plane::from_fn(w, h, |x, y| -0.3 + 0.05 * y as f32 + 0.01 * x as f32),
+                }
+            } else {
+                Flow {
+                    u: Plane::from_fn(w, h, |x, y| 1.7 * ((x * 3 + y) as f32 * 0.9).sin() - 0.2),
+                    v: Plane::from_fn(w, h, |x, y| 1.3 * ((x + 2 * y) as f32 * 0.7).cos() + 0.1),
+                }
             };
             let op = WarpOp::new(&f, w, h);
             let (x, r) = (
                 pattern(w, h),
-                Plane::from_fn(w, h, |a, b| (a * 5 + b) as f32 - 3.0),
+                Plane::from_fn(w, h, |a, b| {
+                    if (a + 3 * b) % 7 == 0 {
+                        0.0
+                    } else {
+                        (a * 5 + b) as f32 * 0.37 - 3.0
+                    }
+                }),
             );
             let mut fwd = Plane::new(w, h);
             let mut adj = Plane::new(w, h);

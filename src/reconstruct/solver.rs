@@ -16,6 +16,13 @@
 //! diffusivity). Each outer iteration runs a few CG steps on the
 //! resulting SPD system. Reductions run in fixed chunks so the result is
 //! the same for any number of threads.
+//!
+//! Each operator pass over a warped frame costs about as much as a CG
+//! step's vector updates together, so the solve spends as few as it can:
+//! an outer iteration's residual `b - H x` is one backward pass per frame
+//! of the weighted prediction error, and the predictions `A W_k x` follow
+//! `x` through the CG steps (each step's operator makes `A W_k p`), so
+//! only the first outer iteration runs a forward pass of its own.
 
 use rayon::prelude::*;
 
@@ -244,6 +251,9 @@ struct Work {
     back: Plane,
     /// LR: a weighted residual on its way back.
     lr: Plane,
+    /// LR: `A W_k p` of the CG step's direction, before its weights (the
+    /// prediction `A W_k x` follows `x` by it).
+    fp: Plane,
 }
 
 impl Work {
@@ -258,6 +268,7 @@ impl Work {
             up: Plane::new(hw, hh),
             back: Plane::new(hw, hh),
             lr: Plane::new(lw, lh),
+            fp: Plane::new(lw, lh),
         }
     }
 }
@@ -280,15 +291,14 @@ impl Problem<'_> {
     }
 
     /// `out += sum_k` (frame k's backward result, in order) `+ sum_j a_j b_j`,
-    /// one pass, each element summed in the order of separate passes; with
-    /// `dot_with`, returns `dot(dot_with, out)` of the result, made in the
-    /// same pass.
+    /// one pass, each element summed in the order of separate passes;
+    /// returns `dot(dot_with, out)` of the result, made in the same pass.
     fn accumulate(
         &self,
         works: &[Work],
         products: &[(&Plane, &Plane)],
         out: &mut Plane,
-        dot_with: Option<&Plane>,
+        dot_with: &Plane,
     ) -> f64 {
         let parts: Vec<&[f32]> = works
             .iter()
@@ -312,21 +322,19 @@ impl Problem<'_> {
                         *o += a * b;
                     }
                 }
-                dot_with.map_or(0.0, |d| chunk_dot(&d.data()[r], o))
+                chunk_dot(&dot_with.data()[r], o)
             })
             .collect();
         sums.iter().sum()
     }
 
     /// `H x` into `out` for the frozen weights `c` (per frame) and TV
-    /// weights `wt`; `fx`, when given, holds `A W_k x` already. The frames
-    /// run in parallel, each in its own `works[k]`. Returns `dot(x, H x)`
-    /// (made in the last pass) when `fx` is not given (a CG step's).
-    #[allow(clippy::too_many_arguments)]
+    /// weights `wt`, and `A W_k x` left in each `works[k].fp`. The frames
+    /// run in parallel, each in its own `works[k]`. Returns `dot(x, H x)`,
+    /// made in the last pass.
     fn normal(
         &self,
         x: &Plane,
-        fx: Option<&[Plane]>,
         c: &[Plane],
         wt: Option<&Plane>,
         works: &mut [Work],
@@ -339,35 +347,81 @@ impl Problem<'_> {
             },
             || {
                 works.par_iter_mut().enumerate().for_each(|(k, work)| {
-                    let ck = &c[k];
-                    match fx {
-                        Some(fx) => product(work.lr.data_mut(), fx[k].data(), ck.data()),
-                        None => {
-                            self.forward(k, x, &mut work.lr);
-                            let lr = work.lr.data_mut();
-                            lr.par_chunks_mut(CHUNK)
-                                .zip(ck.data().par_chunks(CHUNK))
-                                .for_each(|(l, c)| l.iter_mut().zip(c).for_each(|(l, &c)| *l *= c));
-                        }
-                    }
+                    self.forward(k, x, &mut work.fp);
+                    product(work.lr.data_mut(), work.fp.data(), c[k].data());
                     self.backward(k, work);
                 })
             },
         );
         let products: Vec<(&Plane, &Plane)> = self.priors.iter().map(|p| (x, &p.weight)).collect();
-        self.accumulate(works, &products, out, fx.is_none().then_some(x))
+        self.accumulate(works, &products, out, x)
     }
 
-    /// The right-hand side for the weights `c`, into `out`.
-    fn rhs(&self, c: &[Plane], works: &mut [Work], out: &mut Plane) {
-        out.data_mut().fill(0.0);
-        works.par_iter_mut().enumerate().for_each(|(k, work)| {
-            product(work.lr.data_mut(), self.frames[k].y.data(), c[k].data());
-            self.backward(k, work);
-        });
-        let products: Vec<(&Plane, &Plane)> =
-            self.priors.iter().map(|p| (&p.x, &p.weight)).collect();
-        self.accumulate(works, &products, out, None);
+    /// The residual `b - H x` of the weights `c` and TV weights `wt` at `x`
+    /// (whose predictions `A W_k x` are `fx`), into `out`: one backward
+    /// pass per frame of the weighted prediction error `c_k (y_k - fx_k)`,
+    /// where the right-hand side and `H x` took one each.
+    fn residual(
+        &self,
+        x: &Plane,
+        fx: &[Plane],
+        c: &[Plane],
+        wt: Option<&Plane>,
+        works: &mut [Work],
+        out: &mut Plane,
+    ) {
+        rayon::join(
+            || match wt {
+                Some(wt) => tv_apply_into(x, wt, out),
+                None => out.data_mut().fill(0.0),
+            },
+            || {
+                works.par_iter_mut().enumerate().for_each(|(k, work)| {
+                    let y = self.frames[k].y.data();
+                    work.lr
+                        .data_mut()
+                        .par_chunks_mut(CHUNK)
+                        .zip(y.par_chunks(CHUNK))
+                        .zip(
+                            fx[k]
+                                .data()
+                                .par_chunks(CHUNK)
+                                .zip(c[k].data().par_chunks(CHUNK)),
+                        )
+                        .for_each(|((l, y), (f, c))| {
+                            for (((l, &y), &f), &c) in l.iter_mut().zip(y).zip(f).zip(c) {
+                                *l = c * (y - f);
+                            }
+                        });
+                    self.backward(k, work);
+                })
+            },
+        );
+        // out = sum_k backward_k + sum_j m_j (p_j - x) - TV x, in one pass.
+        let parts: Vec<&[f32]> = works
+            .iter()
+            .enumerate()
+            .map(|(k, w)| w.result(self.frames[k].warp.is_some()).data())
+            .collect();
+        let xd = x.data();
+        out.data_mut()
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(i, o)| {
+                let r = i * CHUNK..i * CHUNK + o.len();
+                o.iter_mut().for_each(|o| *o = -*o);
+                for p in &parts {
+                    for (o, &v) in o.iter_mut().zip(&p[r.clone()]) {
+                        *o += v;
+                    }
+                }
+                for prior in &self.priors {
+                    let (px, m) = (&prior.x.data()[r.clone()], &prior.weight.data()[r.clone()]);
+                    for (((o, &px), &m), &x) in o.iter_mut().zip(px).zip(m).zip(&xd[r.clone()]) {
+                        *o += m * (px - x);
+                    }
+                }
+            });
     }
 
     /// Per-frame data weights at the prediction `fx` of the current
@@ -409,20 +463,21 @@ impl Problem<'_> {
         let mut fx: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
         let mut c: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
         let mut wt = (s.tv > 0.0).then(|| Plane::new(hw, hh));
-        let [mut b, mut hx, mut p, mut hp] = std::array::from_fn(|_| Plane::new(hw, hh));
-        for _ in 0..s.outer {
-            fx.par_iter_mut()
-                .enumerate()
-                .for_each(|(k, fk)| self.forward(k, &x, fk));
+        let [mut r, mut p, mut hp] = std::array::from_fn(|_| Plane::new(hw, hh));
+        // The predictions `A W_k x` of the first estimate; later ones follow
+        // each CG step's update of `x` (`fx += alpha A W_k p`, which the
+        // step's operator made), so an outer iteration needs no forward
+        // pass of its own.
+        fx.par_iter_mut()
+            .enumerate()
+            .for_each(|(k, fk)| self.forward(k, &x, fk));
+        for outer in 0..s.outer {
+            let last = outer + 1 == s.outer;
             self.data_weights(&fx, s.robust, &mut c);
             if let Some(wt) = wt.as_mut() {
                 tv_weights_into(&x, s.tv, s.tv_eps, wt);
             }
-            self.rhs(&c, &mut works, &mut b);
-            self.normal(&x, Some(&fx), &c, wt.as_ref(), &mut works, &mut hx);
-            // r = b - H x, kept in b.
-            let r = &mut b;
-            axpy(r.data_mut(), -1.0, hx.data());
+            self.residual(&x, &fx, &c, wt.as_ref(), &mut works, &mut r);
             p.data_mut().copy_from_slice(r.data());
             let mut rs = dot(r.data(), r.data());
             // Past f32 precision CG loses orthogonality and drifts: stop
@@ -432,12 +487,17 @@ impl Problem<'_> {
                 if rs <= stop || rs == 0.0 {
                     break;
                 }
-                let php = self.normal(&p, None, &c, wt.as_ref(), &mut works, &mut hp);
+                let php = self.normal(&p, &c, wt.as_ref(), &mut works, &mut hp);
                 if php <= 0.0 {
                     break;
                 }
                 let alpha = (rs / php) as f32;
                 let rs_new = cg_update(x.data_mut(), r.data_mut(), p.data(), hp.data(), alpha);
+                if !last {
+                    fx.par_iter_mut()
+                        .zip(&works)
+                        .for_each(|(f, w)| axpy(f.data_mut(), alpha, w.fp.data()));
+                }
                 let beta = (rs_new / rs) as f32;
                 rs = rs_new;
                 p.data_mut()
@@ -591,10 +651,95 @@ mod tests {
         let wt = tv_weights(&hr, 0.5, 1.0);
         let pl = Plane::from_fn(w, h, |x, y| (x as f32 * 0.3).cos() * 9.0 + y as f32 * 0.1);
         let mut out = Plane::new(w, h);
-        let php = problem.normal(&pl, None, &c, Some(&wt), &mut works, &mut out);
+        let php = problem.normal(&pl, &c, Some(&wt), &mut works, &mut out);
         assert!(out.data().len() > 2 * CHUNK);
         assert_eq!(php.to_bits(), dot(pl.data(), out.data()).to_bits());
         assert_ne!(php, 0.0);
+    }
+
+    #[test]
+    fn the_residual_is_the_right_hand_side_less_the_operator() {
+        // One backward pass of c (y - A W x) per frame, against the long
+        // way: b = sum W^T A^T (c y) + sum m p, less H x.
+        let (w, h) = (40, 30);
+        let hr = Plane::from_fn(w, h, |x, y| ((x * 7 + y * 11) % 23) as f32 * 10.0);
+        let obs = Observation::new(w, h, 2, Blur::Bicubic);
+        let (lw, lh) = obs.lr_size();
+        let flow = crate::flow::Flow {
+            u: Plane::from_fn(w, h, |x, _| 0.6 + 0.01 * x as f32),
+            v: Plane::from_fn(w, h, |_, y| -0.4 + 0.02 * y as f32),
+        };
+        let warp = WarpOp::new(&flow, w, h);
+        let (y0, y1) = (obs.degrade(&hr), obs.degrade(&warp.apply(&hr)));
+        let problem = Problem {
+            obs: &obs,
+            frames: vec![
+                Observed {
+                    y: &y0,
+                    warp: None,
+                    confidence: Plane::filled(lw, lh, 1.0),
+                },
+                Observed {
+                    y: &y1,
+                    warp: Some(&warp),
+                    confidence: Plane::from_fn(lw, lh, |x, y| 0.2 + 0.1 * ((x + y) % 5) as f32),
+                },
+            ],
+            priors: vec![Prior {
+                x: hr.clone(),
+                weight: Plane::from_fn(w, h, |x, _| 0.05 * (x % 3) as f32),
+            }],
+        };
+        let x = Plane::from_fn(w, h, |a, b| (a as f32 * 0.4).sin() * 30.0 + b as f32);
+        let c: Vec<Plane> = problem
+            .frames
+            .iter()
+            .map(|f| f.confidence.clone())
+            .collect();
+        let fx: Vec<Plane> = (0..2)
+            .map(|k| {
+                let mut out = Plane::new(lw, lh);
+                problem.forward(k, &x, &mut out);
+                out
+            })
+            .collect();
+        let wt = tv_weights(&x, 0.5, 1.0);
+        let mut works: Vec<Work> = (0..2).map(|_| Work::new(&obs)).collect();
+        let mut r = Plane::new(w, h);
+        problem.residual(&x, &fx, &c, Some(&wt), &mut works, &mut r);
+
+        let mut want: Vec<f64> = problem.priors[0]
+            .x
+            .data()
+            .iter()
+            .zip(problem.priors[0].weight.data())
+            .map(|(&p, &m)| (p * m) as f64)
+            .collect();
+        for (k, work) in works.iter_mut().enumerate() {
+            product(work.lr.data_mut(), problem.frames[k].y.data(), c[k].data());
+            problem.backward(k, work);
+            let back = work.result(k == 1);
+            want.iter_mut()
+                .zip(back.data())
+                .for_each(|(o, &v)| *o += v as f64);
+        }
+        let mut hx = Plane::new(w, h);
+        problem.normal(&x, &c, Some(&wt), &mut works, &mut hx);
+        want.iter_mut()
+            .zip(hx.data())
+            .for_each(|(o, &v)| *o -= v as f64);
+        let scale = want.iter().fold(0f64, |m, v| m.max(v.abs()));
+        assert!(scale > 1.0, "a residual worth testing: {scale}");
+        for (i, (&got, &want)) in r.data().iter().zip(&want).enumerate() {
+            assert!(
+                (got as f64 - want).abs() < 1e-4 * scale,
+                "pixel {i}: {got} against {want}"
+            );
+        }
+        // And `normal` left A W_k x in each frame's `fp`.
+        for (k, work) in works.iter().enumerate() {
+            assert_eq!(work.fp, fx[k], "frame {k}'s prediction");
+        }
     }
 
     #[test]
