@@ -264,8 +264,21 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
     } else {
         Upscaler::Interp
     };
+    // The multi-frame presets' DIS searches sample B bilinearly (bicubic
+    // before), as the real-time tier's do: 4.5% fewer instructions for
+    // fast (3 frames 640x480, callgrind: 10.10 G -> 9.65 G). Mean Y-PSNR,
+    // x2, fast / balanced / quality: the four evaluation clips `bi`
+    // +0.001, +0.002, 0.000 dB, `dec` +0.028, +0.026, +0.025; the six
+    // tuning clips `bi` -0.002, -0.002, -0.001, `dec` +0.015, +0.013,
+    // +0.012 (bikes -0.01 to -0.02 in each). Not taken: 8 Gauss-Newton
+    // steps a patch (16) and 5 SOR sweeps a refinement warp (10), each
+    // within 0.02 dB on the four clips but lost on bikes (fast, `bi`:
+    // -0.062 and -0.015; `dec` with bilinear sampling: -0.22 with both,
+    // -0.094 with the sweeps), the three together -0.045 to -0.057 on the
+    // tuning clips under `dec`.
     let dis = dis::Params {
         refine_outer: refine,
+        bicubic: false,
         ..dis::Params::default()
     };
     let flow = match t.flow.unwrap_or(FlowChoice::Dis) {
