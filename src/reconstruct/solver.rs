@@ -242,6 +242,29 @@ fn tv_apply_into(x: &Plane, wt: &Plane, out: &mut Plane) {
         });
 }
 
+/// `out` = the TV operator of the weights `wt` at `x` (zero without TV),
+/// made beside `frame(k, works[k])` for every frame, all in parallel.
+fn tv_beside_frames(
+    x: &Plane,
+    wt: Option<&Plane>,
+    works: &mut [Work],
+    out: &mut Plane,
+    frame: impl Fn(usize, &mut Work) + Sync,
+) {
+    rayon::join(
+        || match wt {
+            Some(wt) => tv_apply_into(x, wt, out),
+            None => out.data_mut().fill(0.0),
+        },
+        || {
+            works
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(k, work)| frame(k, work))
+        },
+    );
+}
+
 /// The buffers of one solve, allocated once: the operators write into
 /// them, so the CG loop allocates nothing.
 struct Work {
@@ -340,19 +363,11 @@ impl Problem<'_> {
         works: &mut [Work],
         out: &mut Plane,
     ) -> f64 {
-        rayon::join(
-            || match wt {
-                Some(wt) => tv_apply_into(x, wt, out),
-                None => out.data_mut().fill(0.0),
-            },
-            || {
-                works.par_iter_mut().enumerate().for_each(|(k, work)| {
-                    self.forward(k, x, &mut work.fp);
-                    product(work.lr.data_mut(), work.fp.data(), c[k].data());
-                    self.backward(k, work);
-                })
-            },
-        );
+        tv_beside_frames(x, wt, works, out, |k, work| {
+            self.forward(k, x, &mut work.fp);
+            product(work.lr.data_mut(), work.fp.data(), c[k].data());
+            self.backward(k, work);
+        });
         let products: Vec<(&Plane, &Plane)> = self.priors.iter().map(|p| (x, &p.weight)).collect();
         self.accumulate(works, &products, out, x)
     }
@@ -370,33 +385,25 @@ impl Problem<'_> {
         works: &mut [Work],
         out: &mut Plane,
     ) {
-        rayon::join(
-            || match wt {
-                Some(wt) => tv_apply_into(x, wt, out),
-                None => out.data_mut().fill(0.0),
-            },
-            || {
-                works.par_iter_mut().enumerate().for_each(|(k, work)| {
-                    let y = self.frames[k].y.data();
-                    work.lr
-                        .data_mut()
-                        .par_chunks_mut(CHUNK)
-                        .zip(y.par_chunks(CHUNK))
-                        .zip(
-                            fx[k]
-                                .data()
-                                .par_chunks(CHUNK)
-                                .zip(c[k].data().par_chunks(CHUNK)),
-                        )
-                        .for_each(|((l, y), (f, c))| {
-                            for (((l, &y), &f), &c) in l.iter_mut().zip(y).zip(f).zip(c) {
-                                *l = c * (y - f);
-                            }
-                        });
-                    self.backward(k, work);
-                })
-            },
-        );
+        tv_beside_frames(x, wt, works, out, |k, work| {
+            let y = self.frames[k].y.data();
+            work.lr
+                .data_mut()
+                .par_chunks_mut(CHUNK)
+                .zip(y.par_chunks(CHUNK))
+                .zip(
+                    fx[k]
+                        .data()
+                        .par_chunks(CHUNK)
+                        .zip(c[k].data().par_chunks(CHUNK)),
+                )
+                .for_each(|((l, y), (f, c))| {
+                    for (((l, &y), &f), &c) in l.iter_mut().zip(y).zip(f).zip(c) {
+                        *l = c * (y - f);
+                    }
+                });
+            self.backward(k, work);
+        });
         // out = sum_k backward_k + sum_j m_j (p_j - x) - TV x, in one pass.
         let parts: Vec<&[f32]> = works
             .iter()
