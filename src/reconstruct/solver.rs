@@ -265,6 +265,16 @@ fn tv_beside_frames(
     );
 }
 
+/// `o += p[r]` for each of `parts` in order: one chunk's share of the
+/// frames' backward results.
+fn add_parts(o: &mut [f32], parts: &[&[f32]], r: std::ops::Range<usize>) {
+    for p in parts {
+        for (o, &v) in o.iter_mut().zip(&p[r.clone()]) {
+            *o += v;
+        }
+    }
+}
+
 /// The buffers of one solve, allocated once: the operators write into
 /// them, so the CG loop allocates nothing.
 struct Work {
@@ -313,6 +323,15 @@ impl Problem<'_> {
         }
     }
 
+    /// Each frame's backward result ([`Work::result`]), in frame order.
+    fn results<'w>(&self, works: &'w [Work]) -> Vec<&'w [f32]> {
+        works
+            .iter()
+            .enumerate()
+            .map(|(k, w)| w.result(self.frames[k].warp.is_some()).data())
+            .collect()
+    }
+
     /// `out += sum_k` (frame k's backward result, in order) `+ sum_j a_j b_j`,
     /// one pass, each element summed in the order of separate passes;
     /// returns `dot(dot_with, out)` of the result, made in the same pass.
@@ -323,22 +342,14 @@ impl Problem<'_> {
         out: &mut Plane,
         dot_with: &Plane,
     ) -> f64 {
-        let parts: Vec<&[f32]> = works
-            .iter()
-            .enumerate()
-            .map(|(k, w)| w.result(self.frames[k].warp.is_some()).data())
-            .collect();
+        let parts = self.results(works);
         let sums: Vec<f64> = out
             .data_mut()
             .par_chunks_mut(CHUNK)
             .enumerate()
             .map(|(i, o)| {
                 let r = i * CHUNK..i * CHUNK + o.len();
-                for p in &parts {
-                    for (o, &v) in o.iter_mut().zip(&p[r.clone()]) {
-                        *o += v;
-                    }
-                }
+                add_parts(o, &parts, r.clone());
                 for (a, b) in products {
                     let (a, b) = (&a.data()[r.clone()], &b.data()[r.clone()]);
                     for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
@@ -405,11 +416,7 @@ impl Problem<'_> {
             self.backward(k, work);
         });
         // out = sum_k backward_k + sum_j m_j (p_j - x) - TV x, in one pass.
-        let parts: Vec<&[f32]> = works
-            .iter()
-            .enumerate()
-            .map(|(k, w)| w.result(self.frames[k].warp.is_some()).data())
-            .collect();
+        let parts = self.results(works);
         let xd = x.data();
         out.data_mut()
             .par_chunks_mut(CHUNK)
@@ -417,11 +424,7 @@ impl Problem<'_> {
             .for_each(|(i, o)| {
                 let r = i * CHUNK..i * CHUNK + o.len();
                 o.iter_mut().for_each(|o| *o = -*o);
-                for p in &parts {
-                    for (o, &v) in o.iter_mut().zip(&p[r.clone()]) {
-                        *o += v;
-                    }
-                }
+                add_parts(o, &parts, r.clone());
                 for prior in &self.priors {
                     let (px, m) = (&prior.x.data()[r.clone()], &prior.weight.data()[r.clone()]);
                     for (((o, &px), &m), &x) in o.iter_mut().zip(px).zip(m).zip(&xd[r.clone()]) {
