@@ -152,6 +152,7 @@ fn solve(c: &mut Criterion) {
             },
         ],
         priors: Vec::new(),
+        sampled: Vec::new(),
     };
     let one_step = Settings {
         outer: 1,
@@ -159,6 +160,7 @@ fn solve(c: &mut Criterion) {
         tv: 0.5,
         tv_eps: 1.0,
         robust: 6.0,
+        commute: false,
     };
     let mut g = c.benchmark_group("solver_1280x960");
     g.sample_size(10);

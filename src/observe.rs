@@ -16,6 +16,13 @@
 //! `degrade` and `adjoint` are exact transposes of each other; borders
 //! repeat the edge sample.
 //!
+//! Blur and warp commute under a constant shift, so frame k's samples are
+//! also those of `B' x` (the blur on the HR grid, [`hr_table`]) read at
+//! `s i + w_k`: one blur for every frame, and each frame's warp read at its
+//! LR samples only. Exact for translations, approximate where the motion
+//! varies within the blur: the solver's CG steps may use it
+//! (`solver::Settings::commute`), its residuals never do.
+//!
 //! Each blur's kernel is defined once, by [`Blur::weight`] and
 //! [`Blur::radius`] (from [`crate::ops::kernel`]): [`table`] evaluates it
 //! at the LR sample centres, [`psf`] at the integer HR offsets (the PSF the
@@ -204,6 +211,19 @@ pub struct Observation {
     ty: WeightTable,
     tx_t: WeightTable,
     ty_t: WeightTable,
+    /// The blur on the HR grid, each output centred half a sample block
+    /// past its pixel (`(s - 1) / 2`), and the transposes; `None` for `Blur::None`.
+    pre: Option<[WeightTable; 4]>,
+}
+
+/// The table of the blur on the HR grid (`n` samples), output `o` centred
+/// at `o + (s - 1) / 2`: the blur whose value at HR pixel `s i` is LR
+/// sample `i`'s.
+pub fn hr_table(n: usize, scale: usize, blur: Blur) -> WeightTable {
+    let r = blur.radius(scale);
+    let d = (scale as f64 - 1.0) / 2.0;
+    let taps = (2.0 * r).floor() as usize + 1;
+    WeightTable::build(n, n, taps, r, |o| o as f64 + d, |x| blur.weight(scale, x))
 }
 
 impl Observation {
@@ -226,7 +246,13 @@ impl Observation {
         let ty = table(hr_h, lr_h, scale, blur);
         let tx_t = tx.transpose(hr_w);
         let ty_t = ty.transpose(hr_h);
+        let pre = (blur != Blur::None).then(|| {
+            let (px, py) = (hr_table(hr_w, scale, blur), hr_table(hr_h, scale, blur));
+            let (px_t, py_t) = (px.transpose(hr_w), py.transpose(hr_h));
+            [px, py, px_t, py_t]
+        });
         Observation {
+            pre,
             scale,
             blur,
             hr: (hr_w, hr_h),
@@ -283,6 +309,30 @@ impl Observation {
     pub fn adjoint_into(&self, r: &Plane, out: &mut Plane) {
         apply_into(r, &self.tx_t, &self.ty_t, out);
     }
+
+    /// `B' x` into `out` (HR size): the blur on the HR grid whose sample at
+    /// `s i` is `D B x`'s sample `i`, so the model reads frame k as the
+    /// samples of `B' x` at `s i + w_k` (blur and warp commuted).
+    pub fn prefilter_into(&self, x: &Plane, out: &mut Plane) {
+        match &self.pre {
+            Some([px, py, ..]) => apply_into(x, px, py, out),
+            None => out.data_mut().copy_from_slice(x.data()),
+        }
+    }
+
+    /// `B'^T` of the rows `src` into `out` (HR size).
+    pub fn prefilter_adjoint_into(&self, src: Rows, out: &mut Plane) {
+        match &self.pre {
+            Some([.., px_t, py_t]) => apply_rows_into(src, px_t, py_t, out),
+            None => {
+                let w = out.width();
+                let mut buf = Vec::new();
+                for (y, o) in out.data_mut().chunks_mut(w.max(1)).enumerate() {
+                    o.copy_from_slice(src.row(y, &mut buf));
+                }
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -338,6 +388,55 @@ mod tests {
                 obs.degrade_warped_into(&warp, &x, &mut got);
                 let bits = |p: &Plane| p.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&got), bits(&want), "{blur} x{s}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_hr_blur_adjoint_is_its_transpose() {
+        let (w, h) = (23, 17);
+        let (x, y) = (
+            pattern(w, h),
+            Plane::from_fn(w, h, |a, b| ((a * 5 + b * 11) % 13) as f32),
+        );
+        for blur in [Blur::Bicubic, Blur::Gaussian(1.6), Blur::Box, Blur::None] {
+            for s in [2, 3, 4] {
+                let obs = Observation::new(w, h, s, blur);
+                let (mut bx, mut bty) = (Plane::new(w, h), Plane::new(w, h));
+                obs.prefilter_into(&x, &mut bx);
+                obs.prefilter_adjoint_into(Rows::Plane(&y), &mut bty);
+                let (lhs, rhs) = (dot(&bx, &y), dot(&x, &bty));
+                assert!(
+                    (lhs - rhs).abs() < 1e-5 * lhs.abs().max(1.0),
+                    "{blur} x{s}: {lhs} vs {rhs}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn blur_and_warp_commute_under_a_constant_shift() {
+        let (w, h) = (48, 40);
+        let x = pattern(w, h);
+        for blur in [Blur::Bicubic, Blur::None, Blur::Box] {
+            for s in [2, 3] {
+                let (du, dv) = (1.3f32, -0.6f32);
+                let flow = crate::flow::Flow::constant(w, h, du, dv);
+                let warp = WarpOp::new(&flow, w, h);
+                let obs = Observation::new(w, h, s, blur);
+                let want = obs.degrade(&warp.apply(&x));
+                let (lw, lh) = obs.lr_size();
+                let mut z = Plane::new(w, h);
+                obs.prefilter_into(&x, &mut z);
+                let f = crate::flow::Flow::constant(lw, lh, du, dv);
+                let got = WarpOp::sampling(&f, w, h, s).apply(&z);
+                let mut worst = 0f32;
+                for j in 3..lh - 3 {
+                    for i in 3..lw - 3 {
+                        worst = worst.max((got.get(i, j) - want.get(i, j)).abs());
+                    }
+                }
+                assert!(worst < 1e-3, "{blur} x{s}: {worst}");
             }
         }
     }

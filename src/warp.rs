@@ -48,11 +48,18 @@ impl WarpOp {
     /// The warp reading a `src_w` x `src_h` plane at `q + flow(q)` for every
     /// pixel `q` of the flow's grid.
     pub fn new(flow: &Flow, src_w: usize, src_h: usize) -> Self {
-        Self::new_on(flow, src_w, src_h, crate::ops::sample::has_avx2())
+        Self::sampling(flow, src_w, src_h, 1)
     }
 
-    /// [`WarpOp::new`], its rows in AVX2 if `avx2` (which the CPU has).
-    fn new_on(flow: &Flow, src_w: usize, src_h: usize, avx2: bool) -> Self {
+    /// The warp reading a `src_w` x `src_h` plane at `step q + flow(q)` for
+    /// every pixel `q` of the flow's grid: with `step` the scale, an LR
+    /// frame's samples read from the HR grid (the flow in HR pixels).
+    pub fn sampling(flow: &Flow, src_w: usize, src_h: usize, step: usize) -> Self {
+        Self::new_on(flow, src_w, src_h, step, crate::ops::sample::has_avx2())
+    }
+
+    /// [`WarpOp::sampling`], its rows in AVX2 if `avx2` (which the CPU has).
+    fn new_on(flow: &Flow, src_w: usize, src_h: usize, step: usize, avx2: bool) -> Self {
         let (w, h) = (flow.width(), flow.height());
         let n = w * h;
         assert!(src_w * src_h < INVALID as usize, "warp source too large");
@@ -62,7 +69,7 @@ impl WarpOp {
         let mut frac = vec![[0f32; 2]; n];
         let rows = w.max(1);
         // The vector rows' indices are i32 and their columns exact in f32.
-        let avx2 = avx2 && src_w * src_h < i32::MAX as usize && w < 1 << 24;
+        let avx2 = avx2 && src_w * src_h < i32::MAX as usize && w * step < 1 << 24;
         base.par_chunks_mut(rows)
             .zip(frac.par_chunks_mut(rows))
             .zip(
@@ -77,10 +84,11 @@ impl WarpOp {
                 #[cfg(target_arch = "x86_64")]
                 if avx2 {
                     // SAFETY: the CPU has AVX2 and the sizes suit (above).
-                    from = unsafe { avx2::cells(y, ur, vr, (src_w, src_h), brow, frow) };
+                    from = unsafe { avx2::cells(y, step, ur, vr, (src_w, src_h), brow, frow) };
                 }
+                let sy = (y * step) as f32;
                 for x in from..ur.len() {
-                    let c = cell(x as f32 + ur[x], y as f32 + vr[x], src_w, src_h);
+                    let c = cell((x * step) as f32 + ur[x], sy + vr[x], src_w, src_h);
                     (brow[x], frow[x]) = c.unwrap_or((INVALID, [0.0; 2]));
                 }
             });
@@ -212,18 +220,20 @@ mod avx2 {
     use super::INVALID;
     use crate::ops::sample::avx2::axis;
 
-    /// Row `y`'s footprints eight at a time, as [`super::cell`] makes
-    /// them lane by lane (the same comparisons, the same clamps and
-    /// truncations: the same bits); returns where the scalar rest begins.
+    /// Row `y`'s footprints eight at a time (target `x` reading the source
+    /// at `step x + u`, `step y + v`), as [`super::cell`] makes them lane
+    /// by lane (the same comparisons, the same clamps and truncations: the
+    /// same bits); returns where the scalar rest begins.
     /// Lanes outside the source are written as [`INVALID`] and zero
     /// fractions, as the scalar rest writes them.
     ///
     /// # Safety
     /// The CPU must have AVX2; the source has fewer than `i32::MAX`
-    /// samples and the row fewer than `2^24`.
+    /// samples and the row times `step` is below `2^24`.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn cells(
         y: usize,
+        step: usize,
         ur: &[f32],
         vr: &[f32],
         (w, h): (usize, usize),
@@ -233,8 +243,18 @@ mod avx2 {
         let n = ur.len();
         assert!(vr.len() == n && base.len() == n && frac.len() == n);
         let whole = n / 8 * 8;
-        let lanes = _mm256_setr_ps(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-        let yf = _mm256_set1_ps(y as f32);
+        let st = step as f32;
+        let lanes = _mm256_setr_ps(
+            0.0,
+            st,
+            2.0 * st,
+            3.0 * st,
+            4.0 * st,
+            5.0 * st,
+            6.0 * st,
+            7.0 * st,
+        );
+        let yf = _mm256_set1_ps((y * step) as f32);
         let (lo, hix, hiy) = (
             _mm256_set1_ps(-0.5),
             _mm256_set1_ps((w as f32 - 1.0) + 0.5),
@@ -245,7 +265,7 @@ mod avx2 {
             // SAFETY: x + 8 <= n, the length of every row (asserted).
             unsafe {
                 let sx = _mm256_add_ps(
-                    _mm256_add_ps(_mm256_set1_ps(x as f32), lanes),
+                    _mm256_add_ps(_mm256_set1_ps((x * step) as f32), lanes),
                     _mm256_loadu_ps(ur.as_ptr().add(x)),
                 );
                 let sy = _mm256_add_ps(yf, _mm256_loadu_ps(vr.as_ptr().add(x)));
@@ -420,7 +440,7 @@ mod tests {
             (16, 4, 1, 4),
             (24, 2, 24, 1),
         ];
-        for (w, h, sw, sh) in cases {
+        for ((w, h, sw, sh), step) in cases.into_iter().flat_map(|c| [(c, 1), (c, 2), (c, 3)]) {
             for reach in [0.2f32, 2.0, 9.0] {
                 let mut f = Flow {
                     u: Plane::from_fn(w, h, |x, y| reach * ((x * 5 + y) as f32 * 0.77).sin()),
@@ -430,19 +450,51 @@ mod tests {
                 f.v.set(w - 1, h - 1, f32::NAN);
                 f.u.set(5, 0, -0.5);
                 f.u.set(6, 0, sw as f32 - 6.5);
-                let vector = WarpOp::new_on(&f, sw, sh, crate::ops::sample::has_avx2());
-                let scalar = WarpOp::new_on(&f, sw, sh, false);
-                assert_eq!(vector.base, scalar.base, "{w}x{h} from {sw}x{sh}, {reach}");
+                let vector = WarpOp::new_on(&f, sw, sh, step, crate::ops::sample::has_avx2());
+                let scalar = WarpOp::new_on(&f, sw, sh, step, false);
+                let case = format!("{w}x{h} from {sw}x{sh}, {reach}, step {step}");
+                assert_eq!(vector.base, scalar.base, "{case}");
                 let bits = |op: &WarpOp| -> Vec<[u32; 2]> {
                     op.frac.iter().map(|f| f.map(f32::to_bits)).collect()
                 };
-                assert_eq!(
-                    bits(&vector),
-                    bits(&scalar),
-                    "{w}x{h} from {sw}x{sh}, {reach}"
-                );
-                assert!(scalar.base.contains(&INVALID));
-                assert!(scalar.base.iter().any(|&b| b != INVALID));
+                assert_eq!(bits(&vector), bits(&scalar), "{case}");
+                assert!(scalar.base.contains(&INVALID), "{case}");
+                // (Larger steps may leave a one-sample axis nothing valid.)
+                let any = scalar.base.iter().any(|&b| b != INVALID);
+                assert!(any || step > 1, "{case}");
+            }
+        }
+    }
+
+    #[test]
+    fn sampling_reads_where_the_full_warp_reads_at_the_steps() {
+        // A warp sampled every `s` pixels is the full warp's table at those
+        // targets, bit for bit, for the flow taken there.
+        let (w, h, s) = (40, 22, 2);
+        let full = Flow {
+            u: Plane::from_fn(w, h, |x, y| 3.0 * ((x * 3 + y) as f32 * 0.41).sin()),
+            v: Plane::from_fn(w, h, |x, y| 2.0 * ((x + 2 * y) as f32 * 0.37).cos()),
+        };
+        let (lw, lh) = (w / s, h / s);
+        let at = Flow {
+            u: Plane::from_fn(lw, lh, |i, j| full.u.get(s * i, s * j)),
+            v: Plane::from_fn(lw, lh, |i, j| full.v.get(s * i, s * j)),
+        };
+        let (a, b) = (WarpOp::new(&full, w, h), WarpOp::sampling(&at, w, h, s));
+        assert_eq!(b.target_size(), (lw, lh));
+        for j in 0..lh {
+            for i in 0..lw {
+                let (q, o) = (s * j * w + s * i, j * lw + i);
+                assert_eq!(a.base[q], b.base[o], "({i}, {j})");
+                assert_eq!(a.frac[q].map(f32::to_bits), b.frac[o].map(f32::to_bits));
+            }
+        }
+        let x = pattern(w, h);
+        let got = b.apply(&x);
+        let want = a.apply(&x);
+        for j in 0..lh {
+            for i in 0..lw {
+                assert_eq!(got.get(i, j).to_bits(), want.get(s * i, s * j).to_bits());
             }
         }
     }

@@ -119,6 +119,7 @@ fn iterations_allocate_no_planes() {
             x: truth.clone(),
             weight: Plane::filled(hw, hh, 0.05),
         }],
+        sampled: Vec::new(),
     };
     let x0 = Plane::filled(hw, hh, 100.0);
     let count = |outer: usize, cg: usize| {
@@ -128,6 +129,7 @@ fn iterations_allocate_no_planes() {
             tv: 0.5,
             tv_eps: 1.0,
             robust: 6.0,
+            commute: false,
         };
         let start = x0.clone();
         one_thread().install(|| {

@@ -39,6 +39,7 @@ fn solve(assumed: [(f32, f32); 4], settings: Settings) -> Plane {
         obs: &obs,
         frames,
         priors: Vec::new(),
+        sampled: Vec::new(),
     };
     let x0 = resize_plane(&ys[0], 2, 176, 144, Method::Bicubic, Grid::Dec);
     problem.solve(x0, &settings)
@@ -53,6 +54,7 @@ fn exact_shifts_reconstruct_the_frame() {
         tv: 0.0,
         tv_eps: 1.0,
         robust: 0.0,
+        commute: false,
     };
     let x = solve(exact, s);
     let db = psnr(&truth(), &x, 255.0, 2);
@@ -70,6 +72,7 @@ fn perturbed_shifts_still_beat_one_frame() {
         tv: 0.5,
         tv_eps: 1.0,
         robust: 6.0,
+        commute: false,
     };
     let x = solve(perturbed, s);
     let multi = psnr(&t, &x, 255.0, 8);

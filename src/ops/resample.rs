@@ -373,7 +373,7 @@ impl Rows<'_> {
     }
 
     /// Row `y`, made in `buf` if it has to be.
-    fn row<'b>(&'b self, y: usize, buf: &'b mut Vec<f32>) -> &'b [f32] {
+    pub fn row<'b>(&'b self, y: usize, buf: &'b mut Vec<f32>) -> &'b [f32] {
         match *self {
             Rows::Plane(p) => p.row(y),
             Rows::Made { width, row, .. } => {

@@ -5,6 +5,7 @@
 use super::check::Samples;
 use super::motion::{Neighbour, resize_conf, resize_flow};
 use super::{ChromaMode, MultiFrame, Settings, fusion, solver};
+use crate::flow::Flow;
 use crate::frame::{Frame, Plane};
 use crate::interp::{Grid, Method, resize_plane};
 use crate::warp::{WarpOp, upscale_flow};
@@ -178,10 +179,27 @@ impl MultiFrame {
                 });
             }
         }
+        // The commuted operator's sampling warps: each frame's LR samples
+        // on the HR grid, moved by its flow in HR pixels.
+        let sampled: Vec<WarpOp> = if p.solver.commute {
+            let cur = WarpOp::sampling(&Flow::zero(lw, lh), phw, phh, s);
+            let used = if p.neighbours { neighbours } else { &[] };
+            let others = used.iter().map(|n| {
+                let mut f = resize_flow(&n.to_cur, lw, lh);
+                for c in [&mut f.u, &mut f.v] {
+                    c.data_mut().iter_mut().for_each(|v| *v *= s as f32);
+                }
+                WarpOp::sampling(&f, phw, phh, s)
+            });
+            std::iter::once(cur).chain(others).collect()
+        } else {
+            Vec::new()
+        };
         let problem = solver::Problem {
             obs: &obs,
             frames,
             priors,
+            sampled: sampled.iter().collect(),
         };
         problem.solve(x0, &scaled(p.solver, max))
     }

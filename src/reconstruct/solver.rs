@@ -23,11 +23,19 @@
 //! of the weighted prediction error, and the predictions `A W_k x` follow
 //! `x` through the CG steps (each step's operator makes `A W_k p`), so
 //! only the first outer iteration runs a forward pass of its own.
+//!
+//! With [`Settings::commute`] the CG steps' operator reads every frame
+//! from `B' x` instead, blur and warp commuted ([`crate::observe`]): one
+//! HR blur a pass and each frame's warp at its LR samples only. That
+//! operator is exact for translations only, so it steers the steps while
+//! each outer iteration's residual, and the predictions it weighs, stay
+//! exact (one more forward pass an outer iteration).
 
 use rayon::prelude::*;
 
 use crate::frame::Plane;
 use crate::observe::Observation;
+use crate::ops::resample::Rows;
 use crate::warp::WarpOp;
 
 /// One observed LR frame.
@@ -59,6 +67,8 @@ pub struct Settings {
     pub tv_eps: f32,
     /// Charbonnier scale of the data residuals (codes); 0 turns it off.
     pub robust: f32,
+    /// The CG steps use the commuted operator (needs [`Problem::sampled`]).
+    pub commute: bool,
 }
 
 /// The problem for one plane.
@@ -66,6 +76,10 @@ pub struct Problem<'a> {
     pub obs: &'a Observation,
     pub frames: Vec<Observed<'a>>,
     pub priors: Vec<Prior>,
+    /// For [`Settings::commute`]: each frame's LR samples on the HR grid
+    /// ([`WarpOp::sampling`] at the scale; the current frame's at zero
+    /// flow), in frame order; empty, the CG steps use the exact operator.
+    pub sampled: Vec<&'a WarpOp>,
 }
 
 const CHUNK: usize = 1 << 14;
@@ -307,24 +321,57 @@ impl Work {
 }
 
 impl Problem<'_> {
-    /// `A W_k x` into `out`.
-    fn forward(&self, k: usize, x: &Plane, out: &mut Plane) {
+    /// `A W_k x` into `out`; `commuted`, frame k's samples of `x = B' x`.
+    fn forward(&self, k: usize, x: &Plane, out: &mut Plane, commuted: bool) {
+        if commuted {
+            return self.sampled[k].apply_into(x, out);
+        }
         match self.frames[k].warp {
             Some(w) => self.obs.degrade_warped_into(w, x, out),
             None => self.obs.degrade_into(x, out),
         }
     }
 
-    /// `W_k^T A^T work.lr`, left in `work` ([`Work::result`]).
-    fn backward(&self, k: usize, work: &mut Work) {
+    /// `W_k^T A^T work.lr`, left in `work` ([`Work::result`]); `commuted`,
+    /// frame k's samples spread back onto the HR grid, in `work.up`.
+    fn backward(&self, k: usize, work: &mut Work, commuted: bool) {
+        if commuted {
+            return self.sampled[k].adjoint_into(&work.lr, &mut work.up);
+        }
         self.obs.adjoint_into(&work.lr, &mut work.up);
         if let Some(w) = self.frames[k].warp {
             w.adjoint_into(&work.up, &mut work.back);
         }
     }
 
-    /// Each frame's backward result ([`Work::result`]), in frame order.
-    fn results<'w>(&self, works: &'w [Work]) -> Vec<&'w [f32]> {
+    /// The operand of the frames' forward passes: `x`, or `B' x` in `z`.
+    fn operand<'z>(&self, x: &'z Plane, z: &'z mut Plane, commuted: bool) -> &'z Plane {
+        if !commuted {
+            return x;
+        }
+        self.obs.prefilter_into(x, z);
+        z
+    }
+
+    /// Each frame's backward result ([`Work::result`]), in frame order;
+    /// `commuted`, their sum (in frame order) through `B'^T`, made in `t`.
+    fn results<'w>(&self, works: &'w [Work], t: &'w mut Plane, commuted: bool) -> Vec<&'w [f32]> {
+        if commuted {
+            let row = |y: usize, buf: &mut [f32]| {
+                buf.copy_from_slice(works[0].up.row(y));
+                for w in &works[1..] {
+                    buf.iter_mut().zip(w.up.row(y)).for_each(|(b, &v)| *b += v);
+                }
+            };
+            let (width, height) = (t.width(), t.height());
+            let rows = Rows::Made {
+                width,
+                height,
+                row: &row,
+            };
+            self.obs.prefilter_adjoint_into(rows, t);
+            return vec![t.data()];
+        }
         works
             .iter()
             .enumerate()
@@ -341,8 +388,9 @@ impl Problem<'_> {
         products: &[(&Plane, &Plane)],
         out: &mut Plane,
         dot_with: &Plane,
+        (t, commuted): (&mut Plane, bool),
     ) -> f64 {
-        let parts = self.results(works);
+        let parts = self.results(works, t, commuted);
         let sums: Vec<f64> = out
             .data_mut()
             .par_chunks_mut(CHUNK)
@@ -365,7 +413,8 @@ impl Problem<'_> {
     /// `H x` into `out` for the frozen weights `c` (per frame) and TV
     /// weights `wt`, and `A W_k x` left in each `works[k].fp`. The frames
     /// run in parallel, each in its own `works[k]`. Returns `dot(x, H x)`,
-    /// made in the last pass.
+    /// made in the last pass. `commuted` (the commuted operator) works in
+    /// `hr`'s two planes.
     fn normal(
         &self,
         x: &Plane,
@@ -373,14 +422,17 @@ impl Problem<'_> {
         wt: Option<&Plane>,
         works: &mut [Work],
         out: &mut Plane,
+        (hr, commuted): (&mut [Plane; 2], bool),
     ) -> f64 {
+        let [z, t] = hr;
+        let z = self.operand(x, z, commuted);
         tv_beside_frames(x, wt, works, out, |k, work| {
-            self.forward(k, x, &mut work.fp);
+            self.forward(k, z, &mut work.fp, commuted);
             product(work.lr.data_mut(), work.fp.data(), c[k].data());
-            self.backward(k, work);
+            self.backward(k, work, commuted);
         });
         let products: Vec<(&Plane, &Plane)> = self.priors.iter().map(|p| (x, &p.weight)).collect();
-        self.accumulate(works, &products, out, x)
+        self.accumulate(works, &products, out, x, (t, commuted))
     }
 
     /// The residual `b - H x` of the weights `c` and TV weights `wt` at `x`
@@ -413,10 +465,11 @@ impl Problem<'_> {
                         *l = c * (y - f);
                     }
                 });
-            self.backward(k, work);
+            self.backward(k, work, false);
         });
         // out = sum_k backward_k + sum_j m_j (p_j - x) - TV x, in one pass.
-        let parts = self.results(works);
+        let mut unused = Plane::new(0, 0);
+        let parts = self.results(works, &mut unused, false);
         let xd = x.data();
         out.data_mut()
             .par_chunks_mut(CHUNK)
@@ -474,15 +527,35 @@ impl Problem<'_> {
         let mut c: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
         let mut wt = (s.tv > 0.0).then(|| Plane::new(hw, hh));
         let [mut r, mut p, mut hp] = std::array::from_fn(|_| Plane::new(hw, hh));
+        let commute = s.commute && !self.sampled.is_empty();
+        assert!(
+            !commute || self.sampled.len() == n,
+            "one sampling warp a frame"
+        );
+        // The commuted operator's blurred operand and gathered adjoint.
+        let mut hr: [Plane; 2] = std::array::from_fn(|_| {
+            if commute {
+                Plane::new(hw, hh)
+            } else {
+                Plane::new(0, 0)
+            }
+        });
+        let predict = |x: &Plane, fx: &mut [Plane]| {
+            fx.par_iter_mut()
+                .enumerate()
+                .for_each(|(k, fk)| self.forward(k, x, fk, false))
+        };
         // The predictions `A W_k x` of the first estimate; later ones follow
         // each CG step's update of `x` (`fx += alpha A W_k p`, which the
         // step's operator made), so an outer iteration needs no forward
-        // pass of its own.
-        fx.par_iter_mut()
-            .enumerate()
-            .for_each(|(k, fk)| self.forward(k, &x, fk));
+        // pass of its own. The commuted steps' `A W_k p` are not exact:
+        // then each outer iteration predicts anew.
+        predict(&x, &mut fx);
         for outer in 0..s.outer {
             let last = outer + 1 == s.outer;
+            if commute && outer > 0 {
+                predict(&x, &mut fx);
+            }
             self.data_weights(&fx, s.robust, &mut c);
             if let Some(wt) = wt.as_mut() {
                 tv_weights_into(&x, s.tv, s.tv_eps, wt);
@@ -497,13 +570,13 @@ impl Problem<'_> {
                 if rs <= stop || rs == 0.0 {
                     break;
                 }
-                let php = self.normal(&p, &c, wt.as_ref(), &mut works, &mut hp);
+                let php = self.normal(&p, &c, wt.as_ref(), &mut works, &mut hp, (&mut hr, commute));
                 if php <= 0.0 {
                     break;
                 }
                 let alpha = (rs / php) as f32;
                 let rs_new = cg_update(x.data_mut(), r.data_mut(), p.data(), hp.data(), alpha);
-                if !last {
+                if !last && !commute {
                     fx.par_iter_mut()
                         .zip(&works)
                         .for_each(|(f, w)| axpy(f.data_mut(), alpha, w.fp.data()));
@@ -524,6 +597,10 @@ impl Problem<'_> {
 mod tests {
     use super::*;
     use crate::observe::Blur;
+
+    fn no_hr() -> [Plane; 2] {
+        [Plane::new(0, 0), Plane::new(0, 0)]
+    }
 
     #[test]
     fn tv_operator_is_symmetric_and_kills_constants() {
@@ -653,6 +730,7 @@ mod tests {
                 confidence: Plane::filled(lw, lh, 1.0),
             }],
             priors: vec![prior],
+            sampled: Vec::new(),
         };
         let mut works = vec![Work::new(&obs)];
         let c = vec![Plane::from_fn(lw, lh, |x, y| {
@@ -661,7 +739,14 @@ mod tests {
         let wt = tv_weights(&hr, 0.5, 1.0);
         let pl = Plane::from_fn(w, h, |x, y| (x as f32 * 0.3).cos() * 9.0 + y as f32 * 0.1);
         let mut out = Plane::new(w, h);
-        let php = problem.normal(&pl, &c, Some(&wt), &mut works, &mut out);
+        let php = problem.normal(
+            &pl,
+            &c,
+            Some(&wt),
+            &mut works,
+            &mut out,
+            (&mut no_hr(), false),
+        );
         assert!(out.data().len() > 2 * CHUNK);
         assert_eq!(php.to_bits(), dot(pl.data(), out.data()).to_bits());
         assert_ne!(php, 0.0);
@@ -699,6 +784,7 @@ mod tests {
                 x: hr.clone(),
                 weight: Plane::from_fn(w, h, |x, _| 0.05 * (x % 3) as f32),
             }],
+            sampled: Vec::new(),
         };
         let x = Plane::from_fn(w, h, |a, b| (a as f32 * 0.4).sin() * 30.0 + b as f32);
         let c: Vec<Plane> = problem
@@ -709,7 +795,7 @@ mod tests {
         let fx: Vec<Plane> = (0..2)
             .map(|k| {
                 let mut out = Plane::new(lw, lh);
-                problem.forward(k, &x, &mut out);
+                problem.forward(k, &x, &mut out, false);
                 out
             })
             .collect();
@@ -727,14 +813,21 @@ mod tests {
             .collect();
         for (k, work) in works.iter_mut().enumerate() {
             product(work.lr.data_mut(), problem.frames[k].y.data(), c[k].data());
-            problem.backward(k, work);
+            problem.backward(k, work, false);
             let back = work.result(k == 1);
             want.iter_mut()
                 .zip(back.data())
                 .for_each(|(o, &v)| *o += v as f64);
         }
         let mut hx = Plane::new(w, h);
-        problem.normal(&x, &c, Some(&wt), &mut works, &mut hx);
+        problem.normal(
+            &x,
+            &c,
+            Some(&wt),
+            &mut works,
+            &mut hx,
+            (&mut no_hr(), false),
+        );
         want.iter_mut()
             .zip(hx.data())
             .for_each(|(o, &v)| *o -= v as f64);
@@ -753,6 +846,62 @@ mod tests {
     }
 
     #[test]
+    fn the_commuted_operator_is_symmetric_and_exact_for_a_shift() {
+        let (w, h) = (48, 40);
+        let obs = Observation::new(w, h, 2, Blur::Bicubic);
+        let (lw, lh) = obs.lr_size();
+        let (du, dv) = (0.6, -1.4);
+        let warp = WarpOp::new(&crate::flow::Flow::constant(w, h, du, dv), w, h);
+        let cur = WarpOp::sampling(&crate::flow::Flow::zero(lw, lh), w, h, 2);
+        let other = WarpOp::sampling(&crate::flow::Flow::constant(lw, lh, du, dv), w, h, 2);
+        let y = Plane::new(lw, lh);
+        let conf = |k: usize| Plane::from_fn(lw, lh, |x, y| 0.2 + 0.1 * ((x + y + k) % 5) as f32);
+        let problem = Problem {
+            obs: &obs,
+            frames: vec![
+                Observed {
+                    y: &y,
+                    warp: None,
+                    confidence: conf(0),
+                },
+                Observed {
+                    y: &y,
+                    warp: Some(&warp),
+                    confidence: conf(1),
+                },
+            ],
+            priors: Vec::new(),
+            sampled: vec![&cur, &other],
+        };
+        let c = vec![conf(0), conf(1)];
+        let p = Plane::from_fn(w, h, |a, b| (a as f32 * 0.4).sin() * 30.0 + b as f32);
+        let q = Plane::from_fn(w, h, |a, b| ((a * 5 + b * 3) % 11) as f32 - 5.0);
+        let wt = tv_weights(&p, 0.5, 1.0);
+        let mut works: Vec<Work> = (0..2).map(|_| Work::new(&obs)).collect();
+        let mut hr = [Plane::new(w, h), Plane::new(w, h)];
+        let (mut hp, mut hq) = (Plane::new(w, h), Plane::new(w, h));
+        problem.normal(&p, &c, Some(&wt), &mut works, &mut hp, (&mut hr, true));
+        let predictions: Vec<Plane> = works.iter().map(|w| w.fp.clone()).collect();
+        problem.normal(&q, &c, Some(&wt), &mut works, &mut hq, (&mut hr, true));
+        let (lhs, rhs) = (dot(hp.data(), q.data()), dot(p.data(), hq.data()));
+        assert!((lhs - rhs).abs() < 1e-4 * lhs.abs(), "{lhs} against {rhs}");
+        // Away from the borders its predictions are the exact ones.
+        for (k, got) in predictions.iter().enumerate() {
+            let mut want = Plane::new(lw, lh);
+            problem.forward(k, &p, &mut want, false);
+            for j in 3..lh - 3 {
+                for i in 3..lw - 3 {
+                    let (g, e) = (got.get(i, j), want.get(i, j));
+                    assert!(
+                        (g - e).abs() < 1e-3,
+                        "frame {k} at ({i}, {j}): {g} against {e}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn single_frame_consistency_is_reached() {
         // Without regularisation the solution reproduces the observation.
         let hr = Plane::from_fn(32, 24, |x, y| ((x * 7 + y * 11) % 23) as f32 * 10.0);
@@ -766,6 +915,7 @@ mod tests {
                 confidence: Plane::filled(16, 12, 1.0),
             }],
             priors: Vec::new(),
+            sampled: Vec::new(),
         };
         let s = Settings {
             outer: 1,
@@ -773,6 +923,7 @@ mod tests {
             tv: 0.0,
             tv_eps: 1.0,
             robust: 0.0,
+            commute: false,
         };
         let x = p.solve(Plane::filled(32, 24, 100.0), &s);
         let r = obs.degrade(&x);
