@@ -101,6 +101,14 @@ fn iterations_allocate_no_planes() {
     let y0 = obs.degrade(&truth);
     let y1 = obs.degrade(&warp.apply(&truth));
     let lr = obs.lr_size();
+    // The commuted CG steps' sampling warps (the current frame's at zero flow).
+    let cur = WarpOp::sampling(&flowsr::flow::Flow::zero(lr.0, lr.1), hw, hh, 2);
+    let other = WarpOp::sampling(
+        &flowsr::flow::Flow::constant(lr.0, lr.1, 0.7, -0.4),
+        hw,
+        hh,
+        2,
+    );
     let problem = Problem {
         obs: &obs,
         frames: vec![
@@ -119,17 +127,17 @@ fn iterations_allocate_no_planes() {
             x: truth.clone(),
             weight: Plane::filled(hw, hh, 0.05),
         }],
-        sampled: Vec::new(),
+        sampled: vec![&cur, &other],
     };
     let x0 = Plane::filled(hw, hh, 100.0);
-    let count = |outer: usize, cg: usize| {
+    let count = |outer: usize, cg: usize, commute: bool| {
         let s = Settings {
             outer,
             cg,
             tv: 0.5,
             tv_eps: 1.0,
             robust: 6.0,
-            commute: false,
+            commute,
         };
         let start = x0.clone();
         one_thread().install(|| {
@@ -138,13 +146,15 @@ fn iterations_allocate_no_planes() {
             n
         })
     };
-    let short = count(1, 1);
-    assert!(short > 0, "the solve's buffers are counted");
-    assert_eq!(
-        count(3, 6),
-        short,
-        "more iterations, more plane allocations"
-    );
+    for commute in [false, true] {
+        let short = count(1, 1, commute);
+        assert!(short > 0, "the solve's buffers are counted");
+        assert_eq!(
+            count(3, 6, commute),
+            short,
+            "more iterations, more plane allocations (commuted: {commute})"
+        );
+    }
 }
 
 #[test]
