@@ -101,8 +101,7 @@ fn iterations_allocate_no_planes() {
     let y0 = obs.degrade(&truth);
     let y1 = obs.degrade(&warp.apply(&truth));
     let lr = obs.lr_size();
-    // The commuted CG steps' sampling warps (the current frame's at zero flow).
-    let cur = WarpOp::sampling(&flowsr::flow::Flow::zero(lr.0, lr.1), hw, hh, 2);
+    // The commuted CG steps' sampling warp of the neighbour.
     let other = WarpOp::sampling(
         &flowsr::flow::Flow::constant(lr.0, lr.1, 0.7, -0.4),
         hw,
@@ -127,7 +126,7 @@ fn iterations_allocate_no_planes() {
             x: truth.clone(),
             weight: Plane::filled(hw, hh, 0.05),
         }],
-        sampled: vec![&cur, &other],
+        sampled: vec![None, Some(&other)],
     };
     let x0 = Plane::filled(hw, hh, 100.0);
     let count = |outer: usize, cg: usize, commute: bool| {

@@ -5,7 +5,6 @@
 use super::check::Samples;
 use super::motion::{Neighbour, resize_conf, resize_flow};
 use super::{ChromaMode, MultiFrame, Settings, fusion, solver};
-use crate::flow::Flow;
 use crate::frame::{Frame, Plane};
 use crate::interp::{Grid, Method, resize_plane};
 use crate::warp::{WarpOp, upscale_flow};
@@ -179,19 +178,20 @@ impl MultiFrame {
                 });
             }
         }
-        // The commuted operator's sampling warps: each frame's LR samples
-        // on the HR grid, moved by its flow in HR pixels.
+        // The commuted operator's sampling warps: each neighbour's LR
+        // samples on the HR grid, moved by its flow in HR pixels (the
+        // current frame's are read at `s i` itself).
         let sampled: Vec<WarpOp> = if p.solver.commute {
-            let cur = WarpOp::sampling(&Flow::zero(lw, lh), phw, phh, s);
             let used = if p.neighbours { neighbours } else { &[] };
-            let others = used.iter().map(|n| {
-                let mut f = resize_flow(&n.to_cur, lw, lh);
-                for c in [&mut f.u, &mut f.v] {
-                    c.data_mut().iter_mut().for_each(|v| *v *= s as f32);
-                }
-                WarpOp::sampling(&f, phw, phh, s)
-            });
-            std::iter::once(cur).chain(others).collect()
+            used.iter()
+                .map(|n| {
+                    let mut f = resize_flow(&n.to_cur, lw, lh);
+                    for c in [&mut f.u, &mut f.v] {
+                        c.data_mut().iter_mut().for_each(|v| *v *= s as f32);
+                    }
+                    WarpOp::sampling(&f, phw, phh, s)
+                })
+                .collect()
         } else {
             Vec::new()
         };
@@ -199,7 +199,12 @@ impl MultiFrame {
             obs: &obs,
             frames,
             priors,
-            sampled: sampled.iter().collect(),
+            sampled: match p.solver.commute {
+                true => std::iter::once(None)
+                    .chain(sampled.iter().map(Some))
+                    .collect(),
+                false => Vec::new(),
+            },
         };
         problem.solve(x0, &scaled(p.solver, max))
     }

@@ -77,9 +77,10 @@ pub struct Problem<'a> {
     pub frames: Vec<Observed<'a>>,
     pub priors: Vec<Prior>,
     /// For [`Settings::commute`]: each frame's LR samples on the HR grid
-    /// ([`WarpOp::sampling`] at the scale; the current frame's at zero
-    /// flow), in frame order; empty, the CG steps use the exact operator.
-    pub sampled: Vec<&'a WarpOp>,
+    /// ([`WarpOp::sampling`] at the scale), in frame order; `None` for a
+    /// frame read at `s i` itself (the current one). Empty, the CG steps
+    /// use the exact operator.
+    pub sampled: Vec<Option<&'a WarpOp>>,
 }
 
 const CHUNK: usize = 1 << 14;
@@ -324,7 +325,10 @@ impl Problem<'_> {
     /// `A W_k x` into `out`; `commuted`, frame k's samples of `x = B' x`.
     fn forward(&self, k: usize, x: &Plane, out: &mut Plane, commuted: bool) {
         if commuted {
-            return self.sampled[k].apply_into(x, out);
+            return match self.sampled[k] {
+                Some(w) => w.apply_into(x, out),
+                None => self.pick(x, out),
+            };
         }
         match self.frames[k].warp {
             Some(w) => self.obs.degrade_warped_into(w, x, out),
@@ -336,12 +340,31 @@ impl Problem<'_> {
     /// frame k's samples spread back onto the HR grid, in `work.up`.
     fn backward(&self, k: usize, work: &mut Work, commuted: bool) {
         if commuted {
-            return self.sampled[k].adjoint_into(&work.lr, &mut work.up);
+            // (A frame read at `s i` is put back there by `results`.)
+            if let Some(w) = self.sampled[k] {
+                w.adjoint_into(&work.lr, &mut work.up);
+            }
+            return;
         }
         self.obs.adjoint_into(&work.lr, &mut work.up);
         if let Some(w) = self.frames[k].warp {
             w.adjoint_into(&work.up, &mut work.back);
         }
+    }
+
+    /// The samples of `z` at `s i` (0 past its edge), into `out` (LR size).
+    fn pick(&self, z: &Plane, out: &mut Plane) {
+        let (s, (hw, hh)) = (self.obs.scale, self.obs.hr_size());
+        let w = out.width().max(1);
+        out.data_mut()
+            .par_chunks_mut(w)
+            .enumerate()
+            .for_each(|(j, o)| match (s * j < hh).then(|| z.row(s * j)) {
+                Some(row) => o.iter_mut().enumerate().for_each(|(i, o)| {
+                    *o = if s * i < hw { row[s * i] } else { 0.0 };
+                }),
+                None => o.fill(0.0),
+            });
     }
 
     /// The operand of the frames' forward passes: `x`, or `B' x` in `z`.
@@ -357,10 +380,22 @@ impl Problem<'_> {
     /// `commuted`, their sum (in frame order) through `B'^T`, made in `t`.
     fn results<'w>(&self, works: &'w [Work], t: &'w mut Plane, commuted: bool) -> Vec<&'w [f32]> {
         if commuted {
+            let s = self.obs.scale;
             let row = |y: usize, buf: &mut [f32]| {
-                buf.copy_from_slice(works[0].up.row(y));
-                for w in &works[1..] {
-                    buf.iter_mut().zip(w.up.row(y)).for_each(|(b, &v)| *b += v);
+                buf.fill(0.0);
+                for (w, sampled) in works.iter().zip(&self.sampled) {
+                    match sampled {
+                        Some(_) => buf.iter_mut().zip(w.up.row(y)).for_each(|(b, &v)| *b += v),
+                        // Put back at `s i`, where `pick` read it.
+                        None if y % s == 0 && y / s < w.lr.height() => {
+                            let lr = w.lr.row(y / s);
+                            buf.iter_mut()
+                                .step_by(s)
+                                .zip(lr)
+                                .for_each(|(b, &v)| *b += v);
+                        }
+                        None => {}
+                    }
                 }
             };
             let (width, height) = (t.width(), t.height());
@@ -856,7 +891,7 @@ mod tests {
         let other = WarpOp::sampling(&crate::flow::Flow::constant(lw, lh, du, dv), w, h, 2);
         let y = Plane::new(lw, lh);
         let conf = |k: usize| Plane::from_fn(lw, lh, |x, y| 0.2 + 0.1 * ((x + y + k) % 5) as f32);
-        let problem = Problem {
+        let make = |sampled| Problem {
             obs: &obs,
             frames: vec![
                 Observed {
@@ -871,8 +906,9 @@ mod tests {
                 },
             ],
             priors: Vec::new(),
-            sampled: vec![&cur, &other],
+            sampled,
         };
+        let problem = make(vec![None, Some(&other)]);
         let c = vec![conf(0), conf(1)];
         let p = Plane::from_fn(w, h, |a, b| (a as f32 * 0.4).sin() * 30.0 + b as f32);
         let q = Plane::from_fn(w, h, |a, b| ((a * 5 + b * 3) % 11) as f32 - 5.0);
@@ -885,6 +921,12 @@ mod tests {
         problem.normal(&q, &c, Some(&wt), &mut works, &mut hq, (&mut hr, true));
         let (lhs, rhs) = (dot(hp.data(), q.data()), dot(p.data(), hq.data()));
         assert!((lhs - rhs).abs() < 1e-4 * lhs.abs(), "{lhs} against {rhs}");
+        // The current frame read at `s i` directly gives what its zero-flow
+        // sampling warp gives.
+        let mut hz = Plane::new(w, h);
+        let zero_flow = make(vec![Some(&cur), Some(&other)]);
+        zero_flow.normal(&p, &c, Some(&wt), &mut works, &mut hz, (&mut hr, true));
+        assert_eq!(hz, hp, "the current frame's samples");
         // Away from the borders its predictions are the exact ones.
         for (k, got) in predictions.iter().enumerate() {
             let mut want = Plane::new(lw, lh);
