@@ -147,8 +147,7 @@ pub fn table(n_hr: usize, n_lr: usize, scale: usize, blur: Blur) -> WeightTable 
         _ => {
             let s = scale as f64;
             let centred = |o: usize| (o as f64 + 0.5) * s - 0.5;
-            let taps = (2.0 * r).floor() as usize + 1;
-            WeightTable::build(n_hr, n_lr, taps, r, centred, kernel)
+            WeightTable::build(n_hr, n_lr, taps(r), r, centred, kernel)
         }
     }
 }
@@ -212,8 +211,10 @@ pub struct Observation {
     tx_t: WeightTable,
     ty_t: WeightTable,
     /// The blur on the HR grid, each output centred half a sample block
-    /// past its pixel (`(s - 1) / 2`), and the transposes; `None` for `Blur::None`.
-    pre: Option<[WeightTable; 4]>,
+    /// past its pixel (`(s - 1) / 2`), and the transposes, made at first
+    /// use (only the commuted solver steps use them); `None` for
+    /// `Blur::None`.
+    pre: std::sync::OnceLock<Option<[WeightTable; 4]>>,
 }
 
 /// The table of the blur on the HR grid (`n` samples), output `o` centred
@@ -222,8 +223,19 @@ pub struct Observation {
 pub fn hr_table(n: usize, scale: usize, blur: Blur) -> WeightTable {
     let r = blur.radius(scale);
     let d = (scale as f64 - 1.0) / 2.0;
-    let taps = (2.0 * r).floor() as usize + 1;
-    WeightTable::build(n, n, taps, r, |o| o as f64 + d, |x| blur.weight(scale, x))
+    WeightTable::build(
+        n,
+        n,
+        taps(r),
+        r,
+        |o| o as f64 + d,
+        |x| blur.weight(scale, x),
+    )
+}
+
+/// The taps a kernel of half-width `r` reaches from any centre.
+fn taps(r: f64) -> usize {
+    (2.0 * r).floor() as usize + 1
 }
 
 impl Observation {
@@ -246,13 +258,8 @@ impl Observation {
         let ty = table(hr_h, lr_h, scale, blur);
         let tx_t = tx.transpose(hr_w);
         let ty_t = ty.transpose(hr_h);
-        let pre = (blur != Blur::None).then(|| {
-            let (px, py) = (hr_table(hr_w, scale, blur), hr_table(hr_h, scale, blur));
-            let (px_t, py_t) = (px.transpose(hr_w), py.transpose(hr_h));
-            [px, py, px_t, py_t]
-        });
         Observation {
-            pre,
+            pre: std::sync::OnceLock::new(),
             scale,
             blur,
             hr: (hr_w, hr_h),
@@ -310,11 +317,23 @@ impl Observation {
         apply_into(r, &self.tx_t, &self.ty_t, out);
     }
 
+    /// The HR-grid blur's tables ([`hr_table`]), made once.
+    fn pre(&self) -> &Option<[WeightTable; 4]> {
+        self.pre.get_or_init(|| {
+            let (blur, s, (w, h)) = (self.blur, self.scale, self.hr);
+            (blur != Blur::None).then(|| {
+                let (px, py) = (hr_table(w, s, blur), hr_table(h, s, blur));
+                let (px_t, py_t) = (px.transpose(w), py.transpose(h));
+                [px, py, px_t, py_t]
+            })
+        })
+    }
+
     /// `B' x` into `out` (HR size): the blur on the HR grid whose sample at
     /// `s i` is `D B x`'s sample `i`, so the model reads frame k as the
     /// samples of `B' x` at `s i + w_k` (blur and warp commuted).
     pub fn prefilter_into(&self, x: &Plane, out: &mut Plane) {
-        match &self.pre {
+        match self.pre() {
             Some([px, py, ..]) => apply_into(x, px, py, out),
             None => out.data_mut().copy_from_slice(x.data()),
         }
@@ -322,7 +341,7 @@ impl Observation {
 
     /// `B'^T` of the rows `src` into `out` (HR size).
     pub fn prefilter_adjoint_into(&self, src: Rows, out: &mut Plane) {
-        match &self.pre {
+        match self.pre() {
             Some([.., px_t, py_t]) => apply_rows_into(src, px_t, py_t, out),
             None => {
                 let w = out.width();

@@ -63,13 +63,16 @@ impl MultiFrame {
             WarpOp::new(&upscale_flow(&from_cur, s, grid, phw, phh), phw, phh)
         };
 
-        // The data term's warps (current HR -> neighbour) and confidences.
-        let warps: Vec<WarpOp> = neighbours
+        // Each neighbour's flow from the current frame on this plane's LR
+        // grid: the data term's, its confidences' and the commuted steps'.
+        let to_curs: Vec<_> = neighbours
             .iter()
-            .map(|n| {
-                let to_cur = resize_flow(&n.to_cur, lw, lh);
-                WarpOp::new(&upscale_flow(&to_cur, s, grid, phw, phh), phw, phh)
-            })
+            .map(|n| resize_flow(&n.to_cur, lw, lh))
+            .collect();
+        // The data term's warps (current HR -> neighbour) and confidences.
+        let warps: Vec<WarpOp> = to_curs
+            .iter()
+            .map(|to_cur| WarpOp::new(&upscale_flow(to_cur, s, grid, phw, phh), phw, phh))
             .collect();
         // The backward warps (neighbour HR -> current), each built once for
         // the fusion, the neighbours' check and the dynamic prior.
@@ -103,13 +106,11 @@ impl MultiFrame {
         let confs: Vec<Plane> = neighbours
             .iter()
             .zip(&trusts)
-            .map(|(n, t)| {
+            .zip(&to_curs)
+            .map(|((n, t), to_cur)| {
                 let c = resize_conf(&n.conf, lw, lh);
                 match t {
-                    Some(t) => {
-                        let to_cur = resize_flow(&n.to_cur, lw, lh);
-                        times(&c, &WarpOp::new(&to_cur, lw, lh).apply(t))
-                    }
+                    Some(t) => times(&c, &WarpOp::new(to_cur, lw, lh).apply(t)),
                     None => c,
                 }
             })
@@ -182,10 +183,10 @@ impl MultiFrame {
         // samples on the HR grid, moved by its flow in HR pixels (the
         // current frame's are read at `s i` itself).
         let sampled: Vec<WarpOp> = if p.solver.commute {
-            let used = if p.neighbours { neighbours } else { &[] };
+            let used = if p.neighbours { &to_curs[..] } else { &[] };
             used.iter()
-                .map(|n| {
-                    let mut f = resize_flow(&n.to_cur, lw, lh);
+                .map(|to_cur| {
+                    let mut f = to_cur.clone();
                     for c in [&mut f.u, &mut f.v] {
                         c.data_mut().iter_mut().for_each(|v| *v *= s as f32);
                     }
