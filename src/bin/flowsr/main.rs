@@ -49,6 +49,13 @@ impl log::Log for StderrLog {
 /// a run reuses its own pages (peak memory is unchanged; it is simply not
 /// returned before exit). Measured: --interp lanczos on 300 frames of
 /// vtest spent 0.49 s in the kernel, 0.32 s with these settings.
+///
+/// The worker threads' arenas are separate 64 MB heaps, which glibc unmaps
+/// whole once their blocks are freed unless the top pad covers one (its
+/// `heap_trim`): with a 64 MB pad they stay too. Fast on 10 frames of
+/// 640x480, four alternated runs: 0.60-0.74 s in the kernel and 150-168 k
+/// page faults before, 0.29-0.36 s and 69 k (the peak's own pages) after,
+/// the same peak RSS.
 fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: mallopt only sets allocator parameters; it is called before
@@ -56,6 +63,7 @@ fn keep_freed_memory() {
     unsafe {
         libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 64 << 20);
     }
 }
 
