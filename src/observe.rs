@@ -317,6 +317,21 @@ impl Observation {
         apply_into(r, &self.tx_t, &self.ty_t, out);
     }
 
+    /// The mean over HR pixels of `sum_i a_ip^2 / sum_i a_ip` for the
+    /// model's matrix `A` (the share of a data term's column sum that is
+    /// its diagonal): for the solver's diagonal preconditioner.
+    pub fn square_ratio(&self) -> f32 {
+        let axis = |t: &WeightTable| {
+            let (mut sq, mut sum) = (0f64, 0f64);
+            for &w in &t.weight {
+                sq += (w as f64) * (w as f64);
+                sum += w as f64;
+            }
+            if sum > 0.0 { sq / sum } else { 1.0 }
+        };
+        (axis(&self.tx) * axis(&self.ty)) as f32
+    }
+
     /// The HR-grid blur's tables ([`hr_table`]), made once.
     fn pre(&self) -> &Option<[WeightTable; 4]> {
         self.pre.get_or_init(|| {

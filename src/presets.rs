@@ -201,17 +201,24 @@ pub struct Tuning {
 /// motion) at a third of the time. `quality` refines each DIS level
 /// longer and solves longer; `--flow variational` is one flag away.
 pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Params {
+    // CG steps an outer iteration, with the solver's Jacobi preconditioner
+    // (solver.rs), which made one to three steps of each preset's plain
+    // CG redundant. Tuning clips, mean Y-PSNR, plain CG -> preconditioned:
+    // x2 `bi` fast 4 -> 3 steps +0.026 (plain CG at 3 lost 0.07 dB, at 2
+    // 0.19), balanced 5 -> 4 +0.016 (3 steps, on a prototype: -0.015),
+    // quality 8 -> 5 -0.001 (6 no better); x2 `dec` (capped 4 -> 3)
+    // +0.009, +0.007, +0.006; x4 `bi` -0.004, -0.005, -0.005.
     let (mut outer, mut cg, mut refine) = match preset {
-        Preset::Fast => (2, 4, 2),
-        Preset::Balanced => (3, 5, 2),
+        Preset::Fast => (2, 3, 2),
+        Preset::Balanced => (3, 4, 2),
         // Above x2 under a blur quality's longer solves and flow refinement
         // no longer pay (tuning clips, mean Y-PSNR; x4: 4 x 8 and 4 warps
         // 28.740, 3 x 5 and 4 warps 28.739, 3 x 5 and 2 warps, balanced's,
         // 28.768; x3: 30.387 against 30.422, and with the learned start
         // below 30.414 against 30.468), so quality solves as balanced does
         // there and keeps its motion-compensated chroma.
-        Preset::Quality if scale > 2 && blur != Blur::None => (3, 5, 2),
-        Preset::Quality | Preset::Realtime => (4, 8, 4),
+        Preset::Quality if scale > 2 && blur != Blur::None => (3, 4, 2),
+        Preset::Quality | Preset::Realtime => (4, 5, 4),
     };
     // Less TV keeps more of the detail the neighbours bring, on real
     // footage too above x2. On the tuning clips (bikes, realshort and 30
@@ -236,7 +243,7 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         // longer solves only fit the neighbours' misregistration (dec,
         // x2: quality's 4x8 lost 0.4 dB to fast's 2x4 on the shared clips),
         // and so did longer flow refinement (4 warps: -0.15 dB).
-        (outer, cg, refine) = (outer.min(2), cg.min(4), refine.min(2));
+        (outer, cg, refine) = (outer.min(2), cg.min(3), refine.min(2));
         // The LR frames alias, so their flow is biased: re-registration
         // from HR estimates measured +0.34 dB (dec x2, fast, first 30
         // frames of each shared clip, mean; +0.96 on carphone). With

@@ -14,15 +14,19 @@
 //! iteration (so mis-registered pixels that slipped through the
 //! confidence stop pulling). TV is linearised the same way (lagged
 //! diffusivity). Each outer iteration runs a few CG steps on the
-//! resulting SPD system. Reductions run in fixed chunks so the result is
-//! the same for any number of threads.
+//! resulting SPD system, preconditioned by the inverse of an approximate
+//! diagonal of it (Jacobi: TV's weight varies by two orders of magnitude
+//! between flat and textured regions, the data terms' with the
+//! confidences). Reductions run in fixed chunks so the result is the
+//! same for any number of threads.
 //!
 //! Each operator pass over a warped frame costs about as much as a CG
 //! step's vector updates together, so the solve spends as few as it can:
 //! an outer iteration's residual `b - H x` is one backward pass per frame
 //! of the weighted prediction error, and the predictions `A W_k x` follow
 //! `x` through the CG steps (each step's operator makes `A W_k p`), so
-//! only the first outer iteration runs a forward pass of its own.
+//! only the first outer iteration runs a forward pass of its own. The
+//! preconditioner's data part takes one backward pass per frame a solve.
 //!
 //! With [`Settings::commute`] the CG steps' operator reads every frame
 //! from `B' x` instead, blur and warp commuted ([`crate::observe`]): one
@@ -122,20 +126,60 @@ fn chunk_dot(a: &[f32], b: &[f32]) -> f64 {
 /// The running sums of [`chunk_dot`].
 const LANES: usize = 8;
 
-/// The CG update `x += alpha p`, `r -= alpha hp`, in one pass, and
-/// `dot(r, r)` of the new residual from the same pass.
-fn cg_update(x: &mut [f32], r: &mut [f32], p: &[f32], hp: &[f32], alpha: f32) -> f64 {
-    let parts: Vec<f64> = x
+/// The CG update `x += alpha p`, `r -= alpha hp`, in one pass, and from
+/// the same pass `dot(r, r)` and `dot(r, m r)` of the new residual `r`
+/// (`m` the inverse diagonal).
+fn cg_update(
+    x: &mut [f32],
+    r: &mut [f32],
+    (p, hp): (&[f32], &[f32]),
+    m: &[f32],
+    alpha: f32,
+) -> (f64, f64) {
+    let parts: Vec<(f64, f64)> = x
         .par_chunks_mut(CHUNK)
         .zip(r.par_chunks_mut(CHUNK))
         .zip(p.par_chunks(CHUNK).zip(hp.par_chunks(CHUNK)))
-        .map(|((x, r), (p, hp))| {
+        .zip(m.par_chunks(CHUNK))
+        .map(|(((x, r), (p, hp)), m)| {
             x.iter_mut().zip(p).for_each(|(x, &p)| *x += alpha * p);
             r.iter_mut().zip(hp).for_each(|(r, &h)| *r += -alpha * h);
-            chunk_dot(r, r)
+            (chunk_dot(r, r), chunk_scaled_dot(r, m))
         })
         .collect();
-    parts.iter().sum()
+    parts
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x, b + y))
+}
+
+/// `dot(r, m r)` of one chunk, `m r` rounded to `f32` first (as the
+/// search direction stores it), in [`chunk_dot`]'s order.
+fn chunk_scaled_dot(r: &[f32], m: &[f32]) -> f64 {
+    let (r8, m8) = (r.chunks_exact(LANES), m.chunks_exact(LANES));
+    let rest: f64 = r8
+        .remainder()
+        .iter()
+        .zip(m8.remainder())
+        .map(|(&r, &m)| r as f64 * (m * r) as f64)
+        .sum();
+    let mut sums = [0f64; LANES];
+    for (r, m) in r8.zip(m8) {
+        for ((s, &r), &m) in sums.iter_mut().zip(r).zip(m) {
+            *s += r as f64 * (m * r) as f64;
+        }
+    }
+    sums.iter().sum::<f64>() + rest
+}
+
+/// The new search direction `p = m r + beta p`.
+fn next_direction(p: &mut [f32], r: &[f32], m: &[f32], beta: f32) {
+    p.par_chunks_mut(CHUNK)
+        .zip(r.par_chunks(CHUNK).zip(m.par_chunks(CHUNK)))
+        .for_each(|(p, (r, m))| {
+            for ((p, &r), &m) in p.iter_mut().zip(r).zip(m) {
+                *p = m * r + beta * *p;
+            }
+        });
 }
 
 fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
@@ -548,6 +592,80 @@ impl Problem<'_> {
         }
     }
 
+    /// The data terms' column sums `sum_k W_k^T A^T conf_k` into `out`,
+    /// in `works` (each frame's backward pass of its confidences).
+    fn column_sums(&self, works: &mut [Work], out: &mut Plane) {
+        works.par_iter_mut().enumerate().for_each(|(k, work)| {
+            work.lr
+                .data_mut()
+                .copy_from_slice(self.frames[k].confidence.data());
+            self.backward(k, work, false);
+        });
+        let mut unused = Plane::new(0, 0);
+        let parts = self.results(works, &mut unused, false);
+        out.data_mut()
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(i, o)| {
+                o.fill(0.0);
+                add_parts(o, &parts, i * CHUNK..i * CHUNK + o.len());
+            });
+    }
+
+    /// `m` = the inverse of an approximate diagonal of `H` for the TV
+    /// weights `wt`, from the data terms' column sums `cols`
+    /// ([`Self::column_sums`]):
+    /// - the data terms' `sum_k diag(W_k^T A^T c_k A W_k)`, taken as
+    ///   `kappa sum_k W_k^T A^T conf_k`: each column's squares as the
+    ///   model's mean share of its sum ([`Observation::square_ratio`]),
+    ///   and the registration confidences without the robust weights of
+    ///   the outer iteration (which only lower the diagonal: an outlier's
+    ///   steps come out shorter), so one backward pass a frame serves the
+    ///   whole solve;
+    /// - the priors' weights;
+    /// - the TV operator's diagonal, the weights of the pixel's edges.
+    ///
+    /// A constant factor would not change the iterates; only the balance
+    /// between the terms, and across the plane, matters.
+    fn inverse_diagonal(&self, cols: &Plane, wt: Option<&Plane>, m: &mut Plane) {
+        let kappa = self.obs.square_ratio();
+        let (w, h) = (m.width(), m.height());
+        let weights: Vec<&[f32]> = self.priors.iter().map(|p| p.weight.data()).collect();
+        let (cols, wt) = (cols.data(), wt.map(Plane::data));
+        m.data_mut()
+            .par_chunks_mut(w.max(1))
+            .enumerate()
+            .for_each(|(yy, row)| {
+                let r = yy * w..(yy + 1) * w;
+                for (o, &a) in row.iter_mut().zip(&cols[r.clone()]) {
+                    *o = kappa * a;
+                }
+                for pw in &weights {
+                    row.iter_mut()
+                        .zip(&pw[r.clone()])
+                        .for_each(|(o, &v)| *o += v);
+                }
+                if let Some(wt) = wt {
+                    // Edges right and below (the pixel's own weight, twice
+                    // where both exist), left and above (the neighbours').
+                    let cur = &wt[r.clone()];
+                    for (xx, o) in row.iter_mut().enumerate() {
+                        let own = usize::from(xx + 1 < w) + usize::from(yy + 1 < h);
+                        *o += own as f32 * cur[xx];
+                    }
+                    for (o, &v) in row[1..].iter_mut().zip(cur) {
+                        *o += v;
+                    }
+                    if yy > 0 {
+                        let up = &wt[r.start - w..r.end - w];
+                        row.iter_mut().zip(up).for_each(|(o, &v)| *o += v);
+                    }
+                }
+                row.iter_mut()
+                    .for_each(|o| *o = if *o > 0.0 { 1.0 / *o } else { 0.0 });
+            });
+    }
+
     /// Minimises the objective from `x0`.
     pub fn solve(&self, x0: Plane, s: &Settings) -> Plane {
         let mut x = x0;
@@ -561,7 +679,7 @@ impl Problem<'_> {
         let mut fx: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
         let mut c: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
         let mut wt = (s.tv > 0.0).then(|| Plane::new(hw, hh));
-        let [mut r, mut p, mut hp] = std::array::from_fn(|_| Plane::new(hw, hh));
+        let [mut r, mut p, mut hp, mut m] = std::array::from_fn(|_| Plane::new(hw, hh));
         let commute = s.commute && !self.sampled.is_empty();
         assert!(
             !commute || self.sampled.len() == n,
@@ -586,6 +704,8 @@ impl Problem<'_> {
         // pass of its own. The commuted steps' `A W_k p` are not exact:
         // then each outer iteration predicts anew.
         predict(&x, &mut fx);
+        let mut cols = Plane::new(hw, hh);
+        self.column_sums(&mut works, &mut cols);
         for outer in 0..s.outer {
             let last = outer + 1 == s.outer;
             if commute && outer > 0 {
@@ -596,32 +716,37 @@ impl Problem<'_> {
                 tv_weights_into(&x, s.tv, s.tv_eps, wt);
             }
             self.residual(&x, &fx, &c, wt.as_ref(), &mut works, &mut r);
-            p.data_mut().copy_from_slice(r.data());
+            self.inverse_diagonal(&cols, wt.as_ref(), &mut m);
+            product(p.data_mut(), m.data(), r.data());
             let mut rs = dot(r.data(), r.data());
+            let mut rz = dot(r.data(), p.data());
             // Past f32 precision CG loses orthogonality and drifts: stop
             // once the residual has fallen by ten orders of magnitude.
             let stop = rs * 1e-10;
             for _ in 0..s.cg {
-                if rs <= stop || rs == 0.0 {
+                if rs <= stop || rz <= 0.0 {
                     break;
                 }
                 let php = self.normal(&p, &c, wt.as_ref(), &mut works, &mut hp, (&mut hr, commute));
                 if php <= 0.0 {
                     break;
                 }
-                let alpha = (rs / php) as f32;
-                let rs_new = cg_update(x.data_mut(), r.data_mut(), p.data(), hp.data(), alpha);
+                let alpha = (rz / php) as f32;
+                let (rs_new, rz_new) = cg_update(
+                    x.data_mut(),
+                    r.data_mut(),
+                    (p.data(), hp.data()),
+                    m.data(),
+                    alpha,
+                );
                 if !last && !commute {
                     fx.par_iter_mut()
                         .zip(&works)
                         .for_each(|(f, w)| axpy(f.data_mut(), alpha, w.fp.data()));
                 }
-                let beta = (rs_new / rs) as f32;
-                rs = rs_new;
-                p.data_mut()
-                    .par_chunks_mut(CHUNK)
-                    .zip(r.data().par_chunks(CHUNK))
-                    .for_each(|(p, r)| p.iter_mut().zip(r).for_each(|(p, &r)| *p = r + beta * *p));
+                let beta = (rz_new / rz) as f32;
+                (rs, rz) = (rs_new, rz_new);
+                next_direction(p.data_mut(), r.data(), m.data(), beta);
             }
         }
         x
@@ -740,12 +865,22 @@ mod tests {
         let (mut x, mut r) = (wave(0.05), wave(0.21));
         let (mut x2, mut r2) = (x.clone(), r.clone());
         let alpha = 0.37;
-        let rs = cg_update(&mut x, &mut r, &p, &hp, alpha);
+        let m: Vec<f32> = wave(0.13).iter().map(|v| v.abs() + 0.5).collect();
+        let (rs, rz) = cg_update(&mut x, &mut r, (&p, &hp), &m, alpha);
         axpy(&mut x2, alpha, &p);
         axpy(&mut r2, -alpha, &hp);
         assert_eq!(x, x2);
         assert_eq!(r, r2);
         assert_eq!(rs.to_bits(), dot(&r2, &r2).to_bits());
+        // dot(r, m r) is the dot with the stored direction `m r`.
+        let mut z = vec![0.0; n];
+        product(&mut z, &m, &r2);
+        assert_eq!(rz.to_bits(), dot(&r2, &z).to_bits());
+        let mut p2 = p.clone();
+        next_direction(&mut p2, &r2, &m, 0.25);
+        for ((&p2, &z), &p) in p2.iter().zip(&z).zip(&p) {
+            assert_eq!(p2.to_bits(), (z + 0.25 * p).to_bits());
+        }
 
         // The CG step's operator returns dot(p, H p) of the plane it made.
         let (w, h) = (CHUNK / 64 + 3, 130);
@@ -785,6 +920,100 @@ mod tests {
         assert!(out.data().len() > 2 * CHUNK);
         assert_eq!(php.to_bits(), dot(pl.data(), out.data()).to_bits());
         assert_ne!(php, 0.0);
+    }
+
+    #[test]
+    fn the_preconditioner_inverts_the_operators_diagonal() {
+        // H's diagonal, entry by entry from H e_p, against 1 / m: exact
+        // for the TV and prior terms (no data: zero confidence); for the
+        // data term equal in its sum over the interior (the model's square
+        // ratio) and within the phases' spread pixel by pixel, warped or
+        // not; exact for decimation under integer shifts.
+        let (w, h) = (24, 20);
+        let hr = Plane::from_fn(w, h, |x, y| ((x * 7 + y * 11) % 23) as f32 * 10.0);
+        let wt = tv_weights(&hr, 0.5, 1.0);
+        let flow = |u, v| crate::flow::Flow {
+            u: Plane::filled(w, h, u),
+            v: Plane::filled(w, h, v),
+        };
+        // (H's diagonal, m) for one frame read through `warp` with the
+        // confidences `conf`, the prior's weight `prior` and TV `wt`.
+        let diagonal = |blur,
+                        warp: Option<&WarpOp>,
+                        conf: &dyn Fn(usize, usize) -> f32,
+                        prior: f32,
+                        wt: Option<&Plane>| {
+            let obs = Observation::new(w, h, 2, blur);
+            let (lw, lh) = obs.lr_size();
+            let y = obs.degrade(&hr);
+            let problem = Problem {
+                obs: &obs,
+                frames: vec![Observed {
+                    y: &y,
+                    warp,
+                    confidence: Plane::from_fn(lw, lh, conf),
+                }],
+                priors: vec![Prior {
+                    x: hr.clone(),
+                    weight: Plane::from_fn(w, h, |x, _| prior * (x % 5) as f32),
+                }],
+                sampled: Vec::new(),
+            };
+            let c = [problem.frames[0].confidence.clone()];
+            let mut works = vec![Work::new(&obs)];
+            let (mut out, mut d, mut m) = (Plane::new(w, h), Plane::new(w, h), Plane::new(w, h));
+            for i in 0..w * h {
+                let mut e = Plane::new(w, h);
+                e.data_mut()[i] = 1.0;
+                problem.normal(&e, &c, wt, &mut works, &mut out, (&mut no_hr(), false));
+                d.data_mut()[i] = out.data()[i];
+            }
+            let mut cols = Plane::new(w, h);
+            problem.column_sums(&mut works, &mut cols);
+            problem.inverse_diagonal(&cols, wt, &mut m);
+            (d, m)
+        };
+        let (d, m) = diagonal(Blur::Bicubic, None, &|_, _| 0.0, 0.01, Some(&wt));
+        for (&d, &m) in d.data().iter().zip(m.data()) {
+            assert!(d > 0.0);
+            assert!((d * m - 1.0).abs() < 1e-5, "diagonal {d}, inverse {m}");
+        }
+        let conf = |x: usize, y: usize| 0.5 + 0.1 * ((x + y) % 4) as f32;
+        let shifted = WarpOp::new(&flow(0.3, -0.6), w, h);
+        for warp in [None, Some(&shifted)] {
+            let (d, m) = diagonal(Blur::Bicubic, warp, &conf, 0.0, None);
+            // In the interior (at the edges the clamped taps merge, and
+            // their squares add up to more).
+            let (mut exact, mut approx) = (0f64, 0f64);
+            for yy in 0..h {
+                for xx in 0..w {
+                    let ratio = d.get(xx, yy) * m.get(xx, yy);
+                    let interior = (4..w - 4).contains(&xx) && (4..h - 4).contains(&yy);
+                    if interior {
+                        exact += d.get(xx, yy) as f64;
+                        approx += 1.0 / m.get(xx, yy) as f64;
+                    }
+                    let range = match (interior, warp) {
+                        (false, _) => 0.3..3.0,
+                        (true, None) => 0.7..1.4,
+                        (true, Some(_)) => 0.5..1.05,
+                    };
+                    assert!(range.contains(&ratio), "{xx},{yy}: {ratio}");
+                }
+            }
+            // A warp's bilinear weights make the diagonal smaller than its
+            // column sums say (here 0.74 of them; the cross terms of the
+            // blur's overlapping taps keep most of it).
+            let range = if warp.is_some() { 0.6..0.9 } else { 0.98..1.02 };
+            assert!(range.contains(&(exact / approx)), "{exact} {approx}");
+        }
+        // Decimation, the frame one HR pixel to the right: each pixel but
+        // the first column's is one sample's, at weight 1.
+        let right = WarpOp::new(&flow(1.0, 0.0), w, h);
+        let (d, m) = diagonal(Blur::None, Some(&right), &|_, _| 1.0, 0.0, None);
+        for (&d, &m) in d.data().iter().zip(m.data()) {
+            assert_eq!(d, m * d * d, "diagonal {d}, inverse {m}");
+        }
     }
 
     #[test]
