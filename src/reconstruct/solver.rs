@@ -107,17 +107,23 @@ pub fn dot(a: &[f32], b: &[f32]) -> f64 {
 /// additions of a vector's lanes overlap where one sum would wait on each.
 /// The products are exact in `f64`.
 fn chunk_dot(a: &[f32], b: &[f32]) -> f64 {
+    chunk_sum(a, b, |p, q| p as f64 * q as f64)
+}
+
+/// `sum_i term(a_i, b_i)` of one chunk in [`chunk_dot`]'s order.
+#[inline(always)]
+fn chunk_sum(a: &[f32], b: &[f32], term: impl Fn(f32, f32) -> f64) -> f64 {
     let (a8, b8) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
     let rest: f64 = a8
         .remainder()
         .iter()
         .zip(b8.remainder())
-        .map(|(&p, &q)| p as f64 * q as f64)
+        .map(|(&p, &q)| term(p, q))
         .sum();
     let mut sums = [0f64; LANES];
     for (p, q) in a8.zip(b8) {
         for ((s, &p), &q) in sums.iter_mut().zip(p).zip(q) {
-            *s += p as f64 * q as f64;
+            *s += term(p, q);
         }
     }
     sums.iter().sum::<f64>() + rest
@@ -155,20 +161,7 @@ fn cg_update(
 /// `dot(r, m r)` of one chunk, `m r` rounded to `f32` first (as the
 /// search direction stores it), in [`chunk_dot`]'s order.
 fn chunk_scaled_dot(r: &[f32], m: &[f32]) -> f64 {
-    let (r8, m8) = (r.chunks_exact(LANES), m.chunks_exact(LANES));
-    let rest: f64 = r8
-        .remainder()
-        .iter()
-        .zip(m8.remainder())
-        .map(|(&r, &m)| r as f64 * (m * r) as f64)
-        .sum();
-    let mut sums = [0f64; LANES];
-    for (r, m) in r8.zip(m8) {
-        for ((s, &r), &m) in sums.iter_mut().zip(r).zip(m) {
-            *s += r as f64 * (m * r) as f64;
-        }
-    }
-    sums.iter().sum::<f64>() + rest
+    chunk_sum(r, m, |r, m| r as f64 * (m * r) as f64)
 }
 
 /// The new search direction `p = m r + beta p`.
