@@ -200,11 +200,12 @@ impl MultiFrame {
             obs: &obs,
             frames,
             priors,
-            sampled: match p.solver.commute {
-                true => std::iter::once(None)
+            sampled: if p.solver.commute {
+                std::iter::once(None)
                     .chain(sampled.iter().map(Some))
-                    .collect(),
-                false => Vec::new(),
+                    .collect()
+            } else {
+                Vec::new()
             },
         };
         problem.solve(x0, &scaled(p.solver, max))

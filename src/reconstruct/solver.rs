@@ -586,7 +586,9 @@ impl Problem<'_> {
     }
 
     /// The data terms' column sums `sum_k W_k^T A^T conf_k` into `out`,
-    /// in `works` (each frame's backward pass of its confidences).
+    /// times the model's square ratio ([`Observation::square_ratio`]), in
+    /// `works` (each frame's backward pass of its confidences): the data
+    /// part of [`Self::inverse_diagonal`], made once a solve.
     fn column_sums(&self, works: &mut [Work], out: &mut Plane) {
         works.par_iter_mut().enumerate().for_each(|(k, work)| {
             work.lr
@@ -596,17 +598,19 @@ impl Problem<'_> {
         });
         let mut unused = Plane::new(0, 0);
         let parts = self.results(works, &mut unused, false);
+        let kappa = self.obs.square_ratio();
         out.data_mut()
             .par_chunks_mut(CHUNK)
             .enumerate()
             .for_each(|(i, o)| {
                 o.fill(0.0);
                 add_parts(o, &parts, i * CHUNK..i * CHUNK + o.len());
+                o.iter_mut().for_each(|v| *v *= kappa);
             });
     }
 
     /// `m` = the inverse of an approximate diagonal of `H` for the TV
-    /// weights `wt`, from the data terms' column sums `cols`
+    /// weights `wt`, from the data terms' scaled column sums `cols`
     /// ([`Self::column_sums`]):
     /// - the data terms' `sum_k diag(W_k^T A^T c_k A W_k)`, taken as
     ///   `kappa sum_k W_k^T A^T conf_k`: each column's squares as the
@@ -621,7 +625,6 @@ impl Problem<'_> {
     /// A constant factor would not change the iterates; only the balance
     /// between the terms, and across the plane, matters.
     fn inverse_diagonal(&self, cols: &Plane, wt: Option<&Plane>, m: &mut Plane) {
-        let kappa = self.obs.square_ratio();
         let (w, h) = (m.width(), m.height());
         let weights: Vec<&[f32]> = self.priors.iter().map(|p| p.weight.data()).collect();
         let (cols, wt) = (cols.data(), wt.map(Plane::data));
@@ -630,9 +633,7 @@ impl Problem<'_> {
             .enumerate()
             .for_each(|(yy, row)| {
                 let r = yy * w..(yy + 1) * w;
-                for (o, &a) in row.iter_mut().zip(&cols[r.clone()]) {
-                    *o = kappa * a;
-                }
+                row.copy_from_slice(&cols[r.clone()]);
                 for pw in &weights {
                     row.iter_mut()
                         .zip(&pw[r.clone()])
