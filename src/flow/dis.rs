@@ -122,12 +122,34 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
 /// Flows `a -> b` and `b -> a` (as two calls of [`flow`] without `init`),
 /// each frame analysed once for both, the two searches side by side.
 pub fn pair(a: &Plane, b: &Plane, p: &Params) -> (Flow, Flow) {
+    pair_with(a, b, p, &mut PairBuffers::default())
+}
+
+/// The buffers of [`pair_with`]: the two frames' analyses and the two
+/// searches, kept from pair to pair.
+#[derive(Default)]
+pub struct PairBuffers {
+    a: Analysis,
+    b: Analysis,
+    search: PairSearch,
+}
+
+/// [`pair`] in the buffers `s`: a video's pairs have one size, so after
+/// the first only the two flows returned are allocated.
+pub fn pair_with(a: &Plane, b: &Plane, p: &Params, s: &mut PairBuffers) -> (Flow, Flow) {
     let (width, height) = (a.width(), a.height());
     if width == 0 || height == 0 {
         return (Flow::zero(width, height), Flow::zero(width, height));
     }
-    let (aa, ab) = rayon::join(|| Analysis::new(a, p), || Analysis::new(b, p));
-    pair_of(&aa, &ab, p)
+    let PairBuffers {
+        a: aa,
+        b: ab,
+        search,
+    } = s;
+    rayon::join(|| aa.update(a, p), || ab.update(b, p));
+    let mut out = (Flow::default(), Flow::default());
+    pair_into(aa, ab, p, search, (&mut out.0, &mut out.1));
+    out
 }
 
 /// [`pair`] of two frames analysed beforehand (with the same `p`): a
@@ -262,6 +284,10 @@ fn flow_on(
         ..variational::Params::default()
     };
     s.levels.resize_with(pa.len(), Default::default);
+    // The refinement's buffers, for this search's levels only: kept from
+    // search to search (per level) they held 190 MB more at 640x480 and
+    // measured no faster, where the search's own buffers pay.
+    let mut refine = variational::Scratch::default();
     let coarsest = pa.len() - 1;
     for l in (finest..=coarsest).rev() {
         let (la, lb) = (&pa[l], &pb[l]);
@@ -287,7 +313,8 @@ fn flow_on(
             .expect("the analysis has the searched levels' gradients");
         level(la, (ax, ay), lb, p, this);
         if p.refine_outer > 0 {
-            variational::refine(la, lb, &mut this.out, &vp);
+            let grad = Some((ax, ay));
+            variational::refine_with(la, lb, &mut this.out, &vp, grad, &mut refine);
         }
     }
     let w = &s.levels[finest].out;

@@ -154,6 +154,14 @@ impl Flow {
     }
 }
 
+/// The buffers a solver keeps from pair to pair ([`Solver::pair_with`]):
+/// a video's frames have one size, so after the first pair DIS allocates
+/// only the flows it returns. The other solvers keep none.
+#[derive(Default)]
+pub struct PairBuffers {
+    dis: dis::PairBuffers,
+}
+
 /// Which flow solver to use.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[non_exhaustive]
@@ -192,8 +200,14 @@ impl Solver {
     /// Flows `a -> b` and `b -> a`, side by side (the same flows as two
     /// [`Solver::estimate`] calls; DIS builds each frame's pyramid once).
     pub fn pair(&self, a: &Plane, b: &Plane) -> (Flow, Flow) {
+        self.pair_with(a, b, &mut PairBuffers::default())
+    }
+
+    /// [`Solver::pair`] in the buffers `s`, kept from pair to pair (the
+    /// same flows).
+    pub fn pair_with(&self, a: &Plane, b: &Plane, s: &mut PairBuffers) -> (Flow, Flow) {
         match self {
-            Solver::Dis(p) => dis::pair(a, b, p),
+            Solver::Dis(p) => dis::pair_with(a, b, p, &mut s.dis),
             Solver::Translation { u, v } => (
                 Flow::constant(a.width(), a.height(), *u, *v),
                 Flow::constant(b.width(), b.height(), -u, -v),

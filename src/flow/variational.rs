@@ -15,8 +15,8 @@ use rayon::prelude::*;
 use super::Flow;
 use super::pyramid;
 use crate::frame::Plane;
-use crate::ops::gradient::{gradient, gradient_into};
-use crate::ops::sample::warp_bicubic;
+use crate::ops::gradient::gradient_into;
+use crate::ops::sample::warp_bicubic_into;
 
 /// Solver parameters; intensities are in `[0, 1]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -72,12 +72,12 @@ pub fn flow(a: &Plane, b: &Plane, p: &Params, init: Option<&Flow>) -> Flow {
 
 /// The derivatives of the first image, which stay fixed through the
 /// warps: first and second order.
-struct Fixed {
-    ax: Plane,
-    ay: Plane,
-    axx: Plane,
-    axy: Plane,
-    ayy: Plane,
+struct Fixed<'a> {
+    ax: &'a Plane,
+    ay: &'a Plane,
+    axx: &'a Plane,
+    axy: &'a Plane,
+    ayy: &'a Plane,
 }
 
 /// The warped second image and its derivatives, remade at each warp.
@@ -93,21 +93,90 @@ struct Warped {
     spare: Plane,
 }
 
-/// Refines `w` on one level.
-pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
-    refine_on(a, b, w, p, crate::ops::sample::has_avx2());
+/// The buffers of [`refine_with`]: shared by the levels of a pyramid
+/// (each finer one grows them), or kept from call to call at one size,
+/// where a refinement then allocates nothing.
+#[derive(Default)]
+pub struct Scratch {
+    /// The first image's derivatives, where the caller does not have
+    /// its first-order ones, and its second-order ones.
+    ax: Plane,
+    ay: Plane,
+    axx: Plane,
+    axy: Plane,
+    ayy: Plane,
+    /// The unused horizontal derivative of `ay`.
+    spare: Plane,
+    warped: Warped,
+    du: Vec<f32>,
+    dv: Vec<f32>,
+    sys: System,
+    /// The median filter's output, swapped with the flow's planes.
+    median: Plane,
 }
 
-/// [`refine`], its SOR sweeps in AVX2 if `avx2` (which the CPU has).
-fn refine_on(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, avx2: bool) {
+/// Refines `w` on one level.
+pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
+    refine_with(a, b, w, p, None, &mut Scratch::default());
+}
+
+/// [`refine`] in the buffers `s`, with `a`'s [`gradient`] if the caller
+/// has it (DIS does, from its search): the same bits as [`refine`].
+pub fn refine_with(
+    a: &Plane,
+    b: &Plane,
+    w: &mut Flow,
+    p: &Params,
+    a_gradient: Option<(&Plane, &Plane)>,
+    s: &mut Scratch,
+) {
+    refine_on(a, b, w, p, a_gradient, s, crate::ops::sample::has_avx2());
+}
+
+/// [`refine_with`], its SOR sweeps in AVX2 if `avx2` (which the CPU has).
+fn refine_on(
+    a: &Plane,
+    b: &Plane,
+    w: &mut Flow,
+    p: &Params,
+    a_gradient: Option<(&Plane, &Plane)>,
+    s: &mut Scratch,
+    avx2: bool,
+) {
     let (width, height) = (a.width(), a.height());
     let n = width * height;
     if n == 0 || p.outer == 0 {
         return;
     }
-    let (ax, ay) = gradient(a);
-    let (axx, axy) = gradient(&ax);
-    let (_, ayy) = gradient(&ay);
+    let Scratch {
+        ax: own_ax,
+        ay: own_ay,
+        axx,
+        axy,
+        ayy,
+        spare,
+        warped: wb,
+        du,
+        dv,
+        sys,
+        median,
+    } = s;
+    let (ax, ay) = match a_gradient {
+        Some((ax, ay)) => {
+            assert!(
+                (ax.width(), ax.height(), ay.width(), ay.height())
+                    == (width, height, width, height),
+                "the gradient of the first image"
+            );
+            (ax, ay)
+        }
+        None => {
+            gradient_into(a, own_ax, own_ay);
+            (&*own_ax, &*own_ay)
+        }
+    };
+    gradient_into(ax, axx, axy);
+    gradient_into(ay, spare, ayy);
     let fixed = Fixed {
         ax,
         ay,
@@ -115,34 +184,36 @@ fn refine_on(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, avx2: bool) {
         axy,
         ayy,
     };
-    let mut wb = Warped::default();
-    let mut du = vec![0f32; n];
-    let mut dv = vec![0f32; n];
-    let mut sys = System::new(width, height, avx2);
+    // Every value is written before it is read: the sizes only.
+    du.resize(n, 0.0);
+    dv.resize(n, 0.0);
+    sys.reshape(width, height, avx2);
     for _ in 0..p.outer {
-        wb.b = warp_bicubic(b, &w.u, &w.v);
+        warp_bicubic_into(b, &w.u, &w.v, &mut wb.b);
         gradient_into(&wb.b, &mut wb.bx, &mut wb.by);
         gradient_into(&wb.bx, &mut wb.bxx, &mut wb.bxy);
         gradient_into(&wb.by, &mut wb.spare, &mut wb.byy);
         du.fill(0.0);
         dv.fill(0.0);
         for _ in 0..p.inner {
-            sys.data_terms(a, &fixed, &wb, &du, &dv, p.gamma);
-            sys.smoothness(&w.u, &w.v, &du, &dv, p.alpha);
+            sys.data_terms(a, &fixed, wb, du, dv, p.gamma);
+            sys.smoothness(&w.u, &w.v, du, dv, p.alpha);
             sys.gather(&w.u, &w.v);
             for _ in 0..p.sor {
-                sys.sweep(&mut du, &mut dv, p.omega);
+                sys.sweep(du, dv, p.omega);
             }
         }
-        for (x, d) in w.u.data_mut().iter_mut().zip(&du) {
+        for (x, d) in w.u.data_mut().iter_mut().zip(du.iter()) {
             *x += d;
         }
-        for (x, d) in w.v.data_mut().iter_mut().zip(&dv) {
+        for (x, d) in w.v.data_mut().iter_mut().zip(dv.iter()) {
             *x += d;
         }
         if p.median {
-            w.u = median5(&w.u);
-            w.v = median5(&w.v);
+            median5_into(&w.u, median);
+            std::mem::swap(&mut w.u, median);
+            median5_into(&w.v, median);
+            std::mem::swap(&mut w.v, median);
         }
     }
 }
@@ -155,6 +226,7 @@ fn refine_on(a: &Plane, b: &Plane, w: &mut Flow, p: &Params, avx2: bool) {
 ///
 /// Each stage is a pass over rows, in parallel; only the sweeps are
 /// sequential, and they run several rows at once on a wavefront.
+#[derive(Default)]
 struct System {
     width: usize,
     height: usize,
@@ -193,25 +265,27 @@ const SCALAR_BAND: usize = 4;
 const LANES: usize = 7;
 
 impl System {
-    fn new(width: usize, height: usize, avx2: bool) -> Self {
+    /// Makes this the system of a `width` x `height` level in the memory
+    /// it holds. Its coefficients are all written by [`System::data_terms`],
+    /// [`System::smoothness`] and [`System::gather`] before a sweep reads
+    /// them, so only their sizes are set.
+    fn reshape(&mut self, width: usize, height: usize, avx2: bool) {
         let n = width * height;
-        let z = || vec![0f32; n];
-        System {
-            width,
-            height,
-            a11: z(),
-            a12: z(),
-            a22: z(),
-            b1: z(),
-            b2: z(),
-            ex: z(),
-            ey: z(),
-            cu: z(),
-            cv: z(),
-            inv11: z(),
-            inv22: z(),
-            avx2,
-            lanes: Vec::new(),
+        (self.width, self.height, self.avx2) = (width, height, avx2);
+        for c in [
+            &mut self.a11,
+            &mut self.a12,
+            &mut self.a22,
+            &mut self.b1,
+            &mut self.b2,
+            &mut self.ex,
+            &mut self.ey,
+            &mut self.cu,
+            &mut self.cv,
+            &mut self.inv11,
+            &mut self.inv22,
+        ] {
+            c.resize(n, 0.0);
         }
     }
 
@@ -253,13 +327,10 @@ impl System {
         } = self;
         let fields = [&*ex, &*ey, &*cu, &*cv, &*a12, &*inv11, &*inv22];
         let per_band = (w - 2 - (BAND - 1)) * LANES * BAND;
-        // Every value is written below; the size is the same for every
-        // IRLS step of a refinement, so only the first allocates, zeroed
-        // memory that is not written twice.
+        // Every value is written below: only the size is set (in memory
+        // kept from refinement to refinement).
         let len = (h - 2) / BAND * per_band;
-        if lanes.len() != len {
-            *lanes = vec![0.0; len];
-        }
+        lanes.resize(len, 0.0);
         lanes
             .par_chunks_mut(per_band)
             .enumerate()
@@ -926,10 +997,17 @@ mod avx2 {
 /// of those is the window's. Every step is an elementwise min/max over a
 /// whole row, so it vectorises; no data-dependent branches.
 pub fn median5(p: &Plane) -> Plane {
+    let mut out = Plane::new(0, 0);
+    median5_into(p, &mut out);
+    out
+}
+
+/// [`median5`] into `out`, a plane kept from call to call.
+pub fn median5_into(p: &Plane, out: &mut Plane) {
     let (w, h) = (p.width(), p.height());
-    let mut out = Plane::new(w, h);
+    out.reshape(w, h);
     if w == 0 || h == 0 {
-        return out;
+        return;
     }
     out.data_mut()
         .par_chunks_mut(w)
@@ -979,12 +1057,13 @@ pub fn median5(p: &Plane) -> Plane {
             // Three left, min in set[0] and max in set[2]: the median is set[1].
             orow.copy_from_slice(&set[1]);
         });
-    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ops::gradient::gradient;
+    use crate::ops::sample::warp_bicubic;
 
     /// The per-pixel coefficients of the linearised data term.
     struct Data {
@@ -1302,7 +1381,9 @@ mod tests {
             sor: 7,
             ..Params::default()
         };
-        for (w, h) in sizes {
+        let mut scratch = Scratch::default();
+        // Each size after a larger and a smaller one.
+        for (w, h) in sizes.into_iter().chain(sizes.into_iter().rev()) {
             let a = textured(w, h, 0.0, 0.0);
             let b = textured(w, h, 0.7, -0.4);
             let start = Flow {
@@ -1313,9 +1394,13 @@ mod tests {
             let runs = [dis_like, longer]
                 .into_iter()
                 .flat_map(|p| paths.map(|a| (p, a)));
-            for (p, avx2) in runs {
+            let (ax, ay) = gradient(&a);
+            for (i, (p, avx2)) in runs.enumerate() {
                 let (mut fast, mut plain) = (start.clone(), start.clone());
-                refine_on(&a, &b, &mut fast, &p, avx2);
+                // One scratch for every size and run (what it held before
+                // must not matter), the gradient given every other run.
+                let given = (i % 2 == 1).then_some((&ax, &ay));
+                refine_on(&a, &b, &mut fast, &p, given, &mut scratch, avx2);
                 refine_reference(&a, &b, &mut plain, &p);
                 let bits = |f: &Flow| -> Vec<u32> {
                     f.u.data()

@@ -416,30 +416,38 @@ pub fn sample_bicubic(p: &Plane, x: f32, y: f32) -> f32 {
 /// `p(x + u(x), y + v(x))` with bicubic interpolation ([`sample_bicubic`]
 /// at every pixel; in AVX2 where the CPU has it, the same bits).
 pub fn warp_bicubic(p: &Plane, u: &Plane, v: &Plane) -> Plane {
+    let mut out = Plane::new(0, 0);
+    warp_bicubic_into(p, u, v, &mut out);
+    out
+}
+
+/// [`warp_bicubic`] into `out`, a plane kept from call to call.
+pub fn warp_bicubic_into(p: &Plane, u: &Plane, v: &Plane, out: &mut Plane) {
+    let w = p.width();
+    out.reshape(w, p.height());
     #[cfg(target_arch = "x86_64")]
     if has_avx2() && avx2::bicubic_fits(p.width(), p.height()) {
-        let w = p.width();
-        let mut out = Plane::new(w, p.height());
         out.data_mut()
             .par_chunks_mut(w)
             .enumerate()
             // SAFETY: the CPU has AVX2 and the plane suits the rows.
             .for_each(|(y, row)| unsafe { avx2::bicubic_row(p, y, u.row(y), v.row(y), row) });
-        return out;
+        return;
     }
-    warp_with(p, u, v, sample_bicubic)
+    warp_with(p, u, v, sample_bicubic, out)
 }
 
 /// Backward warping with the given point sampler (a type parameter, not
-/// a function pointer, so the sampler is inlined into the row loop).
+/// a function pointer, so the sampler is inlined into the row loop), into
+/// `out` (of `p`'s size).
 fn warp_with<S: Fn(&Plane, f32, f32) -> f32 + Sync>(
     p: &Plane,
     u: &Plane,
     v: &Plane,
     sample: S,
-) -> Plane {
+    out: &mut Plane,
+) {
     let w = p.width();
-    let mut out = Plane::new(w, p.height());
     out.data_mut()
         .par_chunks_mut(w.max(1))
         .enumerate()
@@ -449,7 +457,6 @@ fn warp_with<S: Fn(&Plane, f32, f32) -> f32 + Sync>(
                 *o = sample(p, x as f32 + ur[x], y as f32 + vr[x]);
             }
         });
-    out
 }
 
 #[cfg(test)]
@@ -492,7 +499,8 @@ mod tests {
                 let v =
                     Plane::from_fn(w, h, |x, y| reach * ((x + 2 * y) as f32 * 0.43).cos() - 0.1);
                 let got = warp_bicubic(&p, &u, &v);
-                let want = warp_with(&p, &u, &v, sample_bicubic);
+                let mut want = Plane::new(w, h);
+                warp_with(&p, &u, &v, sample_bicubic, &mut want);
                 let bits = |q: &Plane| q.data().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&got), bits(&want), "{w}x{h}, reach {reach}");
             }

@@ -40,13 +40,13 @@ mod motion;
 pub mod post;
 pub mod solver;
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::error::Result;
-use crate::flow::{self, Flow, Solver};
+use crate::flow::{self, Flow, PairBuffers, Solver};
 use crate::frame::Frame;
 use crate::learned::{Filters, Stage, shipped};
 use crate::observe::{Blur, Observation};
@@ -135,6 +135,11 @@ pub struct MultiFrame {
     /// The same for the pair after it, measured while the previous frame
     /// was reconstructed: this frame's pair towards its next neighbour.
     ahead_pair: Option<(Arc<Frame>, Arc<Frame>, Flow, Flow)>,
+    /// The flow solver's buffers for the pair measured ahead, and for the
+    /// pairs measured in order (a frame's own, after a repeat or a cut,
+    /// and re-registration's).
+    ahead_buffers: PairBuffers,
+    buffers: RefCell<PairBuffers>,
     /// The previous HR output.
     prev_hr: Option<Frame>,
     /// The filters of [`Upscaler::Learned`], if asked for and built in.
@@ -154,6 +159,8 @@ impl MultiFrame {
             p,
             next_pair: None,
             ahead_pair: None,
+            ahead_buffers: PairBuffers::default(),
+            buffers: RefCell::default(),
             prev_hr: None,
             learned: (p.upscaler == Upscaler::Learned)
                 .then(|| shipped::builtin(p.scale, p.blur, Stage::Interp).ok())
@@ -209,17 +216,19 @@ impl crate::strategy::Reconstruct for MultiFrame {
         };
         let solver = self.p.flow;
         let max = w.cur.format.max_value();
+        let mut buffers = std::mem::take(&mut self.ahead_buffers);
         let (out, ahead) = rayon::join(
             || self.reconstruct_frame(w, start),
-            move || {
+            || {
                 ahead.map(|(a, b)| {
                     let t = Instant::now();
                     let (au, bu) = (flow::unit(a.luma(), max), flow::unit(b.luma(), max));
-                    let (ab, ba) = solver.pair(&au, &bu);
+                    let (ab, ba) = solver.pair_with(&au, &bu, &mut buffers);
                     (a, b, ab, ba, t.elapsed())
                 })
             },
         );
+        self.ahead_buffers = buffers;
         if let Some((a, b, ab, ba, t)) = ahead {
             self.ahead_pair = Some((a, b, ab, ba));
             self.flow_time.set(self.flow_time.get() + t);

@@ -66,7 +66,7 @@ impl MultiFrame {
     }
 
     fn flow_pair_with(&self, solver: Solver, a: &Plane, b: &Plane) -> (Flow, Flow) {
-        self.timed_flow(|| solver.pair(a, b))
+        self.timed_flow(|| solver.pair_with(a, b, &mut self.buffers.borrow_mut()))
     }
 
     /// The neighbours of `w.cur` whose motion is trusted (a scene cut drops
