@@ -760,6 +760,8 @@ impl System {
         }
         let vector = !self.lanes.is_empty();
         let band = if vector { BAND } else { SCALAR_BAND };
+        // The vector steps' values, laid out as they read them.
+        let mut vals = Vec::new();
         let mut y0 = 1;
         while y0 + 1 < h {
             let rows = band.min(h - 1 - y0);
@@ -797,7 +799,8 @@ impl System {
                     if vector {
                         let per_band = (s1 - s0) * LANES * BAND;
                         let lanes = &self.lanes[(y0 - 1) / BAND * per_band..][..per_band];
-                        avx2::steady(self, pu, pv, y0, (s0, s1), omega, lanes);
+                        vals.resize(2 * BAND * (s1 - s0 + 1), 0.0);
+                        avx2::steady(self, pu, pv, y0, (s0, s1), omega, lanes, &mut vals);
                     } else {
                         self.steady::<SCALAR_BAND>(pu, pv, y0, (s0, s1), omega);
                     }
@@ -823,6 +826,87 @@ mod avx2 {
 
     const _: () = assert!(BAND == 8, "a band is a vector's lanes");
 
+    /// The 8x8 transpose: lane `i` of output `k` is lane `k` of input `i`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn transpose(r: [__m256; 8]) -> [__m256; 8] {
+        let a0 = _mm256_unpacklo_ps(r[0], r[1]);
+        let a1 = _mm256_unpackhi_ps(r[0], r[1]);
+        let a2 = _mm256_unpacklo_ps(r[2], r[3]);
+        let a3 = _mm256_unpackhi_ps(r[2], r[3]);
+        let a4 = _mm256_unpacklo_ps(r[4], r[5]);
+        let a5 = _mm256_unpackhi_ps(r[4], r[5]);
+        let a6 = _mm256_unpacklo_ps(r[6], r[7]);
+        let a7 = _mm256_unpackhi_ps(r[6], r[7]);
+        let b0 = _mm256_shuffle_ps::<0x44>(a0, a2);
+        let b1 = _mm256_shuffle_ps::<0xEE>(a0, a2);
+        let b2 = _mm256_shuffle_ps::<0x44>(a1, a3);
+        let b3 = _mm256_shuffle_ps::<0xEE>(a1, a3);
+        let b4 = _mm256_shuffle_ps::<0x44>(a4, a6);
+        let b5 = _mm256_shuffle_ps::<0xEE>(a4, a6);
+        let b6 = _mm256_shuffle_ps::<0x44>(a5, a7);
+        let b7 = _mm256_shuffle_ps::<0xEE>(a5, a7);
+        [
+            _mm256_permute2f128_ps::<0x20>(b0, b4),
+            _mm256_permute2f128_ps::<0x20>(b1, b5),
+            _mm256_permute2f128_ps::<0x20>(b2, b6),
+            _mm256_permute2f128_ps::<0x20>(b3, b7),
+            _mm256_permute2f128_ps::<0x31>(b0, b4),
+            _mm256_permute2f128_ps::<0x31>(b1, b5),
+            _mm256_permute2f128_ps::<0x31>(b2, b6),
+            _mm256_permute2f128_ps::<0x31>(b3, b7),
+        ]
+    }
+
+    /// `out[8 j + k] = rows[k][j]` for `j < n`: eight rows side by side,
+    /// each value's lanes the rows'.
+    ///
+    /// # Safety
+    /// The CPU has AVX2; each row holds `n` values and `out` `8 n`.
+    #[target_feature(enable = "avx2")]
+    unsafe fn interleave(rows: [*const f32; 8], n: usize, out: *mut f32) {
+        let whole = n / 8 * 8;
+        // SAFETY: the caller's promise; j + 8 <= whole <= n.
+        unsafe {
+            for j in (0..whole).step_by(8) {
+                let r = transpose(std::array::from_fn(|k| _mm256_loadu_ps(rows[k].add(j))));
+                for (i, c) in r.into_iter().enumerate() {
+                    _mm256_storeu_ps(out.add((j + i) * 8), c);
+                }
+            }
+            for j in whole..n {
+                for (k, row) in rows.iter().enumerate() {
+                    *out.add(j * 8 + k) = *row.add(j);
+                }
+            }
+        }
+    }
+
+    /// The inverse of [`interleave`]: `rows[k][j] = inp[8 j + k]`.
+    ///
+    /// # Safety
+    /// As for [`interleave`], the rows writable and apart from `inp`.
+    #[target_feature(enable = "avx2")]
+    unsafe fn deinterleave(inp: *const f32, n: usize, rows: [*mut f32; 8]) {
+        let whole = n / 8 * 8;
+        // SAFETY: the caller's promise; j + 8 <= whole <= n.
+        unsafe {
+            for j in (0..whole).step_by(8) {
+                let r = transpose(std::array::from_fn(|i| {
+                    _mm256_loadu_ps(inp.add((j + i) * 8))
+                }));
+                for (k, c) in r.into_iter().enumerate() {
+                    _mm256_storeu_ps(rows[k].add(j), c);
+                }
+            }
+            for j in whole..n {
+                for (k, row) in rows.iter().enumerate() {
+                    *row.add(j) = *inp.add(j * 8 + k);
+                }
+            }
+        }
+    }
+
     /// [`System::arrange`] of one band: `out`'s step `t` holds value `t`
     /// of each of `fields`' rows, a field's rows in its lanes. Eight steps
     /// at a time as 8x8 transposes, the rest one value at a time.
@@ -843,32 +927,7 @@ mod avx2 {
                 unsafe {
                     let r: [__m256; 8] =
                         std::array::from_fn(|k| _mm256_loadu_ps(rows[k].as_ptr().add(t)));
-                    let a0 = _mm256_unpacklo_ps(r[0], r[1]);
-                    let a1 = _mm256_unpackhi_ps(r[0], r[1]);
-                    let a2 = _mm256_unpacklo_ps(r[2], r[3]);
-                    let a3 = _mm256_unpackhi_ps(r[2], r[3]);
-                    let a4 = _mm256_unpacklo_ps(r[4], r[5]);
-                    let a5 = _mm256_unpackhi_ps(r[4], r[5]);
-                    let a6 = _mm256_unpacklo_ps(r[6], r[7]);
-                    let a7 = _mm256_unpackhi_ps(r[6], r[7]);
-                    let b0 = _mm256_shuffle_ps::<0x44>(a0, a2);
-                    let b1 = _mm256_shuffle_ps::<0xEE>(a0, a2);
-                    let b2 = _mm256_shuffle_ps::<0x44>(a1, a3);
-                    let b3 = _mm256_shuffle_ps::<0xEE>(a1, a3);
-                    let b4 = _mm256_shuffle_ps::<0x44>(a4, a6);
-                    let b5 = _mm256_shuffle_ps::<0xEE>(a4, a6);
-                    let b6 = _mm256_shuffle_ps::<0x44>(a5, a7);
-                    let b7 = _mm256_shuffle_ps::<0xEE>(a5, a7);
-                    let cols = [
-                        _mm256_permute2f128_ps::<0x20>(b0, b4),
-                        _mm256_permute2f128_ps::<0x20>(b1, b5),
-                        _mm256_permute2f128_ps::<0x20>(b2, b6),
-                        _mm256_permute2f128_ps::<0x20>(b3, b7),
-                        _mm256_permute2f128_ps::<0x31>(b0, b4),
-                        _mm256_permute2f128_ps::<0x31>(b1, b5),
-                        _mm256_permute2f128_ps::<0x31>(b2, b6),
-                        _mm256_permute2f128_ps::<0x31>(b3, b7),
-                    ];
+                    let cols = transpose(r);
                     for (i, c) in cols.into_iter().enumerate() {
                         _mm256_storeu_ps(out.as_mut_ptr().add((t + i) * step + j * BAND), c);
                     }
@@ -890,18 +949,22 @@ mod avx2 {
     ///
     /// Lane `k` of step `t` is pixel `i_k = (y0 + k) w + 1 + t - k`: the
     /// lanes are `w - 1` apart. Their coefficients are read whole from
-    /// `band` (the band's part of [`System::lanes`]), their values by
-    /// gathers. The step before left in registers what the scalar steps
-    /// carry: a lane's new left value and left edge weight, its own old
-    /// value (the step before's right), and, one lane up, the new value
-    /// and lower edge weight of the pixel above. Lane 0 reads the row
-    /// above the band and lane 7 the row below it. No pixel a step reads
-    /// is one it writes.
+    /// `band` (the band's part of [`System::lanes`]), and so are their
+    /// values: the band's old values are first laid out the same way in
+    /// `vals` ([`interleave`]), a step reads its right neighbours' there
+    /// (the next step's pixels) and writes its new values over its own,
+    /// and at the end they go back to their rows. The step before left in
+    /// registers what the scalar steps carry: a lane's new left value and
+    /// left edge weight, its own old value (the step before's right), and,
+    /// one lane up, the new value and lower edge weight of the pixel
+    /// above. Lane 0 reads the row above the band and lane 7 the row below
+    /// it, neither of which the band writes.
     ///
     /// # Safety
-    /// As for [`System::steady`]; the CPU has AVX2, and the planes hold
-    /// fewer than `i32::MAX` values.
+    /// As for [`System::steady`]; the CPU has AVX2, the planes hold fewer
+    /// than `i32::MAX` values, and `vals` holds `2 BAND (t1 - t0 + 1)`.
     #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn steady(
         s: &System,
         du: *mut f32,
@@ -910,11 +973,21 @@ mod avx2 {
         (t0, t1): (usize, usize),
         omega: f32,
         band: &[f32],
+        vals: &mut [f32],
     ) {
         let w = s.width;
         assert!(t0 == BAND - 1 && band.len() == (t1 - t0) * LANES * BAND);
-        // SAFETY: every lane's index is a pixel (the caller's promise).
+        // The pixels of steps t0..=t1 (the last one only read).
+        let n = t1 - t0 + 1;
+        let (bu, bv) = vals.split_at_mut(n * BAND);
+        assert!(bv.len() == n * BAND);
+        let (bu, bv) = (bu.as_mut_ptr(), bv.as_mut_ptr());
+        // SAFETY: every lane's index is a pixel (the caller's promise), and
+        // `bu` and `bv` hold n steps of BAND lanes.
         unsafe {
+            let row = |p: *mut f32, k: usize| p.add((y0 + k) * w + 1 + t0 - k);
+            interleave(std::array::from_fn(|k| row(du, k).cast_const()), n, bu);
+            interleave(std::array::from_fn(|k| row(dv, k).cast_const()), n, bv);
             let idx = _mm256_mullo_epi32(
                 _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
                 _mm256_set1_epi32((w - 1) as i32),
@@ -946,11 +1019,10 @@ mod avx2 {
             let i = at(t0);
             let (mut u1, mut v1) = (gather!(du, i - 1), gather!(dv, i - 1));
             let (mut er, mut ed) = (gather!(ex, i - 1), gather!(ey, i - 1));
-            let (mut ru, mut rv) = (gather!(du, i), gather!(dv, i));
+            let (mut ru, mut rv) = (_mm256_loadu_ps(bu), _mm256_loadu_ps(bv));
             let omega = _mm256_set1_ps(omega);
-            let (mut ou, mut ov) = ([0f32; 8], [0f32; 8]);
-            for (t, c) in (t0..t1).zip(band.chunks_exact(LANES * BAND)) {
-                let i = at(t);
+            for (j, c) in band.chunks_exact(LANES * BAND).enumerate() {
+                let i = at(t0 + j);
                 let c = |f: usize| _mm256_loadu_ps(c[f * BAND..][..BAND].as_ptr());
                 let (up, down) = (i - w, i + 7 * (w - 1) + w);
                 let (lu, lv, el) = (u1, v1, er);
@@ -959,8 +1031,8 @@ mod avx2 {
                 let (u0, v0) = (ru, rv);
                 er = c(0);
                 ed = c(1);
-                ru = gather!(du, i + 1);
-                rv = gather!(dv, i + 1);
+                ru = _mm256_loadu_ps(bu.add((j + 1) * BAND));
+                rv = _mm256_loadu_ps(bv.add((j + 1) * BAND));
                 let (du_below, dv_below) = (below(ru, *du.add(down)), below(rv, *dv.add(down)));
                 let pull = |l: __m256, r: __m256, u: __m256, d: __m256| {
                     let s = _mm256_add_ps(_mm256_mul_ps(el, l), _mm256_mul_ps(er, r));
@@ -979,13 +1051,13 @@ mod avx2 {
                 };
                 u1 = relax(c(2), pu, v0, c(5), u0);
                 v1 = relax(c(3), pv, u1, c(6), v0);
-                _mm256_storeu_ps(ou.as_mut_ptr(), u1);
-                _mm256_storeu_ps(ov.as_mut_ptr(), v1);
-                for k in 0..8 {
-                    *du.add(i + k * (w - 1)) = ou[k];
-                    *dv.add(i + k * (w - 1)) = ov[k];
-                }
+                _mm256_storeu_ps(bu.add(j * BAND), u1);
+                _mm256_storeu_ps(bv.add(j * BAND), v1);
             }
+            // The steps' new values back to their rows (not the last
+            // pixels', only read).
+            deinterleave(bu, n - 1, std::array::from_fn(|k| row(du, k)));
+            deinterleave(bv, n - 1, std::array::from_fn(|k| row(dv, k)));
         }
     }
 }
