@@ -120,8 +120,9 @@ pub fn refine(a: &Plane, b: &Plane, w: &mut Flow, p: &Params) {
     refine_with(a, b, w, p, None, &mut Scratch::default());
 }
 
-/// [`refine`] in the buffers `s`, with `a`'s [`gradient`] if the caller
-/// has it (DIS does, from its search): the same bits as [`refine`].
+/// [`refine`] in the buffers `s`, with `a`'s gradient
+/// ([`crate::ops::gradient::gradient`]) if the caller has it (DIS does,
+/// from its search): the same bits as [`refine`].
 pub fn refine_with(
     a: &Plane,
     b: &Plane,
