@@ -134,8 +134,9 @@ pub struct PairBuffers {
     search: PairSearch,
 }
 
-/// [`pair`] in the buffers `s`: a video's pairs have one size, so after
-/// the first only the two flows returned are allocated.
+/// [`pair`] in the buffers `s` (the same flows): a video's pairs have one
+/// size, so after the first the analyses and the searches allocate
+/// nothing; the refinement's buffers live for one search ([`flow_on`]).
 pub fn pair_with(a: &Plane, b: &Plane, p: &Params, s: &mut PairBuffers) -> (Flow, Flow) {
     let (width, height) = (a.width(), a.height());
     if width == 0 || height == 0 {
@@ -286,7 +287,8 @@ fn flow_on(
     s.levels.resize_with(pa.len(), Default::default);
     // The refinement's buffers, for this search's levels only: kept from
     // search to search (per level) they held 190 MB more at 640x480 and
-    // measured no faster, where the search's own buffers pay.
+    // measured no faster (malloc hands back memory just freed, still in
+    // cache).
     let mut refine = variational::Scratch::default();
     let coarsest = pa.len() - 1;
     for l in (finest..=coarsest).rev() {
@@ -757,6 +759,35 @@ mod tests {
             let [xa, xb, xc] = [&a, &b, &c].map(|f| Analysis::new(f, &p));
             assert_eq!(pair_of(&xa, &xb, &p), (ab, ba));
             assert_eq!(pair_of(&xb, &xc, &p), pair(&b, &c, &p));
+        }
+    }
+
+    #[test]
+    fn buffers_kept_from_pair_to_pair_give_the_same_flows() {
+        let (a, b, c) = (
+            waves(40, 30, 0.0, 0.0),
+            waves(40, 30, 1.3, -0.6),
+            waves(40, 30, 2.1, 0.4),
+        );
+        let (d, e) = (waves(23, 19, 0.0, 0.0), waves(23, 19, -0.8, 0.5));
+        let coarse = Params {
+            finest: 1,
+            ..Params::default()
+        };
+        let mut s = PairBuffers::default();
+        // Frame after frame, then another size and other parameters (what
+        // the buffers held must not matter), then the first pair again.
+        let pairs = [
+            (&a, &b, Params::default()),
+            (&b, &c, Params::default()),
+            (&d, &e, Params::default()),
+            (&b, &c, coarse),
+            (&a, &b, Params::default()),
+        ];
+        for (x, y, p) in pairs {
+            let (xy, yx) = pair_with(x, y, &p, &mut s);
+            assert_eq!(xy, flow(x, y, &p, None), "{}x{}", x.width(), x.height());
+            assert_eq!(yx, flow(y, x, &p, None));
         }
     }
 

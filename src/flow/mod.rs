@@ -155,8 +155,8 @@ impl Flow {
 }
 
 /// The buffers a solver keeps from pair to pair ([`Solver::pair_with`]):
-/// a video's frames have one size, so after the first pair DIS allocates
-/// only the flows it returns. The other solvers keep none.
+/// DIS's analyses of the two frames and its searches' buffers (a video's
+/// frames have one size). The other solvers keep none.
 #[derive(Default)]
 pub struct PairBuffers {
     dis: dis::PairBuffers,
