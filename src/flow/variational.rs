@@ -859,34 +859,11 @@ mod avx2 {
         ]
     }
 
-    /// `out[8 j + k] = rows[k][j]` for `j < n`: eight rows side by side,
-    /// each value's lanes the rows'.
+    /// The inverse of [`arrange`] of one field: `rows[k][j] = inp[8 j + k]`.
     ///
     /// # Safety
-    /// The CPU has AVX2; each row holds `n` values and `out` `8 n`.
-    #[target_feature(enable = "avx2")]
-    unsafe fn interleave(rows: [*const f32; 8], n: usize, out: *mut f32) {
-        let whole = n / 8 * 8;
-        // SAFETY: the caller's promise; j + 8 <= whole <= n.
-        unsafe {
-            for j in (0..whole).step_by(8) {
-                let r = transpose(std::array::from_fn(|k| _mm256_loadu_ps(rows[k].add(j))));
-                for (i, c) in r.into_iter().enumerate() {
-                    _mm256_storeu_ps(out.add((j + i) * 8), c);
-                }
-            }
-            for j in whole..n {
-                for (k, row) in rows.iter().enumerate() {
-                    *out.add(j * 8 + k) = *row.add(j);
-                }
-            }
-        }
-    }
-
-    /// The inverse of [`interleave`]: `rows[k][j] = inp[8 j + k]`.
-    ///
-    /// # Safety
-    /// As for [`interleave`], the rows writable and apart from `inp`.
+    /// The CPU has AVX2; each row holds `n` writable values and `inp` `8 n`,
+    /// apart from them.
     #[target_feature(enable = "avx2")]
     unsafe fn deinterleave(inp: *const f32, n: usize, rows: [*mut f32; 8]) {
         let whole = n / 8 * 8;
@@ -908,15 +885,16 @@ mod avx2 {
         }
     }
 
-    /// [`System::arrange`] of one band: `out`'s step `t` holds value `t`
+    /// [`System::arrange`] of one band (`F` = [`LANES`] fields), or the
+    /// band's values for [`steady`] (one): `out`'s step `t` holds value `t`
     /// of each of `fields`' rows, a field's rows in its lanes. Eight steps
     /// at a time as 8x8 transposes, the rest one value at a time.
     ///
     /// # Safety
     /// The CPU has AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn arrange(fields: &[[&[f32]; BAND]; LANES], out: &mut [f32]) {
-        let step = LANES * BAND;
+    pub(super) unsafe fn arrange<const F: usize>(fields: &[[&[f32]; BAND]; F], out: &mut [f32]) {
+        let step = F * BAND;
         let steps = out.len() / step;
         assert_eq!(out.len(), steps * step);
         assert!(fields.iter().flatten().all(|r| r.len() == steps));
@@ -952,7 +930,7 @@ mod avx2 {
     /// lanes are `w - 1` apart. Their coefficients are read whole from
     /// `band` (the band's part of [`System::lanes`]), and so are their
     /// values: the band's old values are first laid out the same way in
-    /// `vals` ([`interleave`]), a step reads its right neighbours' there
+    /// `vals` ([`arrange`]), a step reads its right neighbours' there
     /// (the next step's pixels) and writes its new values over its own,
     /// and at the end they go back to their rows. The step before left in
     /// registers what the scalar steps carry: a lane's new left value and
@@ -982,13 +960,19 @@ mod avx2 {
         let n = t1 - t0 + 1;
         let (bu, bv) = vals.split_at_mut(n * BAND);
         assert!(bv.len() == n * BAND);
-        let (bu, bv) = (bu.as_mut_ptr(), bv.as_mut_ptr());
         // SAFETY: every lane's index is a pixel (the caller's promise), and
         // `bu` and `bv` hold n steps of BAND lanes.
         unsafe {
             let row = |p: *mut f32, k: usize| p.add((y0 + k) * w + 1 + t0 - k);
-            interleave(std::array::from_fn(|k| row(du, k).cast_const()), n, bu);
-            interleave(std::array::from_fn(|k| row(dv, k).cast_const()), n, bv);
+            // Read through slices that end before the band is written.
+            let rows = |p: *mut f32| -> [[&[f32]; BAND]; 1] {
+                [std::array::from_fn(|k| {
+                    std::slice::from_raw_parts(row(p, k), n)
+                })]
+            };
+            arrange(&rows(du), bu);
+            arrange(&rows(dv), bv);
+            let (bu, bv) = (bu.as_mut_ptr(), bv.as_mut_ptr());
             let idx = _mm256_mullo_epi32(
                 _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
                 _mm256_set1_epi32((w - 1) as i32),
