@@ -136,7 +136,7 @@ pub struct PairBuffers {
 
 /// [`pair`] in the buffers `s` (the same flows): a video's pairs have one
 /// size, so after the first the analyses and the searches allocate
-/// nothing; the refinement's buffers live for one search ([`flow_on`]).
+/// nothing; the refinement's buffers live for one search.
 pub fn pair_with(a: &Plane, b: &Plane, p: &Params, s: &mut PairBuffers) -> (Flow, Flow) {
     let (width, height) = (a.width(), a.height());
     if width == 0 || height == 0 {
