@@ -349,6 +349,17 @@ pub fn apply_into(src: &Plane, tx: &WeightTable, ty: &WeightTable, out: &mut Pla
     );
 }
 
+/// The first `n` elements of `v`, which grows to hold them and never
+/// shrinks: a buffer whose every element read is written first needs no
+/// zeroing (growing writes zeros once; resizing down and up again would
+/// write them on every call).
+fn room(v: &mut Vec<f32>, n: usize) -> &mut [f32] {
+    if v.len() < n {
+        v.resize(n, 0.0);
+    }
+    &mut v[..n]
+}
+
 /// Where the horizontal pass reads its input rows.
 #[derive(Clone, Copy)]
 pub enum Rows<'a> {
@@ -377,7 +388,7 @@ impl Rows<'_> {
         match *self {
             Rows::Plane(p) => p.row(y),
             Rows::Made { width, row, .. } => {
-                buf.resize(width, 0.0);
+                let buf = room(buf, width);
                 row(y, buf);
                 buf
             }
@@ -466,7 +477,6 @@ fn apply_phased_into(
             return;
         }
         let (lo, hi) = band_reads(&ty.index[y0 * ty.taps..(y0 + n) * ty.taps], &mut s.read);
-        s.mid.resize((hi + 1 - lo) * out_w, 0.0);
         let Scratch {
             mid,
             read,
@@ -475,17 +485,13 @@ fn apply_phased_into(
             acc,
             sums,
         } = s;
+        let mid = room(mid, (hi + 1 - lo) * out_w);
         let pad = tx.taps + 1;
-        match (phases, tx.uniform) {
-            (Some(&(s, _)), _) => {
-                split.resize(in_w + 2 * pad + s, 0.0);
-                acc.resize(out_w.div_ceil(s), 0.0);
-            }
-            (None, Some(u)) => {
-                split.resize(u.stride * (out_w + tx.taps.div_ceil(u.stride) + 1), 0.0)
-            }
-            (None, None) => {}
-        }
+        let split = match (phases, tx.uniform) {
+            (Some(&(s, _)), _) => room(split, in_w + 2 * pad + s),
+            (None, Some(u)) => room(split, u.stride * (out_w + tx.taps.div_ceil(u.stride) + 1)),
+            (None, None) => &mut split[..],
+        };
         for ((i, m), _) in mid
             .chunks_exact_mut(out_w)
             .enumerate()
@@ -495,6 +501,7 @@ fn apply_phased_into(
             let line = src.row(lo + i, line);
             match (phases, tx.uniform) {
                 (Some(&(s, ref ph)), _) => {
+                    let acc = room(acc, out_w.div_ceil(s));
                     horizontal_polyphase(line, s, ph, pad, split, acc, vector, m)
                 }
                 (None, Some(u)) => horizontal_uniform(line, tx, u, split, vector, m),
@@ -539,7 +546,7 @@ fn apply_phased_into(
                     let n = rows.len() / row;
                     let mut put = |i: usize, sums: &mut Vec<f32>, make: &mut Make| {
                         // (The sums of a row in the cache, packed at once.)
-                        sums.resize(out_w, 0.0);
+                        let sums = room(sums, out_w);
                         make(sums);
                         pack_codes(sums, format, &mut rows[i * row..][..row])
                     };
@@ -565,7 +572,7 @@ fn horizontal(line: &[f32], tx: &WeightTable, acc: &mut Vec<f32>, vector: bool, 
         // Both phases, then interleaved at once (whole pairs through
         // `chunks_exact_mut`, which vectorises; a strided store does not).
         let outs = run.len().div_ceil(2);
-        acc.resize(2 * outs, 0.0);
+        let acc = room(acc, 2 * outs);
         let (even, odd) = acc.split_at_mut(outs);
         let odd = &mut odd[..run.len() / 2];
         for (p, acc) in [(0, even), (1, odd)] {
@@ -588,7 +595,7 @@ fn horizontal(line: &[f32], tx: &WeightTable, acc: &mut Vec<f32>, vector: bool, 
     for p in 0..s.min(run.len()) {
         let outs = (run.len() - p).div_ceil(s);
         let (idx, w) = tx.at(per.first + p);
-        acc.resize(outs, 0.0);
+        let acc = room(acc, outs);
         let src = |k: usize| &line[idx[k] as usize..][..outs];
         super::taps::weighted_sum_with(acc, w, src, None, vector);
         for (o, &a) in run[p..].iter_mut().step_by(s).zip(acc.iter()) {
@@ -911,12 +918,8 @@ fn bilinear_with(p: &Plane, out: &mut Plane, s: &mut Bilinear) {
         used[y0] = true;
         used[y1] = true;
     }
-    // Rows not read are never written, and never read; the buffer only
-    // grows (no zeroing of rows about to be written).
-    if across.len() < width * ih {
-        across.resize(width * ih, 0.0);
-    }
-    let across = &mut across[..width * ih];
+    // Rows not read are never written, and never read.
+    let across = room(across, width * ih);
     let (cols, used) = (&*cols, &*used);
     across
         .par_chunks_mut(width)
