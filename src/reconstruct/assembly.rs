@@ -208,7 +208,10 @@ impl MultiFrame {
                 Vec::new()
             },
         };
-        problem.solve(x0, &scaled(p.solver, max))
+        if self.solve_buffers.len() <= pi {
+            self.solve_buffers.resize_with(pi + 1, Default::default);
+        }
+        problem.solve_with(x0, &scaled(p.solver, max), &mut self.solve_buffers[pi])
     }
 }
 

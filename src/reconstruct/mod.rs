@@ -140,6 +140,9 @@ pub struct MultiFrame {
     /// and re-registration's).
     ahead_buffers: PairBuffers,
     buffers: RefCell<PairBuffers>,
+    /// The solver's buffers, per plane (luma, then chroma): kept from
+    /// frame to frame, so the solves do not allocate and zero them anew.
+    solve_buffers: Vec<solver::Buffers>,
     /// The previous HR output.
     prev_hr: Option<Frame>,
     /// The filters of [`Upscaler::Learned`], if asked for and built in.
@@ -161,6 +164,7 @@ impl MultiFrame {
             ahead_pair: None,
             ahead_buffers: PairBuffers::default(),
             buffers: RefCell::default(),
+            solve_buffers: Vec::new(),
             prev_hr: None,
             learned: (p.upscaler == Upscaler::Learned)
                 .then(|| shipped::builtin(p.scale, p.blur, Stage::Interp).ok())

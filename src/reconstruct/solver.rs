@@ -327,8 +327,9 @@ fn add_parts(o: &mut [f32], parts: &[&[f32]], r: std::ops::Range<usize>) {
     }
 }
 
-/// The buffers of one solve, allocated once: the operators write into
-/// them, so the CG loop allocates nothing.
+/// A frame's operator buffers: the operators write into them, so the CG
+/// loop allocates nothing.
+#[derive(Default)]
 struct Work {
     /// HR: the observation adjoint's output and the warp adjoint's output
     /// (the forward warp feeds the degrade's rows directly).
@@ -347,6 +348,7 @@ impl Work {
         if warped { &self.back } else { &self.up }
     }
 
+    #[cfg(test)]
     fn new(obs: &Observation) -> Self {
         let ((hw, hh), (lw, lh)) = (obs.hr_size(), obs.lr_size());
         Work {
@@ -355,6 +357,60 @@ impl Work {
             lr: Plane::new(lw, lh),
             fp: Plane::new(lw, lh),
         }
+    }
+}
+
+/// The buffers of [`Problem::solve_with`], shaped by each solve.
+#[derive(Default)]
+pub struct Buffers {
+    /// Per frame: its operators' buffers, its predictions `A W_k x` and
+    /// its data weights.
+    works: Vec<Work>,
+    fx: Vec<Plane>,
+    c: Vec<Plane>,
+    /// TV weights.
+    wt: Plane,
+    /// The commuted operator's blurred operand and gathered adjoint.
+    hr: [Plane; 2],
+    /// The data terms' scaled column sums (the preconditioner's share).
+    cols: Plane,
+    /// CG's residual, direction, `H p` and inverse diagonal.
+    cg: [Plane; 4],
+}
+
+impl Buffers {
+    /// At least `n` frames' buffers, each the size a solve writes: `hr`
+    /// the HR size (`wt` only with TV, `hr` only `commute`d), `lr` the LR
+    /// size. Unchanged sizes keep their contents (nothing is zeroed).
+    fn shape(&mut self, n: usize, hr: (usize, usize), lr: (usize, usize), tv: bool, commute: bool) {
+        let ((hw, hh), (lw, lh)) = (hr, lr);
+        if self.works.len() < n {
+            self.works.resize_with(n, Work::default);
+            self.fx.resize_with(n, Plane::default);
+            self.c.resize_with(n, Plane::default);
+        }
+        for ((w, f), c) in self
+            .works
+            .iter_mut()
+            .zip(&mut self.fx)
+            .zip(&mut self.c)
+            .take(n)
+        {
+            w.up.reshape(hw, hh);
+            w.back.reshape(hw, hh);
+            w.lr.reshape(lw, lh);
+            w.fp.reshape(lw, lh);
+            f.reshape(lw, lh);
+            c.reshape(lw, lh);
+        }
+        if tv {
+            self.wt.reshape(hw, hh);
+        }
+        if commute {
+            self.hr.iter_mut().for_each(|p| p.reshape(hw, hh));
+        }
+        self.cols.reshape(hw, hh);
+        self.cg.iter_mut().for_each(|p| p.reshape(hw, hh));
     }
 }
 
@@ -662,6 +718,14 @@ impl Problem<'_> {
 
     /// Minimises the objective from `x0`.
     pub fn solve(&self, x0: Plane, s: &Settings) -> Plane {
+        self.solve_with(x0, s, &mut Buffers::default())
+    }
+
+    /// [`solve`](Self::solve) in the buffers `b`: the same bits. Kept from
+    /// solve to solve at one size, they are not allocated (nor zeroed)
+    /// again: every element a step reads, an earlier step of the same
+    /// solve wrote.
+    pub fn solve_with(&self, x0: Plane, s: &Settings, b: &mut Buffers) -> Plane {
         let mut x = x0;
         if s.outer == 0 {
             return x;
@@ -669,24 +733,23 @@ impl Problem<'_> {
         let (hw, hh) = (x.width(), x.height());
         let (lw, lh) = self.obs.lr_size();
         let n = self.frames.len();
-        let mut works: Vec<Work> = (0..n).map(|_| Work::new(self.obs)).collect();
-        let mut fx: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
-        let mut c: Vec<Plane> = (0..n).map(|_| Plane::new(lw, lh)).collect();
-        let mut wt = (s.tv > 0.0).then(|| Plane::new(hw, hh));
-        let [mut r, mut p, mut hp, mut m] = std::array::from_fn(|_| Plane::new(hw, hh));
         let commute = s.commute && !self.sampled.is_empty();
         assert!(
             !commute || self.sampled.len() == n,
             "one sampling warp a frame"
         );
-        // The commuted operator's blurred operand and gathered adjoint.
-        let mut hr: [Plane; 2] = std::array::from_fn(|_| {
-            if commute {
-                Plane::new(hw, hh)
-            } else {
-                Plane::new(0, 0)
-            }
-        });
+        b.shape(n, (hw, hh), (lw, lh), s.tv > 0.0, commute);
+        let Buffers {
+            works,
+            fx,
+            c,
+            wt,
+            hr,
+            cols,
+            cg: [r, p, hp, m],
+        } = b;
+        let (works, fx, c) = (&mut works[..n], &mut fx[..n], &mut c[..n]);
+        let mut wt = (s.tv > 0.0).then_some(wt);
         let predict = |x: &Plane, fx: &mut [Plane]| {
             fx.par_iter_mut()
                 .enumerate()
@@ -697,20 +760,20 @@ impl Problem<'_> {
         // step's operator made), so an outer iteration needs no forward
         // pass of its own. The commuted steps' `A W_k p` are not exact:
         // then each outer iteration predicts anew.
-        predict(&x, &mut fx);
-        let mut cols = Plane::new(hw, hh);
-        self.column_sums(&mut works, &mut cols);
+        predict(&x, fx);
+        self.column_sums(works, cols);
         for outer in 0..s.outer {
             let last = outer + 1 == s.outer;
             if commute && outer > 0 {
-                predict(&x, &mut fx);
+                predict(&x, fx);
             }
-            self.data_weights(&fx, s.robust, &mut c);
+            self.data_weights(fx, s.robust, c);
             if let Some(wt) = wt.as_mut() {
                 tv_weights_into(&x, s.tv, s.tv_eps, wt);
             }
-            self.residual(&x, &fx, &c, wt.as_ref(), &mut works, &mut r);
-            self.inverse_diagonal(&cols, wt.as_ref(), &mut m);
+            let wt = wt.as_deref();
+            self.residual(&x, fx, c, wt, works, r);
+            self.inverse_diagonal(cols, wt, m);
             product(p.data_mut(), m.data(), r.data());
             let mut rs = dot(r.data(), r.data());
             let mut rz = dot(r.data(), p.data());
@@ -721,7 +784,7 @@ impl Problem<'_> {
                 if rs <= stop || rz <= 0.0 {
                     break;
                 }
-                let php = self.normal(&p, &c, wt.as_ref(), &mut works, &mut hp, (&mut hr, commute));
+                let php = self.normal(p, c, wt, works, hp, (hr, commute));
                 if php <= 0.0 {
                     break;
                 }
@@ -735,7 +798,7 @@ impl Problem<'_> {
                 );
                 if !last && !commute {
                     fx.par_iter_mut()
-                        .zip(&works)
+                        .zip(&*works)
                         .for_each(|(f, w)| axpy(f.data_mut(), alpha, w.fp.data()));
                 }
                 let beta = (rz_new / rz) as f32;
@@ -1100,6 +1163,73 @@ mod tests {
         // And `normal` left A W_k x in each frame's `fp`.
         for (k, work) in works.iter().enumerate() {
             assert_eq!(work.fp, fx[k], "frame {k}'s prediction");
+        }
+    }
+
+    #[test]
+    fn buffers_kept_from_solve_to_solve_give_the_fresh_solves() {
+        // One set of buffers through solves of two sizes, with and without
+        // TV and the commuted operator, each run twice (the second time on
+        // the first one's leftovers): each must be the fresh solve's bits.
+        let mut kept = Buffers::default();
+        for (w, h, tv, commute) in [
+            (48, 40, 0.5, false),
+            (48, 40, 0.5, true),
+            (30, 22, 0.0, false),
+            (48, 40, 0.0, true),
+            (48, 40, 0.5, false),
+        ] {
+            let obs = Observation::new(w, h, 2, Blur::Bicubic);
+            let (lw, lh) = obs.lr_size();
+            let (du, dv) = (0.6, -1.4);
+            let warp = WarpOp::new(&crate::flow::Flow::constant(w, h, du, dv), w, h);
+            let other = WarpOp::sampling(&crate::flow::Flow::constant(lw, lh, du, dv), w, h, 2);
+            let hr = Plane::from_fn(w, h, |x, y| ((x * 7 + y * 11) % 23) as f32 * 10.0);
+            let (y0, y1) = (obs.degrade(&hr), obs.degrade(&warp.apply(&hr)));
+            let problem = Problem {
+                obs: &obs,
+                frames: vec![
+                    Observed {
+                        y: &y0,
+                        warp: None,
+                        confidence: Plane::filled(lw, lh, 1.0),
+                    },
+                    Observed {
+                        y: &y1,
+                        warp: Some(&warp),
+                        confidence: Plane::from_fn(lw, lh, |x, y| 0.2 + 0.1 * ((x + y) % 5) as f32),
+                    },
+                ],
+                priors: vec![Prior {
+                    x: hr.clone(),
+                    weight: Plane::from_fn(w, h, |x, _| 0.05 * (x % 3) as f32),
+                }],
+                sampled: if commute {
+                    vec![None, Some(&other)]
+                } else {
+                    Vec::new()
+                },
+            };
+            let s = Settings {
+                outer: 2,
+                cg: 3,
+                tv,
+                tv_eps: 1.0,
+                robust: 6.0,
+                commute,
+            };
+            let x0 = Plane::from_fn(w, h, |a, b| (a as f32 * 0.4).sin() * 30.0 + b as f32);
+            let fresh = problem.solve(x0.clone(), &s);
+            for _ in 0..2 {
+                let x = problem.solve_with(x0.clone(), &s, &mut kept);
+                assert!(
+                    x.data()
+                        .iter()
+                        .zip(fresh.data())
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{w}x{h} tv {tv} commute {commute}"
+                );
+            }
         }
     }
 
