@@ -31,6 +31,8 @@
 use std::fmt;
 use std::str::FromStr;
 
+use rayon::prelude::*;
+
 use crate::error::Error;
 use crate::frame::Plane;
 use crate::interp::Grid;
@@ -303,6 +305,16 @@ impl Observation {
     pub fn degrade_warped_into(&self, warp: &WarpOp, x: &Plane, out: &mut Plane) {
         let (width, height) = warp.target_size();
         debug_assert_eq!((width, height), self.hr);
+        if let Some((cols, rows)) = self.picks() {
+            // Only the picked samples of the warp are made.
+            assert_eq!((out.width(), out.height()), self.lr, "output size");
+            let w = cols.len().max(1);
+            out.data_mut()
+                .par_chunks_mut(w)
+                .zip(rows)
+                .for_each(|(o, &y)| warp.apply_at(x, y as usize, cols, o));
+            return;
+        }
         let row = |y: usize, buf: &mut [f32]| warp.apply_row(x, y, buf);
         let rows = Rows::Made {
             width,
@@ -315,6 +327,37 @@ impl Observation {
     /// [`adjoint`](Self::adjoint) into `out` (HR size).
     pub fn adjoint_into(&self, r: &Plane, out: &mut Plane) {
         apply_into(r, &self.tx_t, &self.ty_t, out);
+    }
+
+    /// `W^T A^T r` into `out` (the warp's source size), through `up` (HR
+    /// size) where it has to be made: the same bits as
+    /// [`adjoint_into`](Self::adjoint_into) then
+    /// [`WarpOp::adjoint_into`]. Without a blur `A^T r` is `r` put at the
+    /// picked samples, and the warp spreads it from there directly.
+    pub fn adjoint_warped_into(&self, warp: &WarpOp, r: &Plane, up: &mut Plane, out: &mut Plane) {
+        match self.picks() {
+            Some((cols, rows)) => warp.adjoint_at_into(r, cols, rows, out),
+            None => {
+                self.adjoint_into(r, up);
+                warp.adjoint_into(up, out);
+            }
+        }
+    }
+
+    /// Without a blur, the HR columns and rows that LR samples copy, if
+    /// each is copied once (1-tap tables of weight one, strictly
+    /// increasing): `A x` picks `x` there and `A^T` puts `r` back.
+    fn picks(&self) -> Option<(&[u32], &[u32])> {
+        fn pick(t: &WeightTable) -> Option<&[u32]> {
+            (t.taps == 1
+                && t.weight.iter().all(|&w| w == 1.0)
+                && t.index.windows(2).all(|p| p[0] < p[1]))
+            .then_some(&t.index[..])
+        }
+        if self.blur != Blur::None {
+            return None;
+        }
+        Some((pick(&self.tx)?, pick(&self.ty)?))
     }
 
     /// The mean over HR pixels of `sum_i a_ip^2 / sum_i a_ip` for the
@@ -385,6 +428,47 @@ mod tests {
             .zip(b.data())
             .map(|(&x, &y)| x as f64 * y as f64)
             .sum()
+    }
+
+    #[test]
+    fn warped_passes_are_the_two_step_ones_bit_for_bit() {
+        // Degrade of the warp and the warp's adjoint of the model's adjoint:
+        // without a blur they pick and put back samples directly, and must
+        // give the bits of the two passes (HR sides a multiple of the
+        // factor or not); with a blur they are the two passes.
+        for blur in [Blur::None, Blur::Bicubic] {
+            for (w, h, s) in [(24, 18, 2), (25, 19, 2), (27, 21, 3), (5, 4, 4)] {
+                let obs = Observation::new(w, h, s, blur);
+                let (lw, lh) = obs.lr_size();
+                let flow = crate::flow::Flow {
+                    u: Plane::from_fn(w, h, |x, y| 1.3 * ((x * 5 + y) % 7) as f32 / 7.0 - 0.9),
+                    v: Plane::from_fn(w, h, |x, y| 2.1 * ((x + y * 3) % 5) as f32 / 5.0 - 1.2),
+                };
+                let warp = WarpOp::new(&flow, w, h);
+                assert_eq!(obs.picks().is_some(), blur == Blur::None, "{w}x{h} x{s}");
+                let x = pattern(w, h);
+                let mut fast = Plane::new(lw, lh);
+                obs.degrade_warped_into(&warp, &x, &mut fast);
+                let slow = obs.degrade(&warp.apply(&x));
+                assert_eq!((fast.width(), fast.height()), (lw, lh));
+                assert!(
+                    fast.data().iter().zip(slow.data()).all(|(a, b)| a == b),
+                    "{blur} {w}x{h} x{s}: forward"
+                );
+                let r = Plane::from_fn(lw, lh, |i, j| ((i * 3 + j * 7) % 5) as f32 - 2.0);
+                let (mut up, mut back) = (Plane::new(w, h), Plane::new(w, h));
+                back.data_mut().fill(7.0);
+                obs.adjoint_warped_into(&warp, &r, &mut up, &mut back);
+                let slow = warp.adjoint(&obs.adjoint(&r));
+                assert!(
+                    back.data()
+                        .iter()
+                        .zip(slow.data())
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{blur} {w}x{h} x{s}: adjoint"
+                );
+            }
+        }
     }
 
     #[test]

@@ -160,6 +160,64 @@ impl WarpOp {
         }
     }
 
+    /// `(W x)` at target pixels `(c, y)` for each column `c` of `cols`,
+    /// into `out` (one per column): [`Self::apply_row`]'s values there.
+    pub fn apply_at(&self, x: &Plane, y: usize, cols: &[u32], out: &mut [f32]) {
+        assert_eq!((x.width(), x.height()), self.src, "warp source size");
+        let off = self.offsets();
+        let src = x.data();
+        let (b, f) = (&self.base[y * self.dst.0..], &self.frac[y * self.dst.0..]);
+        for (o, &c) in out.iter_mut().zip(cols) {
+            let (b, f) = (b[c as usize], f[c as usize]);
+            if b == INVALID {
+                *o = 0.0;
+                continue;
+            }
+            let (b, w) = (b as usize, weights(f));
+            // SAFETY: as in `apply_row`.
+            let at = |k: usize| unsafe { *src.get_unchecked(b + off[k]) };
+            *o = w[0] * at(0) + w[1] * at(1) + w[2] * at(2) + w[3] * at(3);
+        }
+    }
+
+    /// `W^T r'` into `out` (the source size, overwritten), where `r'` is
+    /// the target-size plane holding `r[j][i]` at `(cols[i], rows[j])` and
+    /// zero elsewhere (both strictly increasing): [`Self::adjoint_into`]
+    /// of `r'`, the same sums in the same order, without making `r'`.
+    pub fn adjoint_at_into(&self, r: &Plane, cols: &[u32], rows: &[u32], out: &mut Plane) {
+        assert_eq!(
+            (r.width(), r.height()),
+            (cols.len(), rows.len()),
+            "one sample a place"
+        );
+        assert!(
+            cols.last().is_none_or(|&c| (c as usize) < self.dst.0)
+                && rows.last().is_none_or(|&y| (y as usize) < self.dst.1),
+            "places inside the warp's target"
+        );
+        assert_eq!((out.width(), out.height()), self.src, "warp source size");
+        let off = self.offsets();
+        let o = out.data_mut();
+        o.fill(0.0);
+        for (&y, rr) in rows.iter().zip(r.data().chunks_exact(cols.len().max(1))) {
+            let (b, f) = (
+                &self.base[y as usize * self.dst.0..],
+                &self.frac[y as usize * self.dst.0..],
+            );
+            for (&c, &v) in cols.iter().zip(rr) {
+                let (b, f) = (b[c as usize], f[c as usize]);
+                if b == INVALID || v == 0.0 {
+                    continue;
+                }
+                let (b, w) = (b as usize, weights(f));
+                for k in 0..4 {
+                    // SAFETY: as in `adjoint_into`.
+                    unsafe { *o.get_unchecked_mut(b + off[k]) += w[k] * v };
+                }
+            }
+        }
+    }
+
     /// The target size.
     pub fn target_size(&self) -> (usize, usize) {
         self.dst

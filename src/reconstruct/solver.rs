@@ -439,9 +439,11 @@ impl Problem<'_> {
             }
             return;
         }
-        self.obs.adjoint_into(&work.lr, &mut work.up);
-        if let Some(w) = self.frames[k].warp {
-            w.adjoint_into(&work.up, &mut work.back);
+        match self.frames[k].warp {
+            Some(w) => self
+                .obs
+                .adjoint_warped_into(w, &work.lr, &mut work.up, &mut work.back),
+            None => self.obs.adjoint_into(&work.lr, &mut work.up),
         }
     }
 
