@@ -238,6 +238,7 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
     // (tv, anchor, dynamic, robust, re-registration passes of the next frame)
     let (mut tv, mut anchor, mut dynamic, mut robust, mut register) =
         (if scale > 2 { 0.1 } else { 0.25 }, 0.0, 0.05, 6.0, 0);
+    let mut register_start = (outer, cg);
     if blur == Blur::None {
         // Without blur the current frame pins its own samples exactly and
         // longer solves only fit the neighbours' misregistration (dec,
@@ -258,6 +259,16 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
             Preset::Balanced => 2,
             Preset::Quality | Preset::Realtime => 3,
         };
+        // The solve before re-registration only makes the views it
+        // measures and the start of the solve after it, so a short one
+        // serves. Mean Y-PSNR, x2 `dec`, fast / balanced / quality, against
+        // its full 2 x 3: tuning clips 1 x 1 +0.002 / +0.002 / +0.002,
+        // 1 x 2 +0.001, 1 x 3 +0.002, none at all (the fused estimate)
+        // -0.019 / -0.016 / -0.012 (realshort -0.12); the evaluation clips
+        // 1 x 1 -0.005 each, 1 x 2 -0.002, none -0.005. Ten frames 640x480,
+        // fast, medians of 3 alternated: 4.78 s -> 3.94 s (1 x 2 4.11, none
+        // 3.82).
+        register_start = (1, 1);
     }
     // Above x2 the luma's single-frame pictures (the fusion's base, each
     // neighbour's picture, the anchor) are `--interp learned`'s where its
@@ -360,6 +371,7 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         deblur: t.deblur.unwrap_or(None),
         denoise: t.denoise.unwrap_or(None),
         register: Some(t.register.unwrap_or(register)).filter(|&n| n > 0),
+        register_start,
         anchor: t.anchor.unwrap_or(anchor),
         upscaler: t.upscaler.unwrap_or(upscaler),
         // The prior and each neighbour trusted only as far as they predict

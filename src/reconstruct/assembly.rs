@@ -10,8 +10,8 @@ use crate::interp::{Grid, Method, resize_plane};
 use crate::warp::{WarpOp, upscale_flow};
 
 impl MultiFrame {
-    /// Plane `pi` of the current HR frame, before the post-steps; `start`
-    /// replaces the fused initial estimate.
+    /// Plane `pi` of the current HR frame, before the post-steps, solved
+    /// with `settings`; `start` replaces the fused initial estimate.
     pub(super) fn solve_plane(
         &mut self,
         pi: usize,
@@ -19,6 +19,7 @@ impl MultiFrame {
         neighbours: &[Neighbour],
         prev_idx: Option<usize>,
         start: Option<Plane>,
+        settings: Settings,
     ) -> Plane {
         let p = self.p;
         let s = p.scale;
@@ -182,7 +183,7 @@ impl MultiFrame {
         // The commuted operator's sampling warps: each neighbour's LR
         // samples on the HR grid, moved by its flow in HR pixels (the
         // current frame's are read at `s i` itself).
-        let sampled: Vec<WarpOp> = if p.solver.commute {
+        let sampled: Vec<WarpOp> = if settings.commute {
             let used = if p.neighbours { &to_curs[..] } else { &[] };
             used.iter()
                 .map(|to_cur| {
@@ -200,7 +201,7 @@ impl MultiFrame {
             obs: &obs,
             frames,
             priors,
-            sampled: if p.solver.commute {
+            sampled: if settings.commute {
                 std::iter::once(None)
                     .chain(sampled.iter().map(Some))
                     .collect()
@@ -211,7 +212,7 @@ impl MultiFrame {
         if self.solve_buffers.len() <= pi {
             self.solve_buffers.resize_with(pi + 1, Default::default);
         }
-        problem.solve_with(x0, &scaled(p.solver, max), &mut self.solve_buffers[pi])
+        problem.solve_with(x0, &scaled(settings, max), &mut self.solve_buffers[pi])
     }
 }
 

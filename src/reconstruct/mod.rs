@@ -115,6 +115,9 @@ pub struct Params {
     /// luma again (chroma reuses the motion): `Some(n)` refines the next
     /// frame's motion `n` times; `None` skips it.
     pub register: Option<usize>,
+    /// The luma solve before re-registration: outer iterations and CG
+    /// steps (the solve after it has [`Self::solver`]'s).
+    pub register_start: (usize, usize),
     /// Weight of the anchor to the single-frame interpolation (0: off).
     pub anchor: f32,
     /// The check of the dynamic prior against the current frame's own
@@ -255,13 +258,23 @@ impl MultiFrame {
         let (mut neighbours, prev_idx) = self.motion(w, &cur_unit);
 
         // 2-4. Luma, re-registered and solved again if asked, then chroma.
-        let mut luma = self.solve_plane(0, cur, &neighbours, prev_idx, None);
+        // (Before re-registration the estimate only makes the views it
+        // measures, and the start of the solve after it.)
+        let first = match p.register {
+            Some(_) => Settings {
+                outer: p.register_start.0,
+                cg: p.register_start.1,
+                ..p.solver
+            },
+            None => p.solver,
+        };
+        let mut luma = self.solve_plane(0, cur, &neighbours, prev_idx, None, first);
         if let Some(next_passes) = p.register {
             luma = self.reregister(cur, &mut neighbours, prev_idx, luma, next_passes);
         }
         let mut planes = vec![luma];
         for pi in 1..cur.planes.len() {
-            planes.push(self.solve_plane(pi, cur, &neighbours, prev_idx, None));
+            planes.push(self.solve_plane(pi, cur, &neighbours, prev_idx, None, p.solver));
         }
         // 5. Post-steps.
         let post_start = Instant::now();

@@ -195,11 +195,16 @@ impl MultiFrame {
             set(self, &mut neighbours[i], &a);
             changed = true;
         }
-        for n in neighbours.iter_mut().filter(|n| !n.is_prev) {
+        for n in neighbours
+            .iter_mut()
+            .filter(|n| !n.is_prev && next_passes > 0)
+        {
+            // Where the warped estimate reads outside it, the frame's own
+            // picture.
+            let fill = resize_plane(n.frame.luma(), s, hw, hh, Method::Bicubic, grid);
             for _ in 0..next_passes {
                 let warp = WarpOp::new(&upscale_flow(&n.to_cur, s, grid, hw, hh), hw, hh);
                 let valid = warp.valid();
-                let fill = resize_plane(n.frame.luma(), s, hw, hh, Method::Bicubic, grid);
                 let warped = warp.apply(&luma);
                 let mut pred = Plane::from_vec(
                     hw,
@@ -228,7 +233,7 @@ impl MultiFrame {
             }
         }
         if changed {
-            self.solve_plane(0, cur, neighbours, prev_idx, Some(luma))
+            self.solve_plane(0, cur, neighbours, prev_idx, Some(luma), p.solver)
         } else {
             luma
         }
