@@ -817,6 +817,39 @@ mod tests {
     use super::*;
     use crate::observe::Blur;
 
+    /// The current frame `ys[0]` and a neighbour `ys[1]` seen through
+    /// `warp` with confidences that vary, and a prior towards `hr` whose
+    /// weight varies (HR size).
+    fn frame_and_neighbour<'a>(
+        obs: &'a Observation,
+        ys: [&'a Plane; 2],
+        warp: &'a WarpOp,
+        hr: &Plane,
+        sampled: Vec<Option<&'a WarpOp>>,
+    ) -> Problem<'a> {
+        let ((w, h), (lw, lh)) = (obs.hr_size(), obs.lr_size());
+        Problem {
+            obs,
+            frames: vec![
+                Observed {
+                    y: ys[0],
+                    warp: None,
+                    confidence: Plane::filled(lw, lh, 1.0),
+                },
+                Observed {
+                    y: ys[1],
+                    warp: Some(warp),
+                    confidence: Plane::from_fn(lw, lh, |x, y| 0.2 + 0.1 * ((x + y) % 5) as f32),
+                },
+            ],
+            priors: vec![Prior {
+                x: hr.clone(),
+                weight: Plane::from_fn(w, h, |x, _| 0.05 * (x % 3) as f32),
+            }],
+            sampled,
+        }
+    }
+
     fn no_hr() -> [Plane; 2] {
         [Plane::new(0, 0), Plane::new(0, 0)]
     }
@@ -1089,26 +1122,7 @@ mod tests {
         };
         let warp = WarpOp::new(&flow, w, h);
         let (y0, y1) = (obs.degrade(&hr), obs.degrade(&warp.apply(&hr)));
-        let problem = Problem {
-            obs: &obs,
-            frames: vec![
-                Observed {
-                    y: &y0,
-                    warp: None,
-                    confidence: Plane::filled(lw, lh, 1.0),
-                },
-                Observed {
-                    y: &y1,
-                    warp: Some(&warp),
-                    confidence: Plane::from_fn(lw, lh, |x, y| 0.2 + 0.1 * ((x + y) % 5) as f32),
-                },
-            ],
-            priors: vec![Prior {
-                x: hr.clone(),
-                weight: Plane::from_fn(w, h, |x, _| 0.05 * (x % 3) as f32),
-            }],
-            sampled: Vec::new(),
-        };
+        let problem = frame_and_neighbour(&obs, [&y0, &y1], &warp, &hr, Vec::new());
         let x = Plane::from_fn(w, h, |a, b| (a as f32 * 0.4).sin() * 30.0 + b as f32);
         let c: Vec<Plane> = problem
             .frames
@@ -1188,30 +1202,12 @@ mod tests {
             let other = WarpOp::sampling(&crate::flow::Flow::constant(lw, lh, du, dv), w, h, 2);
             let hr = Plane::from_fn(w, h, |x, y| ((x * 7 + y * 11) % 23) as f32 * 10.0);
             let (y0, y1) = (obs.degrade(&hr), obs.degrade(&warp.apply(&hr)));
-            let problem = Problem {
-                obs: &obs,
-                frames: vec![
-                    Observed {
-                        y: &y0,
-                        warp: None,
-                        confidence: Plane::filled(lw, lh, 1.0),
-                    },
-                    Observed {
-                        y: &y1,
-                        warp: Some(&warp),
-                        confidence: Plane::from_fn(lw, lh, |x, y| 0.2 + 0.1 * ((x + y) % 5) as f32),
-                    },
-                ],
-                priors: vec![Prior {
-                    x: hr.clone(),
-                    weight: Plane::from_fn(w, h, |x, _| 0.05 * (x % 3) as f32),
-                }],
-                sampled: if commute {
-                    vec![None, Some(&other)]
-                } else {
-                    Vec::new()
-                },
+            let sampled = if commute {
+                vec![None, Some(&other)]
+            } else {
+                Vec::new()
             };
+            let problem = frame_and_neighbour(&obs, [&y0, &y1], &warp, &hr, sampled);
             let s = Settings {
                 outer: 2,
                 cg: 3,
