@@ -198,8 +198,8 @@ pub struct Tuning {
 /// it matched or beat the variational solver in the reconstruction
 /// (vtest: 32.67 against 32.22 dB; its pedestrians are small, and the
 /// variational solver's median filtering and smoothness blur their
-/// motion) at a third of the time. `quality` refines each DIS level
-/// longer and solves longer; `--flow variational` is one flag away.
+/// motion) at a third of the time. `quality` solves longer (and above x2
+/// refines each DIS level longer); `--flow variational` is one flag away.
 pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Params {
     // CG steps an outer iteration, with the solver's Jacobi preconditioner
     // (solver.rs), which made one to three steps of each preset's plain
@@ -220,6 +220,16 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
         Preset::Quality if scale > 2 && blur != Blur::None => (3, 4, 2),
         Preset::Quality | Preset::Realtime => (4, 5, 4),
     };
+    // At x2 one refinement warp a DIS level serves every preset best (with
+    // the searches' bilinear sampling, below). Mean Y-PSNR, fast / balanced
+    // / quality, against 2 / 2 / 4 warps: tuning clips `bi` 0.000, +0.005,
+    // +0.052, `dec` +0.005, -0.002, -0.002; evaluation clips `bi` +0.033,
+    // +0.047, +0.102, `dec` +0.026, +0.021, +0.021. Instructions for 3
+    // frames 640x480 -> 1280x960 (callgrind): fast 9.16 G -> 8.74 G,
+    // quality 22.82 G -> 21.36 G.
+    if scale == 2 {
+        refine = 1;
+    }
     // Less TV keeps more of the detail the neighbours bring, on real
     // footage too above x2. On the tuning clips (bikes, realshort and 30
     // frames of each sam2 train video, halved; quality, mean Y-PSNR): x4
