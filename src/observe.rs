@@ -212,6 +212,9 @@ pub struct Observation {
     ty: WeightTable,
     tx_t: WeightTable,
     ty_t: WeightTable,
+    /// Without a blur, whether each LR sample copies one HR sample, each
+    /// copied once ([`Self::picks`]); decided with the tables.
+    picked: bool,
     /// The blur on the HR grid, each output centred half a sample block
     /// past its pixel (`(s - 1) / 2`), and the transposes, made at first
     /// use (only the commuted solver steps use them); `None` for
@@ -260,7 +263,13 @@ impl Observation {
         let ty = table(hr_h, lr_h, scale, blur);
         let tx_t = tx.transpose(hr_w);
         let ty_t = ty.transpose(hr_h);
+        let pick = |t: &WeightTable| {
+            t.taps == 1
+                && t.weight.iter().all(|&w| w == 1.0)
+                && t.index.windows(2).all(|p| p[0] < p[1])
+        };
         Observation {
+            picked: blur == Blur::None && pick(&tx) && pick(&ty),
             pre: std::sync::OnceLock::new(),
             scale,
             blur,
@@ -348,16 +357,8 @@ impl Observation {
     /// each is copied once (1-tap tables of weight one, strictly
     /// increasing): `A x` picks `x` there and `A^T` puts `r` back.
     fn picks(&self) -> Option<(&[u32], &[u32])> {
-        fn pick(t: &WeightTable) -> Option<&[u32]> {
-            (t.taps == 1
-                && t.weight.iter().all(|&w| w == 1.0)
-                && t.index.windows(2).all(|p| p[0] < p[1]))
-            .then_some(&t.index[..])
-        }
-        if self.blur != Blur::None {
-            return None;
-        }
-        Some((pick(&self.tx)?, pick(&self.ty)?))
+        self.picked
+            .then_some((&self.tx.index[..], &self.ty.index[..]))
     }
 
     /// The mean over HR pixels of `sum_i a_ip^2 / sum_i a_ip` for the
