@@ -465,9 +465,12 @@ impl PatchRowOf<'_> {
                 sample_bilinear(&prev.v, cx, cy),
             );
             let patch = Patch::new(a, ax, ay, x0, y0, pw, ph, p.damping);
-            let d = patch.search(b, start, p, s);
-            // Residual at the final displacement.
-            sample_patch(b, x0, y0, pw, ph, d, p.bicubic, s);
+            // The residual at the final displacement: the search's last
+            // sample if it was taken there.
+            let (d, sampled) = patch.search(b, start, p, s);
+            if !sampled {
+                sample_patch(b, x0, y0, pw, ph, d, p.bicubic, s);
+            }
             let rows = wgt[k * n..(k + 1) * n].chunks_exact_mut(pw);
             for (j, (o, out)) in rows.zip(s.out.chunks_exact(pw)).enumerate() {
                 for ((o, &sv), &tv) in o.iter_mut().zip(out).zip(patch.row(j).0) {
@@ -671,9 +674,16 @@ impl<'a> Patch<'a> {
     /// Inverse-compositional search for the displacement of the patch in
     /// `b`, from `start`: Gauss-Newton steps while the patch's sum of
     /// squared differences keeps decreasing, returning the best
-    /// displacement seen (`start` if the search leaves the trust region).
+    /// displacement seen (`start` if the search leaves the trust region),
+    /// and whether `s.out` holds `b`'s patch there (its last sample).
     #[inline(always)]
-    fn search(&self, b: &Plane, start: (f32, f32), p: &Params, s: &mut Scratch) -> (f32, f32) {
+    fn search(
+        &self,
+        b: &Plane,
+        start: (f32, f32),
+        p: &Params,
+        s: &mut Scratch,
+    ) -> ((f32, f32), bool) {
         let (mut u, mut v) = start;
         let max = (self.pw.max(self.ph) as f32).powi(2);
         let min2 = p.min_update * p.min_update;
@@ -695,22 +705,22 @@ impl<'a> Patch<'a> {
             }
             best = ((u, v), ssd);
             if it == p.iters {
-                break;
+                return (best.0, true);
             }
             let du = self.hinv[0] * bx + self.hinv[1] * by;
             let dv = self.hinv[1] * bx + self.hinv[2] * by;
             if du * du + dv * dv < min2 {
-                break;
+                return (best.0, true);
             }
             u -= du;
             v -= dv;
             if (u - start.0).powi(2) + (v - start.1).powi(2) > max
                 || !(u.is_finite() && v.is_finite())
             {
-                return start;
+                return (start, false);
             }
         }
-        best.0
+        (best.0, false)
     }
 }
 
@@ -817,7 +827,13 @@ mod tests {
             let p = Params { bicubic, ..p };
             let patch = Patch::new(&a, &ax, &ay, 16, 16, 12, 12, p.damping);
             let mut s = Scratch::new(12, 12);
-            let (u, v) = patch.search(&b, (0.0, 0.0), &p, &mut s);
+            let ((u, v), sampled) = patch.search(&b, (0.0, 0.0), &p, &mut s);
+            // It converged, so its last sample was at the result: the
+            // patch a fresh sample there makes.
+            assert!(sampled, "bicubic {bicubic}");
+            let last = s.out.clone();
+            sample_patch(&b, 16, 16, 12, 12, (u, v), bicubic, &mut s);
+            assert_eq!(last, s.out, "bicubic {bicubic}");
             let tol = if bicubic { 0.01 } else { 0.05 };
             assert!(
                 (u - 0.6).abs() < tol && (v + 0.45).abs() < tol,
@@ -866,7 +882,7 @@ mod tests {
         let patch = Patch::new(&a, &ax, &ay, 8, 8, 8, 8, Params::default().damping);
         assert!(patch.hinv.iter().all(|v| v.is_finite()));
         let mut s = Scratch::new(8, 8);
-        let d = patch.search(&b, (1.25, -0.5), &Params::default(), &mut s);
+        let (d, _) = patch.search(&b, (1.25, -0.5), &Params::default(), &mut s);
         assert_eq!(d, (1.25, -0.5));
     }
 
@@ -880,7 +896,7 @@ mod tests {
         let p = Params::default();
         let patch = Patch::new(&a, &ax, &ay, 16, 16, 8, 8, p.damping);
         let mut s = Scratch::new(8, 8);
-        let (u, v) = patch.search(&b, (0.0, 0.0), &p, &mut s);
+        let ((u, v), _) = patch.search(&b, (0.0, 0.0), &p, &mut s);
         assert!(u * u + v * v <= 64.0, "{u} {v}");
     }
 
