@@ -568,16 +568,20 @@ fn sample_patch(
         if inside_x {
             let src = &src[ix as usize..ix as usize + pw + ntap - 1];
             if ntap == 4 {
-                for (i, o) in dst.iter_mut().enumerate() {
-                    *o = wx[0] * src[i]
-                        + wx[1] * src[i + 1]
-                        + wx[2] * src[i + 2]
-                        + wx[3] * src[i + 3];
-                }
+                by_eights(dst, |i, o| {
+                    let t = |k: usize| &src[i + k..i + k + o.len()];
+                    let (t0, t1, t2, t3) = (t(0), t(1), t(2), t(3));
+                    for (j, o) in o.iter_mut().enumerate() {
+                        *o = wx[0] * t0[j] + wx[1] * t1[j] + wx[2] * t2[j] + wx[3] * t3[j];
+                    }
+                });
             } else {
-                for (i, o) in dst.iter_mut().enumerate() {
-                    *o = wx[0] * src[i] + wx[1] * src[i + 1];
-                }
+                by_eights(dst, |i, o| {
+                    let (t0, t1) = (&src[i..i + o.len()], &src[i + 1..i + 1 + o.len()]);
+                    for (j, o) in o.iter_mut().enumerate() {
+                        *o = wx[0] * t0[j] + wx[1] * t1[j];
+                    }
+                });
             }
         } else {
             for (i, o) in dst.iter_mut().enumerate() {
@@ -591,14 +595,35 @@ fn sample_patch(
         }
     }
     for j in 0..ph {
-        let o = &mut s.out[j * pw..(j + 1) * pw];
-        o.fill(0.0);
-        for (k, &wk) in wy.iter().enumerate().take(ntap) {
-            let t = &s.tmp[(j + k) * pw..(j + k + 1) * pw];
-            for (ov, &tv) in o.iter_mut().zip(t) {
-                *ov += wk * tv;
+        let tmp = &s.tmp[j * pw..(j + ntap) * pw];
+        by_eights(&mut s.out[j * pw..(j + 1) * pw], |i, o| {
+            o.fill(0.0);
+            for (k, &wk) in wy.iter().enumerate().take(ntap) {
+                let t = &tmp[k * pw + i..k * pw + i + o.len()];
+                for (ov, &tv) in o.iter_mut().zip(t) {
+                    *ov += wk * tv;
+                }
             }
-        }
+        });
+    }
+}
+
+/// `f(i, run)` over `row` in runs of eight from `i = 0` (the last one
+/// shorter), each of the eight a run of known length the compiler makes
+/// one vector step of: patch rows are eight wide, and a loop of unknown
+/// length left them to its scalar tail. Element by element the same
+/// operations, so the same bits.
+#[inline(always)]
+fn by_eights(row: &mut [f32], mut f: impl FnMut(usize, &mut [f32])) {
+    let whole = row.len() / 8 * 8;
+    let mut chunks = row.chunks_exact_mut(8);
+    for (c, o) in (&mut chunks).enumerate() {
+        let o: &mut [f32; 8] = o.try_into().expect("a chunk of eight");
+        f(8 * c, o);
+    }
+    let rest = chunks.into_remainder();
+    if !rest.is_empty() {
+        f(whole, rest);
     }
 }
 
