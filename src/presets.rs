@@ -338,17 +338,20 @@ pub fn multi_frame(scale: usize, preset: Preset, blur: Blur, t: &Tuning) -> Para
             tv_eps: 1.0,
             robust: t.robust.unwrap_or(robust),
             // The CG steps on the commuted operator (solver.rs; the
-            // residuals stay exact) where the steps are many enough to pay
-            // for an exact forward pass an outer iteration. Ten frames
-            // 640x480 -> 1280x960, medians of three alternated runs:
-            // balanced 4.96 -> 4.41 s, quality 11.66 -> 9.91 s; fast gained
-            // nothing (3.75 -> 3.71 s) and lost 0.018 dB. Mean Y-PSNR, x2
-            // `bi`, balanced / quality: evaluation clips -0.010 / -0.005,
-            // tuning clips -0.007 / -0.005. The operator everywhere, the
+            // residuals stay exact), though it costs an exact forward pass
+            // an outer iteration. Ten frames 640x480 -> 1280x960, medians
+            // of three alternated runs: balanced 4.96 -> 4.41 s, quality
+            // 11.66 -> 9.91 s. Mean Y-PSNR, x2 `bi`, balanced / quality:
+            // evaluation clips -0.010 / -0.005, tuning clips -0.007 /
+            // -0.005. Fast first gained nothing (3.75 -> 3.71 s); with the
+            // exact passes' costs as they are since (decimation's picks,
+            // kept buffers, 55a46be) it does: 3 frames, callgrind, 8.74 G
+            // -> 8.10 G instructions, for -0.011 dB on the evaluation clips
+            // and -0.010 on the tuning clips. The operator everywhere, the
             // residuals too, lost 0.08 to 0.18 dB (cube -0.31): motion
             // varies within the blur's reach. Without a blur the commuted
             // operator is the exact one, and a pass costs little less.
-            commute: preset != Preset::Fast && blur != Blur::None,
+            commute: blur != Blur::None,
         },
         neighbours: t.neighbours.unwrap_or(true),
         dynamic: t.dynamic.unwrap_or(dynamic),
