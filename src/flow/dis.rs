@@ -608,6 +608,21 @@ fn sample_patch(
     }
 }
 
+/// `f(i, i % 8)` for each `i < len`, eight at a time: the compiler makes
+/// each whole eight one vector step of the lanes `f` adds into.
+#[inline(always)]
+fn in_lanes(len: usize, mut f: impl FnMut(usize, usize)) {
+    let whole = len / 8 * 8;
+    for c in (0..whole).step_by(8) {
+        for k in 0..8 {
+            f(c + k, k);
+        }
+    }
+    for i in whole..len {
+        f(i, i - whole);
+    }
+}
+
 /// `f(i, run)` over `row` in runs of eight from `i = 0` (the last one
 /// shorter), each of the eight a run of known length the compiler makes
 /// one vector step of: patch rows are eight wide, and a loop of unknown
@@ -666,16 +681,19 @@ impl<'a> Patch<'a> {
             ph,
             hinv: [0.0; 3],
         };
-        let (mut hxx, mut hxy, mut hyy) = (0f64, 0f64, 0f64);
+        // Summed in eight lanes (column modulo eight), then across them.
+        let mut h = [[0f64; 8]; 3];
         for j in 0..ph {
             let (_, gx, gy) = patch.row(j);
-            for (&x, &y) in gx.iter().zip(gy) {
-                let (x, y) = (x as f64, y as f64);
-                hxx += x * x;
-                hxy += x * y;
-                hyy += y * y;
-            }
+            in_lanes(pw, |i, k| {
+                let (x, y) = (gx[i] as f64, gy[i] as f64);
+                h[0][k] += x * x;
+                h[1][k] += x * y;
+                h[2][k] += y * y;
+            });
         }
+        let [mut hxx, hxy, mut hyy] =
+            h.map(|l| ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7])));
         // Strictly positive damping so flat patches stay finite.
         let lambda = (damping as f64 * n as f64).max(1e-12);
         hxx += lambda;
@@ -715,16 +733,21 @@ impl<'a> Patch<'a> {
         let mut best = (start, f32::INFINITY);
         for it in 0..=p.iters {
             sample_patch(b, self.x0, self.y0, self.pw, self.ph, (u, v), p.bicubic, s);
-            let (mut bx, mut by, mut ssd) = (0f32, 0f32, 0f32);
+            // Summed in eight lanes (column modulo eight), then across
+            // them: one chain of dependent additions was a patch row's
+            // latency eight times over.
+            let mut l = [[0f32; 8]; 3];
             for (j, out) in s.out.chunks_exact(self.pw).enumerate() {
                 let (t, gx, gy) = self.row(j);
-                for (((&sv, &tv), &gx), &gy) in out.iter().zip(t).zip(gx).zip(gy) {
-                    let r = sv - tv;
-                    bx += gx * r;
-                    by += gy * r;
-                    ssd += r * r;
-                }
+                in_lanes(self.pw, |i, k| {
+                    let r = out[i] - t[i];
+                    l[0][k] += gx[i] * r;
+                    l[1][k] += gy[i] * r;
+                    l[2][k] += r * r;
+                });
             }
+            let [bx, by, ssd] =
+                l.map(|l| ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7])));
             if ssd >= best.1 {
                 break;
             }
