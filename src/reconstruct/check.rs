@@ -27,6 +27,7 @@
 use crate::frame::Plane;
 use crate::observe::Observation;
 use crate::ops::blur::gaussian_blur;
+use crate::ops::exp::exp_in_place;
 
 /// The trust in a picture at each LR pixel of the current frame `y`:
 ///
@@ -77,8 +78,9 @@ impl SampleCheck {
         let n2 = (self.noise * codes).powi(2);
         for (e, &t) in v.data_mut().iter_mut().zip(samples.texture.data()) {
             let tol = (2.0 * (n2 + self.texture * t)).max(f32::MIN_POSITIVE);
-            *e = (-*e / tol).exp();
+            *e = -*e / tol;
         }
+        exp_in_place(v.data_mut());
         v
     }
 }

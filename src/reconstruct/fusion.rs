@@ -5,6 +5,7 @@
 use rayon::prelude::*;
 
 use crate::frame::Plane;
+use crate::ops::exp::exp_in_place;
 
 /// How warped estimates are combined.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -60,15 +61,32 @@ pub fn fuse(
         .for_each(|(y, row)| {
             let theirs: Vec<(&[f32], &[f32])> =
                 others.iter().map(|(e, c)| (e.row(y), c.row(y))).collect();
+            // The robust similarity of each estimate, a row at a time (the
+            // exponentials in vectors, with `f32::exp`'s bits).
+            let similar: Vec<Vec<f32>> = match mode {
+                Fusion::Robust => theirs
+                    .iter()
+                    .map(|&(est, _)| {
+                        let mut t: Vec<f32> = est
+                            .iter()
+                            .zip(cur.row(y))
+                            .map(|(&e, &c)| -(e - c) * (e - c) * k)
+                            .collect();
+                        exp_in_place(&mut t);
+                        t
+                    })
+                    .collect(),
+                _ => Vec::new(),
+            };
             for (x, (o, &c)) in row.iter_mut().zip(cur.row(y)).enumerate() {
                 *o = match mode {
                     Fusion::Mean | Fusion::Robust => {
                         let (mut num, mut den) = (c, 1.0);
-                        for &(est, conf) in &theirs {
+                        for (i, &(est, conf)) in theirs.iter().enumerate() {
                             let e = est[x];
                             let mut w = conf[x];
                             if mode == Fusion::Robust {
-                                w *= (-(e - c) * (e - c) * k).exp();
+                                w *= similar[i][x];
                             }
                             num += w * e;
                             den += w;
