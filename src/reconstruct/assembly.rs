@@ -2,9 +2,13 @@
 //! current frame and its warped neighbours, the initial estimate, the
 //! dynamic prior and the anchor) built and solved.
 
+use std::sync::Arc;
+
 use super::check::Samples;
 use super::motion::{Neighbour, resize_conf, resize_flow};
+use super::reuse::Reuse;
 use super::{ChromaMode, MultiFrame, Settings, fusion, solver};
+use crate::flow::Flow;
 use crate::frame::{Frame, Plane};
 use crate::interp::{Grid, Method, resize_plane};
 use crate::warp::{WarpOp, upscale_flow};
@@ -40,10 +44,19 @@ impl MultiFrame {
             Method::Lanczos3
         };
         // The luma's single-frame pictures: learned filters or interpolation.
+        // Each frame's is made once for the three windows it is in, and
+        // the pair's HR warps once for the two frames that share it
+        // ([`super::reuse`]).
         let filters = self.learned.clone().filter(|_| pi == 0);
-        let interp = |pl: &Plane| match &filters {
-            Some(f) => f.upscale(pl, max, &mut Vec::new()),
-            None => resize_plane(pl, s, phw, phh, interp_method, grid),
+        if self.reuse.len() <= pi {
+            self.reuse.resize_with(pi + 1, Default::default);
+        }
+        let mut reuse = std::mem::take(&mut self.reuse[pi]);
+        let interp = |reuse: &mut Reuse, pl: &Plane| {
+            reuse.picture(pl, (phw, phh), || match &filters {
+                Some(f) => f.upscale(pl, max, &mut Vec::new()),
+                None => resize_plane(pl, s, phw, phh, interp_method, grid),
+            })
         };
         // A weight plane on the LR grid, upscaled and masked by a warp's validity.
         let hr_weight = |c: &Plane, back: &WarpOp, k: f32| {
@@ -59,10 +72,7 @@ impl MultiFrame {
                     .collect(),
             )
         };
-        let back_warp = |n: &Neighbour| {
-            let from_cur = resize_flow(&n.from_cur, lw, lh);
-            WarpOp::new(&upscale_flow(&from_cur, s, grid, phw, phh), phw, phh)
-        };
+        let hr_warp = |flow: &Flow| WarpOp::new(&upscale_flow(flow, s, grid, phw, phh), phw, phh);
 
         // Each neighbour's flow from the current frame on this plane's LR
         // grid: the data term's, its confidences' and the commuted steps'.
@@ -71,9 +81,9 @@ impl MultiFrame {
             .map(|n| resize_flow(&n.to_cur, lw, lh))
             .collect();
         // The data term's warps (current HR -> neighbour) and confidences.
-        let warps: Vec<WarpOp> = to_curs
+        let warps: Vec<Arc<WarpOp>> = to_curs
             .iter()
-            .map(|to_cur| WarpOp::new(&upscale_flow(to_cur, s, grid, phw, phh), phw, phh))
+            .map(|to_cur| reuse.warp(to_cur, (phw, phh), || hr_warp(to_cur)))
             .collect();
         // The backward warps (neighbour HR -> current), each built once for
         // the fusion, the neighbours' check and the dynamic prior.
@@ -83,10 +93,15 @@ impl MultiFrame {
         let pictures = fuse || check.is_some();
         let samples =
             (check.is_some() || (dynamic && p.prior_check.is_some())).then(|| Samples::new(y_cur));
-        let backs: Vec<Option<WarpOp>> = neighbours
+        let backs: Vec<Option<Arc<WarpOp>>> = neighbours
             .iter()
             .enumerate()
-            .map(|(i, n)| (pictures || (dynamic && prev_idx == Some(i))).then(|| back_warp(n)))
+            .map(|(i, n)| {
+                (pictures || (dynamic && prev_idx == Some(i))).then(|| {
+                    let from_cur = resize_flow(&n.from_cur, lw, lh);
+                    reuse.warp(&from_cur, (phw, phh), || hr_warp(&from_cur))
+                })
+            })
             .collect();
         // Each neighbour's picture on the current grid, and how far it
         // predicts the current frame's own samples there.
@@ -95,7 +110,7 @@ impl MultiFrame {
             .zip(&backs)
             .map(|(n, back)| {
                 let back = back.as_ref().filter(|_| pictures)?;
-                Some(back.apply(&interp(&n.frame.planes[pi])))
+                Some(back.apply(&interp(&mut reuse, &n.frame.planes[pi])))
             })
             .collect();
         let trusts: Vec<Option<Plane>> = warped
@@ -117,7 +132,7 @@ impl MultiFrame {
             })
             .collect();
         // The single-frame interpolation, for the fusion and the anchor.
-        let mut cur_interp = (start.is_none() || p.anchor > 0.0).then(|| interp(y_cur));
+        let mut cur_interp = (start.is_none() || p.anchor > 0.0).then(|| interp(&mut reuse, y_cur));
 
         let x0 = match (start, p.fusion) {
             (Some(x), _) => x,
@@ -139,7 +154,7 @@ impl MultiFrame {
                 let base = cur_interp.as_ref().expect("built without a start");
                 fusion::fuse(base, &others, mode, max, p.fusion_sigma)
             }
-            (None, None) => cur_interp.clone().expect("built without a start"),
+            (None, None) => Plane::clone(cur_interp.as_ref().expect("built without a start")),
         };
 
         // Dynamic prior: the previous output warped onto this frame.
@@ -161,7 +176,7 @@ impl MultiFrame {
         // single-frame interpolation rather than wherever TV drifts.
         if p.anchor > 0.0 {
             priors.push(solver::Prior {
-                x: cur_interp.take().expect("built for the anchor"),
+                x: Arc::unwrap_or_clone(cur_interp.take().expect("built for the anchor")),
                 weight: Plane::filled(phw, phh, p.anchor),
             });
         }
@@ -209,6 +224,7 @@ impl MultiFrame {
                 Vec::new()
             },
         };
+        self.reuse[pi] = reuse;
         if self.solve_buffers.len() <= pi {
             self.solve_buffers.resize_with(pi + 1, Default::default);
         }

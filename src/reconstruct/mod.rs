@@ -30,14 +30,17 @@
 //! frames and the per-frame order of the steps; `motion.rs` steps 1 and 4
 //! (flows, confidences, scene cuts, re-registration); `assembly.rs` steps 2
 //! and 3 for one plane (building and solving its problem); `check.rs` the
-//! check of the prior and the neighbours against the current frame; [`solver`] the
-//! IRLS-CG solve itself; [`fusion`] and [`post`] their steps.
+//! check of the prior and the neighbours against the current frame;
+//! `reuse.rs` the pictures and warps one frame's solve keeps for the
+//! next's; [`solver`] the IRLS-CG solve itself; [`fusion`] and [`post`]
+//! their steps.
 
 mod assembly;
 mod check;
 pub mod fusion;
 mod motion;
 pub mod post;
+mod reuse;
 pub mod solver;
 
 use std::cell::{Cell, RefCell};
@@ -146,6 +149,9 @@ pub struct MultiFrame {
     /// The solver's buffers, per plane (luma, then chroma): kept from
     /// frame to frame, so the solves do not allocate and zero them anew.
     solve_buffers: Vec<solver::Buffers>,
+    /// Per plane, the pictures and warps the next frame's solve may ask
+    /// for again ([`reuse`]).
+    reuse: Vec<reuse::Reuse>,
     /// The previous HR output.
     prev_hr: Option<Frame>,
     /// The filters of [`Upscaler::Learned`], if asked for and built in.
@@ -168,6 +174,7 @@ impl MultiFrame {
             ahead_buffers: PairBuffers::default(),
             buffers: RefCell::default(),
             solve_buffers: Vec::new(),
+            reuse: Vec::new(),
             prev_hr: None,
             learned: (p.upscaler == Upscaler::Learned)
                 .then(|| shipped::builtin(p.scale, p.blur, Stage::Interp).ok())
