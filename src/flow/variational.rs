@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use super::Flow;
 use super::pyramid;
 use crate::frame::Plane;
-use crate::ops::gradient::gradient_into;
+use crate::ops::gradient::{dy_into, gradient_into};
 use crate::ops::sample::warp_bicubic_into;
 
 /// Solver parameters; intensities are in `[0, 1]`.
@@ -89,8 +89,6 @@ struct Warped {
     bxx: Plane,
     bxy: Plane,
     byy: Plane,
-    /// The unused horizontal derivative of `by`.
-    spare: Plane,
 }
 
 /// The buffers of [`refine_with`]: shared by the levels of a pyramid
@@ -105,8 +103,6 @@ pub struct Scratch {
     axx: Plane,
     axy: Plane,
     ayy: Plane,
-    /// The unused horizontal derivative of `ay`.
-    spare: Plane,
     warped: Warped,
     du: Vec<f32>,
     dv: Vec<f32>,
@@ -155,7 +151,6 @@ fn refine_on(
         axx,
         axy,
         ayy,
-        spare,
         warped: wb,
         du,
         dv,
@@ -177,7 +172,7 @@ fn refine_on(
         }
     };
     gradient_into(ax, axx, axy);
-    gradient_into(ay, spare, ayy);
+    dy_into(ay, ayy);
     let fixed = Fixed {
         ax,
         ay,
@@ -193,7 +188,7 @@ fn refine_on(
         warp_bicubic_into(b, &w.u, &w.v, &mut wb.b);
         gradient_into(&wb.b, &mut wb.bx, &mut wb.by);
         gradient_into(&wb.bx, &mut wb.bxx, &mut wb.bxy);
-        gradient_into(&wb.by, &mut wb.spare, &mut wb.byy);
+        dy_into(&wb.by, &mut wb.byy);
         du.fill(0.0);
         dv.fill(0.0);
         for _ in 0..p.inner {

@@ -30,6 +30,20 @@ pub fn gradient_into(p: &Plane, dx: &mut Plane, dy: &mut Plane) {
         .for_each(|(y, o)| dy_row(p, y, o));
 }
 
+/// [`gradient`]'s vertical derivative alone, into `dy`: for a second
+/// derivative `d/dy` of a first one, where `d/dx` would be thrown away.
+pub fn dy_into(p: &Plane, dy: &mut Plane) {
+    let (w, h) = (p.width(), p.height());
+    dy.reshape(w, h);
+    if w == 0 || h == 0 {
+        return;
+    }
+    dy.data_mut()
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(y, o)| dy_row(p, y, o));
+}
+
 const K: f32 = 1.0 / 12.0;
 
 /// Row `y` of [`gradient`]'s horizontal derivative into `o` (the
@@ -66,6 +80,14 @@ pub fn dy_row(p: &Plane, y: usize, o: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dy_into_is_the_gradients_vertical_half() {
+        let p = Plane::from_fn(9, 6, |x, y| ((x * 13 + y * 29) % 7) as f32 * 0.3);
+        let mut dy = Plane::filled(3, 3, 5.0);
+        dy_into(&p, &mut dy);
+        assert_eq!(dy, gradient(&p).1);
+    }
 
     #[test]
     fn gradient_matches_the_clamped_stencil() {
