@@ -16,18 +16,13 @@ pub fn gradient(p: &Plane) -> (Plane, Plane) {
 pub fn gradient_into(p: &Plane, dx: &mut Plane, dy: &mut Plane) {
     let (w, h) = (p.width(), p.height());
     dx.reshape(w, h);
-    dy.reshape(w, h);
-    if w == 0 || h == 0 {
-        return;
+    if w > 0 && h > 0 {
+        dx.data_mut()
+            .par_chunks_mut(w)
+            .enumerate()
+            .for_each(|(y, o)| dx_row(p, y, o));
     }
-    dx.data_mut()
-        .par_chunks_mut(w)
-        .enumerate()
-        .for_each(|(y, o)| dx_row(p, y, o));
-    dy.data_mut()
-        .par_chunks_mut(w)
-        .enumerate()
-        .for_each(|(y, o)| dy_row(p, y, o));
+    dy_into(p, dy);
 }
 
 /// [`gradient`]'s vertical derivative alone, into `dy`: for a second

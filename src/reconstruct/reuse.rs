@@ -70,8 +70,9 @@ pub(super) struct Reuse {
     /// Single-frame pictures of the last three LR planes (a frame's
     /// window: next, current, previous).
     pictures: Recent<Plane, Arc<Plane>>,
-    /// HR warps of the last two LR flows asked for (the pair towards the
-    /// next neighbour, both directions).
+    /// HR warps of the last four LR flows asked for: a frame's data-term
+    /// and backward warps, of which the two of the pair towards its next
+    /// neighbour (both directions) serve the next frame.
     warps: Recent<Flow, Arc<WarpOp>>,
 }
 
