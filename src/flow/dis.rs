@@ -623,6 +623,12 @@ fn in_lanes(len: usize, mut f: impl FnMut(usize, usize)) {
     }
 }
 
+/// The sum of [`in_lanes`]' eight lanes, pairwise in a fixed order.
+#[inline(always)]
+fn across<T: std::ops::Add<Output = T> + Copy>(l: [T; 8]) -> T {
+    ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]))
+}
+
 /// `f(i, run)` over `row` in runs of eight from `i = 0` (the last one
 /// shorter), each of the eight a run of known length the compiler makes
 /// one vector step of: patch rows are eight wide, and a loop of unknown
@@ -692,8 +698,7 @@ impl<'a> Patch<'a> {
                 h[2][k] += y * y;
             });
         }
-        let [mut hxx, hxy, mut hyy] =
-            h.map(|l| ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7])));
+        let [mut hxx, hxy, mut hyy] = h.map(across);
         // Strictly positive damping so flat patches stay finite.
         let lambda = (damping as f64 * n as f64).max(1e-12);
         hxx += lambda;
@@ -746,8 +751,7 @@ impl<'a> Patch<'a> {
                     l[2][k] += r * r;
                 });
             }
-            let [bx, by, ssd] =
-                l.map(|l| ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7])));
+            let [bx, by, ssd] = l.map(across);
             if ssd >= best.1 {
                 break;
             }

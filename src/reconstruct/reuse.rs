@@ -16,13 +16,26 @@ use crate::flow::Flow;
 use crate::frame::Plane;
 use crate::warp::WarpOp;
 
-/// Whether two planes hold the same bits.
-fn same(a: &Plane, b: &Plane) -> bool {
-    (a.width(), a.height()) == (b.width(), b.height())
-        && a.data()
-            .iter()
-            .zip(b.data())
-            .all(|(x, y)| x.to_bits() == y.to_bits())
+/// What a kept value is found by: its input, compared bit for bit.
+trait Key: Clone {
+    fn same(&self, other: &Self) -> bool;
+}
+
+impl Key for Plane {
+    fn same(&self, other: &Self) -> bool {
+        (self.width(), self.height()) == (other.width(), other.height())
+            && self
+                .data()
+                .iter()
+                .zip(other.data())
+                .all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+}
+
+impl Key for Flow {
+    fn same(&self, other: &Self) -> bool {
+        self.u.same(&other.u) && self.v.same(&other.v)
+    }
 }
 
 /// The last few values made from an LR input, each with its input and
@@ -32,7 +45,7 @@ struct Recent<K, V> {
     cap: usize,
 }
 
-impl<K, V: Clone> Recent<K, V> {
+impl<K: Key, V: Clone> Recent<K, V> {
     fn new(cap: usize) -> Self {
         Recent {
             entries: Vec::new(),
@@ -41,18 +54,11 @@ impl<K, V: Clone> Recent<K, V> {
     }
 
     /// The value made from `key` at `size`, made by `make` unless kept.
-    fn get(
-        &mut self,
-        key: &K,
-        size: (usize, usize),
-        eq: impl Fn(&K, &K) -> bool,
-        own: impl FnOnce(&K) -> K,
-        make: impl FnOnce() -> V,
-    ) -> V {
+    fn get(&mut self, key: &K, size: (usize, usize), make: impl FnOnce() -> V) -> V {
         if let Some((_, _, v)) = self
             .entries
             .iter()
-            .find(|(k, s, _)| *s == size && eq(k, key))
+            .find(|(k, s, _)| *s == size && k.same(key))
         {
             return v.clone();
         }
@@ -60,7 +66,7 @@ impl<K, V: Clone> Recent<K, V> {
         if self.entries.len() == self.cap {
             self.entries.remove(0);
         }
-        self.entries.push((own(key), size, v.clone()));
+        self.entries.push((key.clone(), size, v.clone()));
         v
     }
 }
@@ -93,8 +99,7 @@ impl Reuse {
         size: (usize, usize),
         make: impl FnOnce() -> Plane,
     ) -> Arc<Plane> {
-        self.pictures
-            .get(lr, size, same, Plane::clone, || Arc::new(make()))
+        self.pictures.get(lr, size, || Arc::new(make()))
     }
 
     /// The HR warp of the LR flow `flow` at `size`, made by `make` unless kept.
@@ -104,9 +109,7 @@ impl Reuse {
         size: (usize, usize),
         make: impl FnOnce() -> WarpOp,
     ) -> Arc<WarpOp> {
-        let eq = |a: &Flow, b: &Flow| same(&a.u, &b.u) && same(&a.v, &b.v);
-        self.warps
-            .get(flow, size, eq, Flow::clone, || Arc::new(make()))
+        self.warps.get(flow, size, || Arc::new(make()))
     }
 }
 
