@@ -117,7 +117,7 @@ impl WarpOp {
     pub fn valid(&self) -> Plane {
         let data = self
             .base
-            .iter()
+            .par_iter()
             .map(|&b| if b == INVALID { 0.0 } else { 1.0 })
             .collect();
         Plane::from_vec(self.dst.0, self.dst.1, data)
@@ -364,7 +364,10 @@ mod avx2 {
 pub fn upscale_flow(f: &Flow, scale: usize, grid: Grid, out_w: usize, out_h: usize) -> Flow {
     let up = |p: &Plane| {
         let mut q = resize_plane(p, scale, out_w, out_h, Method::Bilinear, grid);
-        q.data_mut().iter_mut().for_each(|v| *v *= scale as f32);
+        let k = scale as f32;
+        q.data_mut()
+            .par_chunks_mut(1 << 14)
+            .for_each(|c| c.iter_mut().for_each(|v| *v *= k));
         q
     };
     Flow {

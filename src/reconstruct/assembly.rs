@@ -4,6 +4,8 @@
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use super::check::Samples;
 use super::motion::{Neighbour, resize_conf, resize_flow};
 use super::reuse::Reuse;
@@ -66,7 +68,7 @@ impl MultiFrame {
                 phw,
                 phh,
                 c.data()
-                    .iter()
+                    .par_iter()
                     .zip(valid.data())
                     .map(|(a, b)| k * a * b)
                     .collect(),

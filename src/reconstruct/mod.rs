@@ -48,6 +48,8 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use rayon::prelude::*;
+
 use crate::error::Result;
 use crate::flow::{self, Flow, PairBuffers, Solver};
 use crate::frame::Frame;
@@ -292,7 +294,9 @@ impl MultiFrame {
             if let Some(r) = p.denoise {
                 *x = post::median_denoise(x, r);
             }
-            x.data_mut().iter_mut().for_each(|v| *v = v.clamp(0.0, max));
+            x.data_mut()
+                .par_chunks_mut(1 << 14)
+                .for_each(|c| c.iter_mut().for_each(|v| *v = v.clamp(0.0, max)));
         }
         let out = Frame {
             format: cur.format,

@@ -5,6 +5,8 @@
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use super::{MultiFrame, Params};
 use crate::flow::{self, Flow, Solver, consistency};
 use crate::frame::{Frame, Plane};
@@ -211,7 +213,7 @@ impl MultiFrame {
                     hh,
                     warped
                         .data()
-                        .iter()
+                        .par_iter()
                         .zip(valid.data())
                         .zip(fill.data())
                         .map(|((w, v), f)| w * v + f * (1.0 - v))
@@ -224,7 +226,7 @@ impl MultiFrame {
                     .for_each(|(r, y)| *r = y - *r);
                 let up = obs.adjoint(&r);
                 pred.data_mut()
-                    .iter_mut()
+                    .par_iter_mut()
                     .zip(up.data())
                     .for_each(|(x, u)| *x += u);
                 let a = view(&pred);
