@@ -237,20 +237,65 @@ impl WarpOp {
         let off = self.offsets();
         let o = out.data_mut();
         o.fill(0.0);
-        for ((&b, &f), &v) in self.base.iter().zip(&self.frac).zip(r.data()) {
-            // A zero spreads nothing (the adjoint of decimation is zero at
-            // three HR samples in four).
+        let targets = self.base.iter().zip(&self.frac).zip(r.data());
+        if off[1] != 1 || off[2] < 2 {
+            // A source one sample wide or high: footprints collapse.
+            for ((&b, &f), &v) in targets {
+                // A zero spreads nothing (the adjoint of decimation is
+                // zero at three HR samples in four).
+                if b == INVALID || v == 0.0 {
+                    continue;
+                }
+                let (b, w) = (b as usize, weights(f));
+                for k in 0..4 {
+                    // SAFETY: `b + off[k] < o.len()` for every valid base
+                    // ([`Self::offsets`]), and `out` has the source size
+                    // (asserted). Unchecked, the adjoint took 0.94-0.98x
+                    // the time.
+                    unsafe { *o.get_unchecked_mut(b + off[k]) += w[k] * v };
+                }
+            }
+            return;
+        }
+        // Under a smooth flow the next target's footprint starts where
+        // this one's right column is, so each sum would wait on the store
+        // of the one before it. That column's two sums are held instead
+        // (`held`: its top index and both values) and become the next
+        // footprint's left column when it starts there; any other
+        // footprint first stores them. Each sample gets the same
+        // additions in the same order: the same bits.
+        let row = off[2];
+        let mut held: Option<(usize, f32, f32)> = None;
+        // SAFETY (every access below): as in the loop above; the held
+        // column is a valid footprint's right column.
+        let at = |o: &[f32], i: usize| unsafe { *o.get_unchecked(i) };
+        let put = |o: &mut [f32], i: usize, v: f32| unsafe { *o.get_unchecked_mut(i) = v };
+        for ((&b, &f), &v) in targets {
             if b == INVALID || v == 0.0 {
                 continue;
             }
             let (b, w) = (b as usize, weights(f));
-            for k in 0..4 {
-                // SAFETY: `b + off[k] < o.len()` for every valid base
-                // ([`Self::offsets`]), and `out` has the source size
-                // (asserted). Unchecked, the adjoint took 0.94-0.98x the
-                // time.
-                unsafe { *o.get_unchecked_mut(b + off[k]) += w[k] * v };
-            }
+            let (top, bottom) = match held {
+                Some((i, top, bottom)) if i == b => (top, bottom),
+                other => {
+                    if let Some((i, top, bottom)) = other {
+                        put(o, i, top);
+                        put(o, i + row, bottom);
+                    }
+                    (at(o, b), at(o, b + row))
+                }
+            };
+            put(o, b, top + w[0] * v);
+            put(o, b + row, bottom + w[2] * v);
+            held = Some((
+                b + 1,
+                at(o, b + 1) + w[1] * v,
+                at(o, b + row + 1) + w[3] * v,
+            ));
+        }
+        if let Some((i, top, bottom)) = held {
+            put(o, i, top);
+            put(o, i + row, bottom);
         }
     }
 }
@@ -427,16 +472,25 @@ mod tests {
         // target pixel, its sum, and its spread, in target order. Sources
         // of one row or column, flows reaching past every edge.
         // Smooth flows too, whose footprints overlap their neighbours'
-        // along long runs (as on real video), broken by a jump, invalid
-        // pixels and zero residuals.
+        // along long runs (as on real video; the adjoint holds the shared
+        // column's sums across them), broken by a jump, invalid pixels and
+        // zero residuals; and contracting ones, where neighbours share a
+        // footprint or step back.
         let sizes = [(1, 1), (1, 5), (6, 1), (2, 2), (9, 7), (16, 3), (40, 9)];
-        for ((w, h), smooth) in sizes.into_iter().flat_map(|s| [(s, false), (s, true)]) {
-            let f = if smooth {
+        for ((w, h), kind) in sizes.into_iter().flat_map(|s| [(s, 0), (s, 1), (s, 2)]) {
+            let f = if kind == 1 {
                 Flow {
                     u: Plane::from_fn(w, h, |x, y| {
                         0.4 + 0.02 * x as f32 + if x == 17 && y == 4 { 3.0 } else { 0.0 }
                     }),
                     v: Plane::from_fn(w, h, |x, y| -0.3 + 0.05 * y as f32 + 0.01 * x as f32),
+                }
+            } else if kind == 2 {
+                Flow {
+                    u: Plane::from_fn(w, h, |x, y| {
+                        0.3 - 0.45 * x as f32 + if (x + y) % 5 == 0 { -1.2 } else { 0.0 }
+                    }),
+                    v: Plane::from_fn(w, h, |x, y| 0.2 - 0.1 * y as f32 + 0.03 * x as f32),
                 }
             } else {
                 Flow {
