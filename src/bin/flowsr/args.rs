@@ -384,11 +384,13 @@ pub struct UpscaleArgs {
     /// Integer upscaling factor, 2 to 8.
     #[arg(short, long, default_value_t = 2)]
     pub scale: usize,
-    /// Speed/quality trade-off of the multi-frame SR: fast (2x4 solver
-    /// steps, short flow refinement), balanced (3x5), quality (4x8, longer
-    /// flow refinement), realtime (one pass: a kernel-regression merge of
-    /// the window, no solver). All use DIS flow; see the SR flags to change
-    /// any part (realtime takes only --no-neighbours and --dynamic).
+    /// Speed/quality trade-off of the multi-frame SR: fast (2 reweighting
+    /// iterations of 3 CG steps), balanced (3x4), quality (4x5, longer
+    /// flow refinement above x2, motion-compensated chroma; under --blur
+    /// none each solves 2x3 at most and re-registers), realtime (one
+    /// pass: a kernel-regression merge of the window, no solver). All use
+    /// DIS flow; see the SR flags to change any part (realtime takes only
+    /// --no-neighbours and --dynamic).
     #[arg(long, value_enum, default_value_t = PresetArg::Balanced)]
     pub preset: PresetArg,
     /// Force single-frame interpolation with this method.
