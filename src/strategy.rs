@@ -11,6 +11,15 @@ use crate::frame::{Frame, Packed};
 use crate::interp::{self, Grid, Method};
 use crate::window::Triple;
 
+/// Every sample of `p` clamped to the code range `[0, max]`, in parallel:
+/// each strategy's last step on its output planes.
+pub(crate) fn clamp_codes(p: &mut crate::frame::Plane, max: f32) {
+    use rayon::prelude::*;
+    p.data_mut()
+        .par_chunks_mut(1 << 14)
+        .for_each(|c| c.iter_mut().for_each(|v| *v = v.clamp(0.0, max)));
+}
+
 /// How the current HR frame is made from its window.
 pub trait Reconstruct: Send {
     /// The upscaled version of `w.cur`, carrying `w.cur.meta`.

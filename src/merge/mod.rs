@@ -34,14 +34,12 @@ pub mod shape;
 use std::sync::Arc;
 use std::time::Instant;
 
-use rayon::prelude::*;
-
 use crate::error::Result;
 use crate::flow::{self, Flow, Solver, consistency, dis};
 use crate::frame::{Frame, Plane};
 use crate::interp::{Grid, Method, resize_plane_into, separable};
 use crate::observe::{Blur, psf};
-use crate::strategy::{Reconstruct, StageTimes};
+use crate::strategy::{Reconstruct, StageTimes, clamp_codes};
 use crate::window::Triple;
 use regress::{Geometry, Merger, Prior, Source};
 use restore::Restore;
@@ -382,13 +380,6 @@ impl Realtime {
 /// Output frames kept for reuse: the writer may hand back a few at once
 /// after a slow write, and the next outputs take them one by one.
 const SPARE_OUTPUTS: usize = 2;
-
-/// Every sample of `p` clamped to the code range `[0, max]`, in parallel.
-fn clamp_codes(p: &mut Plane, max: f32) {
-    p.data_mut()
-        .par_chunks_mut(1 << 14)
-        .for_each(|c| c.iter_mut().for_each(|v| *v = v.clamp(0.0, max)));
-}
 
 impl Reconstruct for Realtime {
     fn scale(&self) -> usize {

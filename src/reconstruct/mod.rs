@@ -48,8 +48,6 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use rayon::prelude::*;
-
 use crate::error::Result;
 use crate::flow::{self, Flow, PairBuffers, Solver};
 use crate::frame::Frame;
@@ -294,9 +292,7 @@ impl MultiFrame {
             if let Some(r) = p.denoise {
                 *x = post::median_denoise(x, r);
             }
-            x.data_mut()
-                .par_chunks_mut(1 << 14)
-                .for_each(|c| c.iter_mut().for_each(|v| *v = v.clamp(0.0, max)));
+            crate::strategy::clamp_codes(x, max);
         }
         let out = Frame {
             format: cur.format,
